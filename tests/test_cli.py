@@ -19,7 +19,7 @@ def test_group_help(group, capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main([group, "--help"])
     assert exit_info.value.code == 0
-    assert "--out" in capsys.readouterr().out or group == "demo"
+    assert group in capsys.readouterr().out
 
 
 def test_unknown_command_is_an_error(capsys):
