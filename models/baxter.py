@@ -1,0 +1,291 @@
+"""The real Baxter (Rethink Robotics) from the ``example-robot-data`` package, ready for Drake.
+
+The URDF needs four fixes before Drake can use it the way the viability tests do (Sec. 2.4.2):
+
+1. Its two ``.DAE`` collision meshes (torso, pedestal) do not parse in Drake (collision meshes
+   must be .obj/.vtk/.gltf); they are dropped. Both bodies are welded to the world and nothing
+   here collides, so no physics is lost. The ``.DAE`` *visual* meshes stay: they render in Meshcat.
+2. Only the 14 arm joints move: the head pan and the four gripper finger joints become ``fixed``
+   (welded at zero) and their ``<transmission>``/``<mimic>`` tags go with them.
+3. The arm joints have no actuators in the URDF: :func:`add_baxter` adds one per arm joint before
+   ``Finalize()``.
+4. The root link ``base`` is welded to the world (Baxter stands on its pedestal).
+
+The cleaned URDF is rebuilt in memory at load time (``Parser.AddModelsFromString``); the package
+files are never modified and no copy is written to disk.
+
+Baxter has two 7-joint arms (14 joints), not the "6-DoF" of the thesis text. Joint order used
+everywhere in this project: the left arm s0..w2, then the right arm s0..w2 (``ARM_JOINT_NAMES``);
+"joint 0" of the thesis tests is ``left_s0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import xml.etree.ElementTree as ET
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
+
+from models import MODELS_DIR, configure_parser, example_robot_data_dir
+
+URDF_RELATIVE_PATH = "robots/baxter_description/urdf/baxter.urdf"
+LIMITS_YAML = MODELS_DIR / "baxter_limits.yaml"
+
+ARM_SIDES = ("left", "right")
+ARM_JOINT_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+LEFT_ARM_JOINT_NAMES = tuple(f"left_{s}" for s in ARM_JOINT_SUFFIXES)
+RIGHT_ARM_JOINT_NAMES = tuple(f"right_{s}" for s in ARM_JOINT_SUFFIXES)
+ARM_JOINT_NAMES = LEFT_ARM_JOINT_NAMES + RIGHT_ARM_JOINT_NAMES
+NUM_ARM_JOINTS = len(ARM_JOINT_NAMES)
+
+# Frames at the gripper tips (URDF links ``left_gripper``/``right_gripper``, 13.3 cm beyond the
+# gripper base): the end effectors of the Cartesian tests.
+END_EFFECTOR_FRAME_NAMES = {"left": "left_gripper", "right": "right_gripper"}
+BASE_LINK_NAME = "base"
+
+
+def baxter_urdf_path() -> Path:
+    path = example_robot_data_dir() / URDF_RELATIVE_PATH
+    if not path.is_file():
+        raise RuntimeError(f"example-robot-data has no Baxter URDF at {URDF_RELATIVE_PATH}")
+    return path
+
+
+@dataclasses.dataclass(frozen=True)
+class UrdfCleanup:
+    """What :func:`cleaned_baxter_urdf` changed, so tests and docs can state it exactly."""
+
+    dropped_collision_meshes: tuple[str, ...]
+    welded_joints: tuple[str, ...]
+    dropped_transmissions: tuple[str, ...]
+
+
+@cache
+def _cleaned_urdf() -> tuple[str, UrdfCleanup]:
+    tree = ET.parse(baxter_urdf_path())
+    robot = tree.getroot()
+
+    dropped_meshes = []
+    for link in robot.findall("link"):
+        for collision in link.findall("collision"):
+            mesh = collision.find("geometry/mesh")
+            if mesh is not None and mesh.get("filename", "").lower().endswith(".dae"):
+                dropped_meshes.append(mesh.get("filename").rsplit("/", 1)[-1])
+                link.remove(collision)
+
+    welded = []
+    for joint in robot.findall("joint"):
+        name = joint.get("name")
+        if joint.get("type") != "fixed" and name not in ARM_JOINT_NAMES:
+            joint.set("type", "fixed")
+            for tag in ("limit", "mimic", "dynamics", "axis"):
+                for child in joint.findall(tag):
+                    joint.remove(child)
+            welded.append(name)
+
+    dropped_transmissions = []
+    for transmission in robot.findall("transmission"):
+        dropped_transmissions.append(transmission.get("name"))
+        robot.remove(transmission)
+    # Gazebo-only tags mean nothing to Drake and would only produce parser warnings.
+    for gazebo in robot.findall("gazebo"):
+        robot.remove(gazebo)
+
+    cleanup = UrdfCleanup(tuple(dropped_meshes), tuple(welded), tuple(dropped_transmissions))
+    return ET.tostring(robot, encoding="unicode"), cleanup
+
+
+def cleaned_baxter_urdf() -> tuple[str, UrdfCleanup]:
+    """The Baxter URDF text with the fixes listed in the module docstring, and what was changed."""
+    return _cleaned_urdf()
+
+
+@dataclasses.dataclass(frozen=True)
+class UrdfJointLimits:
+    """Limits of the 14 arm joints as the URDF states them (``ARM_JOINT_NAMES`` order)."""
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    effort: np.ndarray
+
+
+@cache
+def urdf_arm_joint_limits() -> UrdfJointLimits:
+    """Position [rad], velocity [rad/s] and effort [N m] limits of the arm joints (URDF)."""
+    robot = ET.parse(baxter_urdf_path()).getroot()
+    by_name = {joint.get("name"): joint for joint in robot.findall("joint")}
+    rows = []
+    for name in ARM_JOINT_NAMES:
+        if name not in by_name:
+            raise RuntimeError(f"the Baxter URDF has no joint {name!r}")
+        limit = by_name[name].find("limit")
+        if limit is None:
+            raise RuntimeError(f"the Baxter URDF gives joint {name!r} no <limit>")
+        rows.append([float(limit.get(k)) for k in ("lower", "upper", "velocity", "effort")])
+    table = np.array(rows)
+    return UrdfJointLimits(*(table[:, i].copy() for i in range(4)))
+
+
+@dataclasses.dataclass(frozen=True)
+class AccelerationLimits:
+    a_max: np.ndarray  # [rad/s^2], ARM_JOINT_NAMES order
+    source: str
+
+
+def load_acceleration_limits(path: Path = LIMITS_YAML) -> AccelerationLimits:
+    """Per-joint acceleration limits from the YAML config (same values for both arms)."""
+    data = yaml.safe_load(Path(path).read_text())
+    per_suffix = data.get("acceleration_limits") if isinstance(data, dict) else None
+    if not isinstance(per_suffix, dict):
+        raise ValueError(f"{path}: expected a mapping 'acceleration_limits: {{s0: ..., ...}}'")
+    missing = [s for s in ARM_JOINT_SUFFIXES if s not in per_suffix]
+    if missing:
+        raise ValueError(f"{path}: acceleration_limits lacks joints {missing}")
+    values = np.array([float(per_suffix[s]) for s in ARM_JOINT_SUFFIXES])
+    bad = [(s, v) for s, v in zip(ARM_JOINT_SUFFIXES, values, strict=True) if not v > 0]
+    if bad or not np.all(np.isfinite(values)):
+        raise ValueError(f"{path}: acceleration limits must be finite and > 0, got {bad or values}")
+    return AccelerationLimits(np.tile(values, len(ARM_SIDES)), str(data.get("source", "")))
+
+
+def baxter_arm_limits(path: Path = LIMITS_YAML):
+    """``synthesis.viability.JointLimits`` of the 14 arm joints: q and v from the URDF, a_max from
+    the YAML config."""
+    from synthesis.viability import JointLimits
+
+    urdf = urdf_arm_joint_limits()
+    return JointLimits(
+        q_min=urdf.q_min.copy(),
+        q_max=urdf.q_max.copy(),
+        v_max=urdf.v_max.copy(),
+        a_max=load_acceleration_limits(path).a_max,
+    )
+
+
+def offline_parser(plant: MultibodyPlant) -> Parser:
+    """A ``Parser`` that works under ``DRAKE_ALLOW_NETWORK=meshcat`` and can never download.
+
+    Drake 1.51's default package map registers the remote ``drake_models`` package, and doing so
+    raises when ``DRAKE_ALLOW_NETWORK`` excludes ``package_map``: a plain ``Parser(plant)`` cannot
+    even be constructed in our test and CI environment. The registration itself downloads nothing,
+    so it is allowed for the duration of the constructor only, and the remote package is then
+    removed, so nothing parsed here can trigger a download.
+    """
+    allowed = os.environ.get("DRAKE_ALLOW_NETWORK")
+    if allowed is None:
+        return Parser(plant)
+    try:
+        os.environ["DRAKE_ALLOW_NETWORK"] = f"{allowed}:package_map" if allowed else "package_map"
+        parser = Parser(plant)
+    finally:
+        os.environ["DRAKE_ALLOW_NETWORK"] = allowed
+    if parser.package_map().Contains("drake_models"):
+        parser.package_map().Remove("drake_models")
+    return parser
+
+
+@dataclasses.dataclass(frozen=True)
+class BaxterHandles:
+    """What a diagram needs from an added Baxter, in ``ARM_JOINT_NAMES`` order."""
+
+    model_instance: ModelInstanceIndex
+    arm_joints: tuple[Joint, ...]
+    arm_actuators: tuple[JointActuator, ...]
+    end_effector_frames: dict[str, Frame]
+    # q_arm = q_plant[position_indices], v_arm = v_plant[velocity_indices]; valid after Finalize().
+    position_indices: np.ndarray
+    velocity_indices: np.ndarray
+
+
+def add_baxter(
+    plant: MultibodyPlant,
+    *,
+    enforce_position_limits: bool = False,
+    effort_limits: bool = False,
+    finalize: bool = True,
+) -> BaxterHandles:
+    """Adds Baxter (base welded to the world, 14 actuated arm joints) to ``plant``.
+
+    ``enforce_position_limits=False`` (default) removes the URDF joint limits from the *plant* so a
+    discrete plant does not stop the joints itself: the viability tests measure how far each
+    filter lets a joint go past its limits, as the thesis does ("bounds are allowed to be
+    violated", Sec. 2.4.2). The limits stay available from :func:`urdf_arm_joint_limits`.
+    ``effort_limits=False`` (default) gives the actuators no torque saturation, for the same
+    reason: the thesis model has acceleration limits only; the URDF efforts are reported instead.
+    """
+    if plant.is_finalized():
+        raise ValueError("add_baxter needs a plant that is not finalized yet")
+    urdf_text, _ = cleaned_baxter_urdf()
+    parser = configure_parser(offline_parser(plant))
+    (model_instance,) = parser.AddModelsFromString(urdf_text, "urdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(BASE_LINK_NAME, model_instance))
+
+    urdf = urdf_arm_joint_limits()
+    joints, actuators = [], []
+    for i, name in enumerate(ARM_JOINT_NAMES):
+        joint = plant.GetJointByName(name, model_instance)
+        if not enforce_position_limits:
+            joint.set_position_limits([-np.inf], [np.inf])
+        effort = float(urdf.effort[i]) if effort_limits else np.inf
+        actuators.append(plant.AddJointActuator(f"{name}_motor", joint, effort_limit=effort))
+        joints.append(joint)
+
+    frames = {
+        side: plant.GetFrameByName(frame, model_instance)
+        for side, frame in END_EFFECTOR_FRAME_NAMES.items()
+    }
+    if finalize:
+        plant.Finalize()
+    return _handles(plant, model_instance, joints, actuators, frames)
+
+
+def _handles(plant, model_instance, joints, actuators, frames) -> BaxterHandles:
+    if plant.is_finalized():
+        position_indices = np.array([j.position_start() for j in joints])
+        velocity_indices = np.array([j.velocity_start() for j in joints])
+    else:
+        position_indices = velocity_indices = np.array([], dtype=int)
+    return BaxterHandles(
+        model_instance=model_instance,
+        arm_joints=tuple(joints),
+        arm_actuators=tuple(actuators),
+        end_effector_frames=frames,
+        position_indices=position_indices,
+        velocity_indices=velocity_indices,
+    )
+
+
+def baxter_handles(plant: MultibodyPlant, model_instance: ModelInstanceIndex) -> BaxterHandles:
+    """Handles of a Baxter already added (and finalized) with :func:`add_baxter`."""
+    if not plant.is_finalized():
+        raise ValueError("baxter_handles needs a finalized plant")
+    joints = [plant.GetJointByName(n, model_instance) for n in ARM_JOINT_NAMES]
+    actuators = [
+        plant.GetJointActuatorByName(f"{n}_motor", model_instance) for n in ARM_JOINT_NAMES
+    ]
+    frames = {
+        side: plant.GetFrameByName(frame, model_instance)
+        for side, frame in END_EFFECTOR_FRAME_NAMES.items()
+    }
+    return _handles(plant, model_instance, joints, actuators, frames)
+
+
+def arm_actuation_matrix(plant: MultibodyPlant, handles: BaxterHandles) -> np.ndarray:
+    """The plant's actuation matrix in arm-joint order (identity when every arm joint has exactly
+    one actuator and nothing else is actuated)."""
+    B = plant.MakeActuationMatrix()
+    return B[np.ix_(handles.velocity_indices, [a.input_start() for a in handles.arm_actuators])]
+
+
+def default_arm_configuration() -> np.ndarray:
+    """A neutral pose inside every joint's limits (the middle of each range, arms slightly bent)."""
+    urdf = urdf_arm_joint_limits()
+    return 0.5 * (urdf.q_min + urdf.q_max)
