@@ -1,15 +1,16 @@
 """The real Baxter (Rethink Robotics) from the ``example-robot-data`` package, ready for Drake.
 
-The URDF needs four fixes before Drake can use it the way the viability tests do (Sec. 2.4.2):
+The URDF needs five changes before Drake can use it the way the viability tests do (Sec. 2.4.2):
 
 1. Its two ``.DAE`` collision meshes (torso, pedestal) do not parse in Drake (collision meshes
    must be .obj/.vtk/.gltf); they are dropped. Both bodies are welded to the world and nothing
    here collides, so no physics is lost. The ``.DAE`` *visual* meshes stay: they render in Meshcat.
 2. Only the 14 arm joints move: the head pan and the four gripper finger joints become ``fixed``
    (welded at zero) and their ``<transmission>``/``<mimic>`` tags go with them.
-3. The arm joints have no actuators in the URDF: :func:`add_baxter` adds one per arm joint before
+3. The left arm's elements are listed first, so the plant's q and v follow ``ARM_JOINT_NAMES``.
+4. The arm joints have no actuators in the URDF: :func:`add_baxter` adds one per arm joint before
    ``Finalize()``.
-4. The root link ``base`` is welded to the world (Baxter stands on its pedestal).
+5. The root link ``base`` is welded to the world (Baxter stands on its pedestal).
 
 The cleaned URDF is rebuilt in memory at load time (``Parser.AddModelsFromString``); the package
 files are never modified and no copy is written to disk.
@@ -67,8 +68,12 @@ class UrdfCleanup:
     dropped_transmissions: tuple[str, ...]
 
 
+def _is_left(name: str) -> bool:
+    return name.startswith(("left_", "l_gripper"))
+
+
 @cache
-def _cleaned_urdf() -> tuple[str, UrdfCleanup]:
+def _cleaned_urdf(collision_geometry: bool) -> tuple[str, UrdfCleanup]:
     tree = ET.parse(baxter_urdf_path())
     robot = tree.getroot()
 
@@ -78,6 +83,8 @@ def _cleaned_urdf() -> tuple[str, UrdfCleanup]:
             mesh = collision.find("geometry/mesh")
             if mesh is not None and mesh.get("filename", "").lower().endswith(".dae"):
                 dropped_meshes.append(mesh.get("filename").rsplit("/", 1)[-1])
+                link.remove(collision)
+            elif not collision_geometry:
                 link.remove(collision)
 
     welded = []
@@ -98,13 +105,25 @@ def _cleaned_urdf() -> tuple[str, UrdfCleanup]:
     for gazebo in robot.findall("gazebo"):
         robot.remove(gazebo)
 
+    # Put every left-arm element before the right arm's (stable otherwise): Drake numbers the
+    # arm chains in the order their links appear, so the plant's q and v come out in
+    # ARM_JOINT_NAMES order (left arm first) and no index permutation is needed anywhere.
+    elements = list(robot)
+    for element in elements:
+        robot.remove(element)
+    for element in sorted(elements, key=lambda e: 0 if _is_left(e.get("name", "")) else 1):
+        robot.append(element)
+
     cleanup = UrdfCleanup(tuple(dropped_meshes), tuple(welded), tuple(dropped_transmissions))
     return ET.tostring(robot, encoding="unicode"), cleanup
 
 
-def cleaned_baxter_urdf() -> tuple[str, UrdfCleanup]:
-    """The Baxter URDF text with the fixes listed in the module docstring, and what was changed."""
-    return _cleaned_urdf()
+def cleaned_baxter_urdf(collision_geometry: bool = True) -> tuple[str, UrdfCleanup]:
+    """The Baxter URDF text with the fixes listed in the module docstring, and what was changed.
+
+    ``collision_geometry=False`` also drops the remaining (primitive) collision shapes.
+    """
+    return _cleaned_urdf(bool(collision_geometry))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,6 +229,7 @@ def add_baxter(
     *,
     enforce_position_limits: bool = False,
     effort_limits: bool = False,
+    collision_geometry: bool = False,
     finalize: bool = True,
 ) -> BaxterHandles:
     """Adds Baxter (base welded to the world, 14 actuated arm joints) to ``plant``.
@@ -220,10 +240,12 @@ def add_baxter(
     violated", Sec. 2.4.2). The limits stay available from :func:`urdf_arm_joint_limits`.
     ``effort_limits=False`` (default) gives the actuators no torque saturation, for the same
     reason: the thesis model has acceleration limits only; the URDF efforts are reported instead.
+    ``collision_geometry=False`` (default) registers no collision shapes: the viability tests model
+    no contact (the thesis neither), and a self-contact of the two arms would be an artefact.
     """
     if plant.is_finalized():
         raise ValueError("add_baxter needs a plant that is not finalized yet")
-    urdf_text, _ = cleaned_baxter_urdf()
+    urdf_text, _ = cleaned_baxter_urdf(collision_geometry)
     parser = configure_parser(offline_parser(plant))
     (model_instance,) = parser.AddModelsFromString(urdf_text, "urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(BASE_LINK_NAME, model_instance))

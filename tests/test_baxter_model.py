@@ -51,7 +51,9 @@ def test_fourteen_actuated_arm_joints_and_welded_base(plant_and_handles):
     assert [j.name() for j in handles.arm_joints] == list(baxter.ARM_JOINT_NAMES)
     assert baxter.ARM_JOINT_NAMES[0] == "left_s0"
     np.testing.assert_array_equal(baxter.arm_actuation_matrix(plant, handles), np.eye(14))
-    assert sorted(handles.position_indices) == list(range(14))
+    # Plant order is the project's arm order (left arm first): no permutation anywhere.
+    np.testing.assert_array_equal(handles.position_indices, np.arange(14))
+    np.testing.assert_array_equal(handles.velocity_indices, np.arange(14))
     # Welded base: the torso does not move under gravity.
     context = plant.CreateDefaultContext()
     torso = plant.GetBodyByName("torso", handles.model_instance)
@@ -109,3 +111,12 @@ def test_offline_parser_never_offers_the_remote_models_package(monkeypatch):
     import os
 
     assert os.environ["DRAKE_ALLOW_NETWORK"] == "meshcat"
+
+
+def test_loads_with_its_primitive_collision_shapes():
+    plant, scene_graph = MultibodyPlant(time_step=0.001), SceneGraph()
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    baxter.add_baxter(plant, collision_geometry=True)
+    assert len(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("left_wrist"))) > 0
+    assert len(plant.GetVisualGeometriesForBody(plant.GetBodyByName("torso"))) > 0
+    assert not plant.GetCollisionGeometriesForBody(plant.GetBodyByName("torso"))
