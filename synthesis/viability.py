@@ -1,0 +1,571 @@
+"""Robust viability bounds on joint accelerations (thesis chapter 2, Alg. 1-4).
+
+A joint is an ideal discrete-time double integrator: the command ``u`` is held for one control
+period ``dt`` and an unknown disturbance ``w`` in ``[-w_max, w_max]``, also constant over the
+period, is added to it::
+
+    q(t) = q + t v + t^2 / 2 (u + w),   v(t) = v + t (u + w),   t in [0, dt].
+
+:func:`acceleration_bounds` returns ``[lb, ub]`` such that every ``u`` in it keeps, for every
+disturbance, the position inside ``[q_min, q_max]`` at every instant of the step, the velocity
+inside ``[-v_max, v_max]``, and the next state inside the robust viability kernel (2.7): the states
+from which braking with the reduced authority ``a_max - w_max`` stops the joint before a bound.
+Everything is vectorized over joints (and over any leading batch dimensions).
+
+Design choices (see docs/viability.md for the derivations and the seed's errors):
+
+* Every lower bound is the mirror image of an upper bound, ``lb(q, v) = -ub(-q, -v)`` with the
+  limits mirrored, so the bounds are exactly mirror-symmetric and conflict handling never favours
+  one side.
+* The command range stays ``[-a_max, a_max]`` (untightened, as in the thesis): ``a_max`` is the
+  actuator's authority for the command; the disturbance acts on top of it, so ``u + w`` may exceed
+  ``a_max``. The kernel and the bounds account for the disturbance, not the actuator clamp.
+* The discrete-time condition (2.28) is checked in its corrected form: the thesis' (2.16)-(2.18)
+  drop a factor 2 on the ``w^2 / (a_max - w)`` term (and print the inequality reversed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+METHODS = ("naive", "viability", "robust")
+DISTURBANCES = ("random", "max", "min", "sign")
+
+# States within this distance (rad or rad/s) of the kernel count as inside it, so one rounding
+# error on an active bound does not switch a safe trajectory to the emergency brake of Alg. 4.
+KERNEL_TOLERANCE = 1e-9
+
+
+def _as_float_array(name: str, value) -> np.ndarray:
+    array = np.atleast_1d(np.asarray(value, dtype=float))
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {array.shape}")
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class JointLimits:
+    """Per-joint limits: position ``[q_min, q_max]`` (rad), speed ``v_max`` (rad/s), acceleration
+    ``a_max`` (rad/s^2), the symmetric velocity and acceleration bounds of the thesis (2.1).
+
+    Scalars and arrays broadcast to 1-D float arrays of one common length.
+    """
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+
+    def __post_init__(self) -> None:
+        names = ("q_min", "q_max", "v_max", "a_max")
+        arrays = [_as_float_array(n, getattr(self, n)) for n in names]
+        try:
+            arrays = np.broadcast_arrays(*arrays)
+        except ValueError as err:
+            shapes = ", ".join(f"{n} {a.shape}" for n, a in zip(names, arrays, strict=True))
+            raise ValueError(f"joint limits have incompatible lengths: {shapes}") from err
+        for name, array in zip(names, arrays, strict=True):
+            array = np.array(array, dtype=float)  # own, contiguous copy
+            bad = np.flatnonzero(~np.isfinite(array))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"joint {i}: {name} = {array[i]} must be finite")
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+        for name in ("v_max", "a_max"):
+            array = getattr(self, name)
+            bad = np.flatnonzero(array <= 0.0)
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"joint {i}: {name} = {array[i]} must be > 0")
+        bad = np.flatnonzero(self.q_min >= self.q_max)
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(
+                f"joint {i}: q_min = {self.q_min[i]} must be < q_max = {self.q_max[i]}"
+            )
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.q_min.size)
+
+    def mirrored(self) -> JointLimits:
+        """The limits seen by the joint ``-q``: ``[-q_max, -q_min]``, same speeds and accelerations."""
+        return JointLimits(-self.q_max, -self.q_min, self.v_max, self.a_max)
+
+    def select(self, index) -> JointLimits:
+        """Limits of a subset of joints (an index, slice or index array)."""
+        idx = np.atleast_1d(np.arange(self.n_joints)[index])
+        return JointLimits(self.q_min[idx], self.q_max[idx], self.v_max[idx], self.a_max[idx])
+
+
+def _disturbance_bound(limits: JointLimits, w_max) -> np.ndarray:
+    w = _as_float_array("w_max", w_max)
+    try:
+        w = np.broadcast_to(w, limits.a_max.shape)
+    except ValueError as err:
+        raise ValueError(
+            f"w_max has {w.size} entries but there are {limits.n_joints} joints"
+        ) from err
+    bad = np.flatnonzero(~np.isfinite(w) | (w < 0.0) | (w >= limits.a_max))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"joint {i}: w_max = {w[i]} must be finite and in [0, a_max) = [0, {limits.a_max[i]})"
+        )
+    return w
+
+
+def _check_dt(dt: float) -> float:
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt = {dt} must be a finite positive control period (s)")
+    return dt
+
+
+# --------------------------------------------------------------------------------------------
+# Membership in the robust viability kernel (2.5)-(2.7)
+# --------------------------------------------------------------------------------------------
+
+
+def max_viable_velocity(q, limits: JointLimits, w_max=0.0) -> np.ndarray:
+    """(2.5): the largest velocity from which braking with ``a_max - w_max`` stops before
+    ``q_max``; ``nan`` above ``q_max``."""
+    w = _disturbance_bound(limits, w_max)
+    gap = limits.q_max - np.asarray(q, dtype=float)
+    root = np.sqrt(2.0 * (limits.a_max - w) * np.maximum(gap, 0.0))
+    return np.where(gap >= 0.0, root, np.nan)
+
+
+def is_viable(q, v, limits: JointLimits, w_max=0.0, tol: float = 0.0) -> np.ndarray:
+    """Membership in the robust kernel (2.7), braking authority ``a_max - w_max``.
+
+    ``tol`` widens every inequality by that amount (rad and rad/s); 0 is the exact kernel.
+    """
+    w = _disturbance_bound(limits, w_max)
+    return _is_viable(np.asarray(q, dtype=float), np.asarray(v, dtype=float), limits, w, tol)
+
+
+def _is_viable(q, v, limits: JointLimits, w: np.ndarray, tol: float) -> np.ndarray:
+    braking = 2.0 * (limits.a_max - w)
+    v_up = np.sqrt(braking * np.maximum(limits.q_max - q, 0.0))
+    v_down = np.sqrt(braking * np.maximum(q - limits.q_min, 0.0))
+    return (
+        (q >= limits.q_min - tol)
+        & (q <= limits.q_max + tol)
+        & (np.abs(v) <= limits.v_max + tol)
+        & (v <= v_up + tol)
+        & (v >= -v_down - tol)
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Upper bounds of each inequality; the lower bounds are their mirror images
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class UpperBoundTerms:
+    """The upper acceleration bound of each inequality of Alg. 3 (commands, disturbance included)."""
+
+    position: np.ndarray  # Alg. 1 with the worst disturbance (2.37)-(2.40)
+    velocity: np.ndarray  # (2.45)
+    viability: np.ndarray  # Alg. 2, the next state in the robust kernel (2.46)-(2.52)
+    actuator: np.ndarray  # a_max, untightened
+
+    def combined(self) -> np.ndarray:
+        return np.minimum(
+            np.minimum(self.position, self.velocity), np.minimum(self.viability, self.actuator)
+        )
+
+
+def _position_upper(q, v, q_max, dt):
+    """Alg. 1, upper half: the largest effective acceleration ``a = u + w`` keeping
+    ``q + t v + t^2 a / 2 <= q_max`` for all ``t`` in ``[0, dt]``."""
+    gap = q_max - q
+    stop_in_step = -v / dt  # (2.37): below it the velocity changes sign inside the step
+    at_step_end = 2.0 * (gap - dt * v) / dt**2  # (2.40)
+    # (2.39): the peak inside the step stays below q_max. At q >= q_max with v > 0 no
+    # acceleration avoids leaving the bound (-inf); the v == 0 case never uses this term.
+    safe_gap = np.where(gap > 0.0, gap, 1.0)
+    peak_inside = np.where(gap > 0.0, -(v * v) / (2.0 * safe_gap), -np.inf)
+    # For v > 0 the feasible set is {a <= min(a1, a2)} U {a1 <= a <= a3}; a3 >= a1 <=> a2 >= a1,
+    # so it is the half-line up to a3 exactly when a3 >= a1 (">=" so q == q_max, v == 0 gives 0).
+    moving_up_and_must_turn = (v > 0.0) & (at_step_end < stop_in_step)
+    return np.where(moving_up_and_must_turn, np.minimum(stop_in_step, peak_inside), at_step_end)
+
+
+def _viability_upper(q, v, q_max, braking, dt):
+    """Alg. 2, upper half: the largest effective acceleration with the next state below the
+    kernel's upper boundary ``v+ <= sqrt(2 braking (q_max - q+))``.
+
+    The left side increases and the right side decreases with ``a``, so the feasible set is a
+    half-line; it ends at ``-v/dt`` (next velocity <= 0) or at the larger root of (2.49).
+    """
+    a = dt * dt
+    b = dt * (2.0 * v + braking * dt)
+    c = v * v - 2.0 * braking * (q_max - q - dt * v)
+    discriminant = b * b - 4.0 * a * c
+    sqrt_disc = np.sqrt(np.maximum(discriminant, 0.0))
+    # The larger root without cancellation: (-b + s) / 2a == 2c / (-b - s).
+    denom = np.where(b > 0.0, -b - sqrt_disc, 1.0)
+    root = np.where(b > 0.0, 2.0 * c / denom, (-b + sqrt_disc) / (2.0 * a))
+    stop = -v / dt  # (2.48)
+    return np.where(discriminant >= 0.0, np.maximum(stop, root), stop)
+
+
+def _upper_terms(q, v, q_max, v_max, a_max, w, dt) -> UpperBoundTerms:
+    # Worst disturbance for every upper inequality is +w (all are monotone in u + w), so each
+    # bound on u + w becomes a bound on u by subtracting w (2.39), (2.40), (2.44).
+    return UpperBoundTerms(
+        position=_position_upper(q, v, q_max, dt) - w,
+        velocity=(v_max - v) / dt - w,
+        viability=_viability_upper(q, v, q_max, a_max - w, dt) - w,
+        actuator=np.broadcast_to(a_max, np.broadcast(q, v, a_max).shape),
+    )
+
+
+def _naive_upper(q, v, q_max, v_max, a_max, dt):
+    """(1.2) upper half, corrected: ``min(a_max, (v_max - v)/dt, 2 (q_max - q - dt v)/dt^2)``.
+    The text prints ``v_max`` for ``a_max`` and ``-v_max - v`` for ``v_max - v``."""
+    return np.minimum(np.minimum(a_max, (v_max - v) / dt), 2.0 * (q_max - q - dt * v) / dt**2)
+
+
+def upper_bound_terms(q, v, limits: JointLimits, dt: float, w_max=0.0) -> UpperBoundTerms:
+    """Each inequality's upper bound (the region maps of Figs. 2.4 and 2.5 show which one binds)."""
+    dt = _check_dt(dt)
+    w = _disturbance_bound(limits, w_max)
+    q, v = _check_state(q, v)
+    return _upper_terms(q, v, limits.q_max, limits.v_max, limits.a_max, w, dt)
+
+
+# --------------------------------------------------------------------------------------------
+# Alg. 3 + Alg. 4
+# --------------------------------------------------------------------------------------------
+
+
+def escape_acceleration(q, v, limits: JointLimits) -> np.ndarray:
+    """Alg. 4: full brake ``-a_max`` above ``q_max`` or moving up inside the bounds, ``+a_max``
+    below ``q_min`` or moving down. Written so it is mirror-symmetric; a state at rest inside the
+    bounds is always viable and gets 0."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    inside = (q >= limits.q_min) & (q <= limits.q_max)
+    direction = np.where(q > limits.q_max, -1.0, np.where(q < limits.q_min, 1.0, 0.0))
+    direction = np.where(inside, -np.sign(v), direction)
+    return direction * limits.a_max
+
+
+def _check_state(q, v):
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        raise ValueError(f"state must be finite, got q = {q}, v = {v}")
+    return q, v
+
+
+def acceleration_bounds(
+    q,
+    v,
+    limits: JointLimits,
+    dt: float,
+    w_max=0.0,
+    method: str = "robust",
+    *,
+    check_condition: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Command bounds ``(lb, ub)`` for joints at position ``q`` and velocity ``v``.
+
+    ``method``:
+      * ``"naive"``: (1.2), ignores the disturbance; conflicting bounds become the brake of Alg. 4.
+      * ``"viability"``: Del Prete et al. 2018 (Alg. 3 with ``w_max = 0``, nominal kernel,
+        Alg. 4 outside it); ignores ``w_max``.
+      * ``"robust"``: Alg. 3 with ``w_max``; Alg. 4 outside the robust kernel.
+
+    ``dt`` must be the period the plant holds the command for (no ``1.01 dt`` safety margins).
+    ``check_condition`` raises if ``w_max`` breaks the discrete-time condition (2.28), under which
+    the guarantee (``lb <= ub`` on the whole kernel) holds; skip it only after checking once.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
+    dt = _check_dt(dt)
+    q, v = _check_state(q, v)
+    a_max = limits.a_max
+    if method == "naive":
+        ub = _naive_upper(q, v, limits.q_max, limits.v_max, a_max, dt)
+        lb = -_naive_upper(-q, -v, -limits.q_min, limits.v_max, a_max, dt)
+        ub = np.clip(ub, -a_max, a_max)
+        lb = np.clip(lb, -a_max, a_max)
+        conflict = lb > ub
+        if np.any(conflict):
+            brake = escape_acceleration(q, v, limits)
+            lb = np.where(conflict, brake, lb)
+            ub = np.where(conflict, brake, ub)
+        return lb, ub
+
+    if method == "viability":
+        w = np.zeros_like(a_max)
+    else:
+        w = _disturbance_bound(limits, w_max)
+        if check_condition:
+            check_discrete_time_condition(limits, dt, w)
+    ub = _upper_terms(q, v, limits.q_max, limits.v_max, a_max, w, dt).combined()
+    lb = -_upper_terms(-q, -v, -limits.q_min, limits.v_max, a_max, w, dt).combined()
+    # On the kernel -a_max <= ub and lb <= a_max hold in exact arithmetic; clip rounding.
+    ub = np.clip(ub, -a_max, a_max)
+    lb = np.clip(lb, -a_max, a_max)
+    # Within rounding of the kernel boundary the two sides can cross by an ulp: meet halfway
+    # (symmetric). Under (2.28) no larger crossing exists on the kernel (tested).
+    crossed = lb > ub
+    if np.any(crossed):
+        middle = 0.5 * (lb + ub)
+        lb = np.where(crossed, middle, lb)
+        ub = np.where(crossed, middle, ub)
+    viable = _is_viable(q, v, limits, w, KERNEL_TOLERANCE)
+    if not np.all(viable):
+        brake = escape_acceleration(q, v, limits)
+        lb = np.where(viable, lb, brake)
+        ub = np.where(viable, ub, brake)
+    return lb, ub
+
+
+# --------------------------------------------------------------------------------------------
+# The discrete-time condition (2.14)-(2.28)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DiscreteTimeCondition:
+    """Admissible disturbance ratios ``alpha = w_max / a_max`` per joint, Section 2.3.2.
+
+    ``alpha_1``, ``alpha_2``: the roots (2.22) of the thesis' position condition (2.19)/(2.21)
+    (kept to reproduce the thesis' numbers (2.29)-(2.31)). ``alpha_position``: the exact position
+    condition, ``q_max - q_min >= dt^2 (a_max + 2 w + 2 w^2 / (a_max - w))`` (the thesis' (2.16)
+    drops the factor 2 on the last term), solved for ``alpha``. ``alpha_3``: the velocity
+    condition (2.27). ``admissible_ratio = min(alpha_position, 1/3, alpha_3)`` is what is checked;
+    ``admissible_ratio_thesis = min(alpha_1, 1/3, alpha_3)`` is (2.28) as printed.
+    """
+
+    alpha_1: np.ndarray
+    alpha_2: np.ndarray
+    alpha_3: np.ndarray
+    alpha_position: np.ndarray
+    admissible_ratio: np.ndarray
+    admissible_ratio_thesis: np.ndarray
+    binding: tuple[str, ...]  # per joint: "position", "one third" or "velocity"
+    ratio: np.ndarray  # the requested w_max / a_max
+    satisfied: np.ndarray  # per joint, the three conditions hold for the requested w_max
+
+
+def _position_condition_margin(limits: JointLimits, dt: float, w: np.ndarray) -> np.ndarray:
+    """``q_max - q_min - dt^2 (a_max + 2 w + 2 w^2/(a_max - w))``, >= 0 when it holds."""
+    a = limits.a_max
+    return (limits.q_max - limits.q_min) - dt**2 * (a + 2.0 * w + 2.0 * w * w / (a - w))
+
+
+def discrete_time_condition(limits: JointLimits, dt: float, w_max=0.0) -> DiscreteTimeCondition:
+    """The admissible disturbance ratios of Section 2.3.2 and whether ``w_max`` satisfies them."""
+    dt = _check_dt(dt)
+    w = _disturbance_bound(limits, w_max)
+    a = limits.a_max
+    k2 = (a * dt) ** 2  # (2.23)
+    range_term = a * (limits.q_max - limits.q_min)
+    s = k2 + range_term
+    disc = np.maximum(s * s - 4.0 * k2 * (range_term - k2), 0.0)
+    alpha_1 = (s - np.sqrt(disc)) / (2.0 * k2)  # (2.22)
+    alpha_2 = (s + np.sqrt(disc)) / (2.0 * k2)
+    alpha_3 = (limits.v_max - dt * a) / (dt * a)  # (2.27)
+    # Exact: (q_max - q_min)(a - w) >= dt^2 a (a + w)  <=>  alpha <= (r - a dt^2) / (r + a dt^2).
+    r = limits.q_max - limits.q_min
+    alpha_position = (r - a * dt**2) / (r + a * dt**2)
+    candidates = np.stack([alpha_position, np.full_like(a, 1.0 / 3.0), alpha_3])
+    names = ("position", "one third", "velocity")
+    binding = tuple(names[i] for i in np.argmin(candidates, axis=0))
+    admissible = candidates.min(axis=0)
+    admissible_thesis = np.minimum(np.minimum(alpha_1, 1.0 / 3.0), alpha_3)
+    satisfied = (
+        (w <= a / 3.0)
+        & (limits.v_max >= dt * (a + w))
+        & (_position_condition_margin(limits, dt, w) >= 0.0)
+    )
+    return DiscreteTimeCondition(
+        alpha_1=alpha_1,
+        alpha_2=alpha_2,
+        alpha_3=alpha_3,
+        alpha_position=alpha_position,
+        admissible_ratio=admissible,
+        admissible_ratio_thesis=admissible_thesis,
+        binding=binding,
+        ratio=w / a,
+        satisfied=satisfied,
+    )
+
+
+def check_discrete_time_condition(limits: JointLimits, dt: float, w_max=0.0) -> None:
+    """Raises ``ValueError`` naming the joint, ``w_max``, the limit and the condition that fails.
+
+    Checked as: ``w_max <= a_max / 3`` (2.14); ``v_max >= dt (a_max + w_max)`` (2.9)-(2.10);
+    ``q_max - q_min >= dt^2 (a_max + 2 w_max + 2 w_max^2 / (a_max - w_max))`` (2.17), corrected.
+    """
+    dt = _check_dt(dt)
+    w = _disturbance_bound(limits, w_max)
+    a = limits.a_max
+    checks = (
+        (w <= a / 3.0, "w_max <= a_max / 3 (2.14)", a / 3.0, "a_max / 3"),
+        (
+            limits.v_max >= dt * (a + w),
+            "v_max >= dt (a_max + w_max) (2.10)",
+            limits.v_max / dt - a,
+            "v_max / dt - a_max",
+        ),
+        (
+            _position_condition_margin(limits, dt, w) >= 0.0,
+            "q_max - q_min >= dt^2 (a_max + 2 w_max + 2 w_max^2 / (a_max - w_max)) (2.17)",
+            a * discrete_time_condition(limits, dt, 0.0).alpha_position,
+            "the largest w_max this position range allows",
+        ),
+    )
+    for ok, text, limit, limit_name in checks:
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(
+                f"joint {i}: w_max = {w[i]:.6g} breaks the discrete-time condition {text}: "
+                f"{limit_name} = {limit[i]:.6g} (q in [{limits.q_min[i]:.6g}, "
+                f"{limits.q_max[i]:.6g}], v_max = {limits.v_max[i]:.6g}, "
+                f"a_max = {a[i]:.6g}, dt = {dt:.6g}); the robust guarantee needs a smaller "
+                "w_max or a shorter dt"
+            )
+
+
+# --------------------------------------------------------------------------------------------
+# The ideal plant and the disturbances, shared by tests and simulations
+# --------------------------------------------------------------------------------------------
+
+
+def step_double_integrator(q, v, a, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One exact step of ``q'' = a`` with ``a`` (command plus disturbance) held for ``dt``."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    return q + dt * v + 0.5 * dt * dt * a, v + dt * a
+
+
+def max_position_within_step(q, v, a, dt: float) -> np.ndarray:
+    """The exact maximum of ``q + t v + t^2 a / 2`` over ``t`` in ``[0, dt]``."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    end = q + dt * v + 0.5 * dt * dt * a
+    # Interior maximum when decelerating from an upward velocity: t* = -v/a in (0, dt).
+    safe_a = np.where(a < 0.0, a, -1.0)
+    t_star = -v / safe_a
+    interior = (a < 0.0) & (v > 0.0) & (t_star < dt)
+    peak = np.where(interior, q - v * v / (2.0 * safe_a), -np.inf)
+    return np.maximum(np.maximum(q, end), peak)
+
+
+def min_position_within_step(q, v, a, dt: float) -> np.ndarray:
+    """The exact minimum of ``q + t v + t^2 a / 2`` over ``t`` in ``[0, dt]``."""
+    return -max_position_within_step(
+        -np.asarray(q, float), -np.asarray(v, float), -np.asarray(a, float), dt
+    )
+
+
+def disturbance(kind: str, w_max, v, rng: np.random.Generator | None = None) -> np.ndarray:
+    """One step of disturbance in ``[-w_max, w_max]`` (shape of ``v``).
+
+    ``random``: uniform on the whole interval ``[-w_max, w_max]``; ``max``: ``+w_max``;
+    ``min``: ``-w_max``; ``sign``: ``w_max`` times the velocity's sign, pushing along the motion
+    (Figs. 2.10, 2.11); at rest it pushes up (``+w_max``).
+    """
+    v = np.asarray(v, dtype=float)
+    w_max = np.broadcast_to(np.asarray(w_max, dtype=float), v.shape)
+    if kind == "random":
+        if rng is None:
+            raise ValueError("the 'random' disturbance needs a numpy Generator (rng=...)")
+        return rng.uniform(-1.0, 1.0, size=v.shape) * w_max
+    if kind == "max":
+        return w_max.copy()
+    if kind == "min":
+        return -w_max
+    if kind == "sign":
+        return np.where(v < 0.0, -w_max, w_max)
+    raise ValueError(f"disturbance kind = {kind!r}; valid: {', '.join(DISTURBANCES)}")
+
+
+def disturbance_policy(
+    kind: str, w_max, rng: np.random.Generator | None = None
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """A callable ``(q, v) -> w`` for :func:`disturbance` of one kind (validated now)."""
+    if kind not in DISTURBANCES:
+        raise ValueError(f"disturbance kind = {kind!r}; valid: {', '.join(DISTURBANCES)}")
+    if kind == "random" and rng is None:
+        raise ValueError("the 'random' disturbance needs a numpy Generator (rng=...)")
+    return lambda q, v: disturbance(kind, w_max, v, rng)
+
+
+# --------------------------------------------------------------------------------------------
+# Recovery from non-viable states (Alg. 4 rolled out)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EscapeResult:
+    """Outcome of applying Alg. 4 from a non-viable state until it re-enters the kernel."""
+
+    recovered: np.ndarray  # per joint
+    steps: np.ndarray  # steps until the kernel was re-entered (-1 if not within max_steps)
+    message: str
+
+
+def escape_rollout(
+    q,
+    v,
+    limits: JointLimits,
+    dt: float,
+    w_max=0.0,
+    disturbance_kind: str = "sign",
+    max_steps: int = 1000,
+    rng: np.random.Generator | None = None,
+) -> EscapeResult:
+    """Applies the robust bounds (Alg. 4 while outside the kernel) under one disturbance and
+    reports whether and when each joint is back in the robust kernel.
+
+    Some states cannot be recovered: e.g. far beyond a bound, the full brake of Alg. 4 under the
+    velocity-sign adversary makes every swing across the range larger. Such joints come back with
+    ``recovered = False`` and the message says so.
+    """
+    dt = _check_dt(dt)
+    w = _disturbance_bound(limits, w_max)
+    push = disturbance_policy(disturbance_kind, w, rng)
+    q, v = _check_state(q, v)
+    q = np.array(np.broadcast_to(q, np.broadcast(q, v).shape), dtype=float)
+    v = np.array(np.broadcast_to(v, q.shape), dtype=float)
+    steps = np.where(_is_viable(q, v, limits, w, 0.0), 0, -1)
+    for k in range(1, max_steps + 1):
+        if np.all(steps >= 0):
+            break
+        lb, _ = acceleration_bounds(q, v, limits, dt, w, "robust", check_condition=False)
+        q, v = step_double_integrator(q, v, lb + push(q, v), dt)
+        back = (steps < 0) & _is_viable(q, v, limits, w, 0.0)
+        steps = np.where(back, k, steps)
+    recovered = steps >= 0
+    if np.all(recovered):
+        message = f"back in the robust kernel after at most {int(steps.max())} steps"
+    else:
+        lost = np.flatnonzero(~recovered).tolist()
+        message = (
+            f"joints {lost} did not return to the robust kernel within {max_steps} steps under "
+            f"the {disturbance_kind!r} disturbance: the full brake of Alg. 4 cannot recover them"
+        )
+    return EscapeResult(recovered=recovered, steps=steps, message=message)
+
+
+def replace(limits: JointLimits, **changes) -> JointLimits:
+    """``dataclasses.replace`` for :class:`JointLimits` (re-validated)."""
+    return dataclasses.replace(limits, **changes)
