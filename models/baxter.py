@@ -23,18 +23,16 @@ everywhere in this project: the left arm s0..w2, then the right arm s0..w2 (``AR
 from __future__ import annotations
 
 import dataclasses
-import os
 import xml.etree.ElementTree as ET
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 import yaml
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
 
-from models import MODELS_DIR, configure_parser, example_robot_data_dir
+from models import MODELS_DIR, example_robot_data_dir, make_parser
 
 URDF_RELATIVE_PATH = "robots/baxter_description/urdf/baxter.urdf"
 LIMITS_YAML = MODELS_DIR / "baxter_limits.yaml"
@@ -189,28 +187,6 @@ def baxter_arm_limits(path: Path = LIMITS_YAML):
     )
 
 
-def offline_parser(plant: MultibodyPlant) -> Parser:
-    """A ``Parser`` that works under ``DRAKE_ALLOW_NETWORK=meshcat`` and can never download.
-
-    Drake 1.51's default package map registers the remote ``drake_models`` package, and doing so
-    raises when ``DRAKE_ALLOW_NETWORK`` excludes ``package_map``: a plain ``Parser(plant)`` cannot
-    even be constructed in our test and CI environment. The registration itself downloads nothing,
-    so it is allowed for the duration of the constructor only, and the remote package is then
-    removed, so nothing parsed here can trigger a download.
-    """
-    allowed = os.environ.get("DRAKE_ALLOW_NETWORK")
-    if allowed is None:
-        return Parser(plant)
-    try:
-        os.environ["DRAKE_ALLOW_NETWORK"] = f"{allowed}:package_map" if allowed else "package_map"
-        parser = Parser(plant)
-    finally:
-        os.environ["DRAKE_ALLOW_NETWORK"] = allowed
-    if parser.package_map().Contains("drake_models"):
-        parser.package_map().Remove("drake_models")
-    return parser
-
-
 @dataclasses.dataclass(frozen=True)
 class BaxterHandles:
     """What a diagram needs from an added Baxter, in ``ARM_JOINT_NAMES`` order."""
@@ -246,7 +222,7 @@ def add_baxter(
     if plant.is_finalized():
         raise ValueError("add_baxter needs a plant that is not finalized yet")
     urdf_text, _ = cleaned_baxter_urdf(collision_geometry)
-    parser = configure_parser(offline_parser(plant))
+    parser = make_parser(plant)
     (model_instance,) = parser.AddModelsFromString(urdf_text, "urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(BASE_LINK_NAME, model_instance))
 

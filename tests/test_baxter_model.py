@@ -22,14 +22,13 @@ def plant_and_handles():
 
 def test_raw_urdf_collision_meshes_fail_and_cleaned_urdf_loads():
     # The reason for the cleanup: Drake refuses the raw file's DAE collision meshes.
-    from models import configure_parser
+    from models import make_parser
 
     # The meshes are only read when the plant registers geometry with a SceneGraph.
     raw, scene_graph = MultibodyPlant(time_step=0.0), SceneGraph()
     raw.RegisterAsSourceForSceneGraph(scene_graph)
     with pytest.raises(RuntimeError, match=r"(?i)\.dae"):
-        parser = configure_parser(baxter.offline_parser(raw))
-        parser.AddModels(str(baxter.baxter_urdf_path()))
+        make_parser(raw).AddModels(str(baxter.baxter_urdf_path()))
 
     text, cleanup = baxter.cleaned_baxter_urdf()
     assert cleanup.dropped_collision_meshes == (
@@ -104,15 +103,6 @@ def test_plant_does_not_enforce_position_limits_by_default(plant_and_handles):
     assert handles.arm_actuators[0].effort_limit() == 50.0
 
 
-def test_offline_parser_never_offers_the_remote_models_package(monkeypatch):
-    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "meshcat")
-    parser = baxter.offline_parser(MultibodyPlant(time_step=0.0))
-    assert not parser.package_map().Contains("drake_models")
-    import os
-
-    assert os.environ["DRAKE_ALLOW_NETWORK"] == "meshcat"
-
-
 def test_loads_with_its_primitive_collision_shapes():
     plant, scene_graph = MultibodyPlant(time_step=0.001), SceneGraph()
     plant.RegisterAsSourceForSceneGraph(scene_graph)
@@ -120,3 +110,12 @@ def test_loads_with_its_primitive_collision_shapes():
     assert len(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("left_wrist"))) > 0
     assert len(plant.GetVisualGeometriesForBody(plant.GetBodyByName("torso"))) > 0
     assert not plant.GetCollisionGeometriesForBody(plant.GetBodyByName("torso"))
+
+
+def test_arm_limits_for_the_viability_bounds():
+    limits = baxter.baxter_arm_limits()
+    urdf = baxter.urdf_arm_joint_limits()
+    assert limits.n_joints == baxter.NUM_ARM_JOINTS == 14
+    np.testing.assert_array_equal(limits.q_max, urdf.q_max)
+    np.testing.assert_array_equal(limits.v_max, urdf.v_max)
+    np.testing.assert_array_equal(limits.a_max, baxter.load_acceleration_limits().a_max)
