@@ -183,64 +183,60 @@ class UpperBoundTerms:
         )
 
 
-def _position_upper(q, v, q_max, dt):
+def _position_upper(gap, v, dt):
     """Alg. 1, upper half: the largest effective acceleration ``a = u + w`` keeping
-    ``q + t v + t^2 a / 2 <= q_max`` for all ``t`` in ``[0, dt]``."""
-    gap = q_max - q
+    ``q + t v + t^2 a / 2 <= q_max`` for all ``t`` in ``[0, dt]``; ``gap = q_max - q``."""
     stop_in_step = -v / dt  # (2.37): below it the velocity changes sign inside the step
-    at_step_end = 2.0 * (gap - dt * v) / dt**2  # (2.40)
+    at_step_end = (2.0 / dt**2) * (gap - dt * v)  # (2.40)
     # (2.39): the peak inside the step stays below q_max. At q >= q_max with v > 0 no
     # acceleration avoids leaving the bound (-inf); the v == 0 case never uses this term.
-    safe_gap = np.where(gap > 0.0, gap, 1.0)
-    peak_inside = np.where(gap > 0.0, -(v * v) / (2.0 * safe_gap), -np.inf)
+    peak_inside = np.divide(
+        -(v * v), 2.0 * gap, out=np.full(np.shape(gap), -np.inf), where=gap > 0.0
+    )
     # For v > 0 the feasible set is {a <= min(a1, a2)} U {a1 <= a <= a3}; a3 >= a1 <=> a2 >= a1,
     # so it is the half-line up to a3 exactly when a3 >= a1 (">=" so q == q_max, v == 0 gives 0).
-    moving_up_and_must_turn = (v > 0.0) & (at_step_end < stop_in_step)
-    return np.where(moving_up_and_must_turn, np.minimum(stop_in_step, peak_inside), at_step_end)
+    must_turn = (v > 0.0) & (at_step_end < stop_in_step)
+    return np.where(must_turn, np.minimum(stop_in_step, peak_inside), at_step_end)
 
 
-def _viability_upper(q, v, q_max, braking, dt):
+def _viability_upper(gap, v, braking, dt):
     """Alg. 2, upper half: the largest effective acceleration with the next state below the
-    kernel's upper boundary ``v+ <= sqrt(2 braking (q_max - q+))``.
+    kernel's upper boundary ``v+ <= sqrt(2 braking (q_max - q+))``; ``gap = q_max - q``.
 
     The left side increases and the right side decreases with ``a``, so the feasible set is a
     half-line; it ends at ``-v/dt`` (next velocity <= 0) or at the larger root of (2.49).
     """
     a = dt * dt
-    b = dt * (2.0 * v + braking * dt)
-    c = v * v - 2.0 * braking * (q_max - q - dt * v)
+    b = 2.0 * dt * v + braking * a
+    c = v * v - 2.0 * braking * (gap - dt * v)
     discriminant = b * b - 4.0 * a * c
-    sqrt_disc = np.sqrt(np.maximum(discriminant, 0.0))
-    # The larger root without cancellation: (-b + s) / 2a == 2c / (-b - s).
-    denom = np.where(b > 0.0, -b - sqrt_disc, 1.0)
-    root = np.where(b > 0.0, 2.0 * c / denom, (-b + sqrt_disc) / (2.0 * a))
+    root = (np.sqrt(np.maximum(discriminant, 0.0)) - b) / (2.0 * a)
     stop = -v / dt  # (2.48)
     return np.where(discriminant >= 0.0, np.maximum(stop, root), stop)
 
 
-def _upper_terms(q, v, q_max, v_max, a_max, w, dt) -> UpperBoundTerms:
-    # Worst disturbance for every upper inequality is +w (all are monotone in u + w), so each
-    # bound on u + w becomes a bound on u by subtracting w (2.39), (2.40), (2.44).
-    return UpperBoundTerms(
-        position=_position_upper(q, v, q_max, dt) - w,
-        velocity=(v_max - v) / dt - w,
-        viability=_viability_upper(q, v, q_max, a_max - w, dt) - w,
-        actuator=np.broadcast_to(a_max, np.broadcast(q, v, a_max).shape),
-    )
-
-
-def _naive_upper(q, v, q_max, v_max, a_max, dt):
+def _naive_upper(gap, v, v_max, a_max, dt):
     """(1.2) upper half, corrected: ``min(a_max, (v_max - v)/dt, 2 (q_max - q - dt v)/dt^2)``.
     The text prints ``v_max`` for ``a_max`` and ``-v_max - v`` for ``v_max - v``."""
-    return np.minimum(np.minimum(a_max, (v_max - v) / dt), 2.0 * (q_max - q - dt * v) / dt**2)
+    return np.minimum(np.minimum(a_max, (v_max - v) / dt), (2.0 / dt**2) * (gap - dt * v))
 
 
 def upper_bound_terms(q, v, limits: JointLimits, dt: float, w_max=0.0) -> UpperBoundTerms:
-    """Each inequality's upper bound (the region maps of Figs. 2.4 and 2.5 show which one binds)."""
+    """Each inequality's upper bound (the region maps of Figs. 2.4 and 2.5 show which one binds).
+
+    Worst disturbance for every upper inequality is ``+w_max`` (all are monotone in ``u + w``),
+    so each bound on ``u + w`` becomes a bound on ``u`` by subtracting it (2.39), (2.40), (2.44).
+    """
     dt = _check_dt(dt)
     w = _disturbance_bound(limits, w_max)
     q, v = _check_state(q, v)
-    return _upper_terms(q, v, limits.q_max, limits.v_max, limits.a_max, w, dt)
+    gap = limits.q_max - q
+    return UpperBoundTerms(
+        position=_position_upper(gap, v, dt) - w,
+        velocity=(limits.v_max - v) / dt - w,
+        viability=_viability_upper(gap, v, limits.a_max - w, dt) - w,
+        actuator=np.broadcast_to(limits.a_max, np.broadcast(q, v, limits.a_max).shape),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -268,6 +264,114 @@ def _check_state(q, v):
     return q, v
 
 
+class _BoundsEvaluator:
+    """Alg. 3 + 4 for one (limits, dt, w_max, method), vectorized over joints.
+
+    Upper and lower bounds are computed in one pass over the stacked joint ``[q, -q]`` with the
+    mirrored limits, so ``lb(q, v) = -ub(-q, -v)`` holds exactly and no side is favoured.
+    """
+
+    def __init__(self, limits: JointLimits, dt: float, w: np.ndarray, method: str):
+        self.limits = limits
+        self.n = limits.n_joints
+        self.dt = dt
+        self.method = method
+        if method == "viability":
+            w = np.zeros_like(limits.a_max)  # Del Prete 2018: nominal kernel, no disturbance
+        elif method == "naive":
+            w = np.zeros_like(limits.a_max)  # (1.2) ignores the disturbance
+        self.w = w
+        self.bound_s = np.concatenate([limits.q_max, -limits.q_min])  # "q_max" of each side
+        self.v_max_s = np.concatenate([limits.v_max, limits.v_max])
+        self.a_max_s = np.concatenate([limits.a_max, limits.a_max])
+        self.w_s = np.concatenate([w, w])
+        self.braking_s = self.a_max_s - self.w_s  # (2.5): the worst-case braking authority
+        self.two_braking_s = 2.0 * self.braking_s
+
+    def __call__(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        n = self.n
+        if q.shape != (n,) or v.shape != (n,):
+            shape = np.broadcast_shapes(q.shape, v.shape)
+            if n == 1 and shape[-1:] != (1,):
+                # One joint: any array of states is a batch; joints go on a new last axis.
+                lb, ub = self(q[..., np.newaxis], v[..., np.newaxis])
+                return lb[..., 0], ub[..., 0]
+            shape = np.broadcast_shapes(shape, (n,))
+            q = np.broadcast_to(q, shape)
+            v = np.broadcast_to(v, shape)
+        stacked = np.concatenate([q, -q, v, -v], axis=-1)
+        if not np.isfinite(stacked).all():
+            raise ValueError(f"state must be finite, got q = {q}, v = {v}")
+        q_s, v_s = stacked[..., : 2 * n], stacked[..., 2 * n :]
+        dt = self.dt
+        gap = self.bound_s - q_s
+        if self.method == "naive":
+            upper = _naive_upper(gap, v_s, self.v_max_s, self.a_max_s, dt)
+            upper = np.maximum(upper, -self.a_max_s)
+            lb, ub = -upper[..., n:], upper[..., :n]
+            conflict = lb > ub
+            if conflict.any():
+                brake = escape_acceleration(q, v, self.limits)
+                lb = np.where(conflict, brake, lb)
+                ub = np.where(conflict, brake, ub)
+            return lb, ub
+        # Alg. 3 on the effective acceleration u + w, minus the worst disturbance +w.
+        effective = np.minimum(
+            np.minimum(_position_upper(gap, v_s, dt), (self.v_max_s - v_s) / dt),
+            _viability_upper(gap, v_s, self.braking_s, dt),
+        )
+        # The command range stays [-a_max, a_max]; on the kernel -a_max <= upper holds in exact
+        # arithmetic, the lower clip only removes rounding.
+        upper = np.maximum(np.minimum(effective - self.w_s, self.a_max_s), -self.a_max_s)
+        lb, ub = -upper[..., n:], upper[..., :n]
+        # Within rounding of the kernel boundary the two sides can cross by an ulp: meet halfway
+        # (symmetric). Under (2.28) no larger crossing exists on the kernel (tested).
+        crossed = lb > ub
+        if crossed.any():
+            middle = 0.5 * (lb + ub)
+            lb = np.where(crossed, middle, lb)
+            ub = np.where(crossed, middle, ub)
+        # Kernel (2.7) on both sides at once: gap >= 0 and v <= min(v_max, sqrt(2 B gap)).
+        inside_s = (gap >= -KERNEL_TOLERANCE) & (
+            v_s
+            <= np.minimum(self.v_max_s, np.sqrt(self.two_braking_s * np.maximum(gap, 0.0)))
+            + KERNEL_TOLERANCE
+        )
+        viable = inside_s[..., :n] & inside_s[..., n:]
+        if not viable.all():
+            brake = escape_acceleration(q, v, self.limits)  # Alg. 4, never overwritten
+            lb = np.where(viable, lb, brake)
+            ub = np.where(viable, ub, brake)
+        return lb, ub
+
+
+_EVALUATORS: dict[tuple, tuple[JointLimits, _BoundsEvaluator]] = {}
+_MAX_EVALUATORS = 64
+
+
+def _evaluator(limits, dt, w_max, method, check_condition) -> _BoundsEvaluator:
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
+    if not isinstance(limits, JointLimits):
+        raise ValueError(f"limits must be a JointLimits, got {type(limits).__name__}")
+    w_bytes = np.asarray(w_max, dtype=float).tobytes()
+    key = (id(limits), float(dt), w_bytes, method, bool(check_condition))
+    hit = _EVALUATORS.get(key)
+    if hit is not None and hit[0] is limits:  # limits are immutable; identity is enough
+        return hit[1]
+    dt = _check_dt(dt)
+    w = _disturbance_bound(limits, w_max)
+    if method == "robust" and check_condition:
+        check_discrete_time_condition(limits, dt, w)
+    evaluator = _BoundsEvaluator(limits, dt, w, method)
+    if len(_EVALUATORS) >= _MAX_EVALUATORS:
+        _EVALUATORS.pop(next(iter(_EVALUATORS)))
+    _EVALUATORS[key] = (limits, evaluator)  # keeping limits alive keeps its id unique
+    return evaluator
+
+
 def acceleration_bounds(
     q,
     v,
@@ -286,56 +390,13 @@ def acceleration_bounds(
         Alg. 4 outside it); ignores ``w_max``.
       * ``"robust"``: Alg. 3 with ``w_max``; Alg. 4 outside the robust kernel.
 
-    ``dt`` must be the period the plant holds the command for (no ``1.01 dt`` safety margins).
-    ``check_condition`` raises if ``w_max`` breaks the discrete-time condition (2.28), under which
-    the guarantee (``lb <= ub`` on the whole kernel) holds; skip it only after checking once.
+    ``q`` and ``v`` have the joints on the last axis (any leading batch shape; scalars
+    broadcast). ``dt`` must be the period the plant holds the command for (no ``1.01 dt``
+    margins). ``check_condition`` raises if ``w_max`` breaks the discrete-time condition (2.28),
+    under which the guarantee (``lb <= ub`` on the whole kernel) holds. The set-up (validation,
+    condition check, stacked limits) is cached per (limits, dt, w_max, method).
     """
-    if method not in METHODS:
-        raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
-    dt = _check_dt(dt)
-    q, v = _check_state(q, v)
-    a_max = limits.a_max
-    if method == "naive":
-        ub = _naive_upper(q, v, limits.q_max, limits.v_max, a_max, dt)
-        lb = -_naive_upper(-q, -v, -limits.q_min, limits.v_max, a_max, dt)
-        ub = np.clip(ub, -a_max, a_max)
-        lb = np.clip(lb, -a_max, a_max)
-        conflict = lb > ub
-        if np.any(conflict):
-            brake = escape_acceleration(q, v, limits)
-            lb = np.where(conflict, brake, lb)
-            ub = np.where(conflict, brake, ub)
-        return lb, ub
-
-    if method == "viability":
-        w = np.zeros_like(a_max)
-    else:
-        w = _disturbance_bound(limits, w_max)
-        if check_condition:
-            check_discrete_time_condition(limits, dt, w)
-    ub = _upper_terms(q, v, limits.q_max, limits.v_max, a_max, w, dt).combined()
-    lb = -_upper_terms(-q, -v, -limits.q_min, limits.v_max, a_max, w, dt).combined()
-    # On the kernel -a_max <= ub and lb <= a_max hold in exact arithmetic; clip rounding.
-    ub = np.clip(ub, -a_max, a_max)
-    lb = np.clip(lb, -a_max, a_max)
-    # Within rounding of the kernel boundary the two sides can cross by an ulp: meet halfway
-    # (symmetric). Under (2.28) no larger crossing exists on the kernel (tested).
-    crossed = lb > ub
-    if np.any(crossed):
-        middle = 0.5 * (lb + ub)
-        lb = np.where(crossed, middle, lb)
-        ub = np.where(crossed, middle, ub)
-    viable = _is_viable(q, v, limits, w, KERNEL_TOLERANCE)
-    if not np.all(viable):
-        brake = escape_acceleration(q, v, limits)
-        lb = np.where(viable, lb, brake)
-        ub = np.where(viable, ub, brake)
-    return lb, ub
-
-
-# --------------------------------------------------------------------------------------------
-# The discrete-time condition (2.14)-(2.28)
-# --------------------------------------------------------------------------------------------
+    return _evaluator(limits, dt, w_max, method, check_condition)(q, v)
 
 
 @dataclass(frozen=True)
