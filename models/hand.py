@@ -1,0 +1,414 @@
+"""The planar two-finger hand and its rectangular object (paper Sec. II and IV-B, eq. 30).
+
+Two fingers with two revolute joints each, q = [q1 q2 q3 q4] (Assumption A.1 needs J_h square and
+q_eq has four entries; the Fig. 4 caption's "three-degree-of-freedom fingers" contradicts both).
+Finger 1 touches the object's +x face (contact 1 of G), finger 2 its -x face (contact 2).
+Finger 1 is measured mirrored: its joint angles turn about -z from the -x axis, finger 2's about +z
+from the +x axis, so both fingers bend "inwards" with positive angles as in q_eq.
+
+Forward kinematics of the fingertip centre (SI units, S = diag(-1, 1) for finger 1, I for finger 2):
+
+    p_i(q_a, q_b) = b_i + S (l_1 e(q_a) + l_2 e(q_a + q_b)),   e(phi) = (cos phi, sin phi).
+
+The link lengths and bases solve the eight linear equations "the fingertip centre sits one fingertip
+radius behind contact i, along its normal, at IC1 and at IC2" (see :func:`solve_finger_geometry`
+and models/README.md). The hand lies in the world x-y plane; gravity (Drake's default, -z) is
+perpendicular to it unless ``HandGeometry.gravity_in_plane`` puts a component along -y (A.3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import PlanarJoint
+
+from models import MODELS_DIR, make_parser, package_url
+
+# Operating points of the paper, SI units (Sec. IV-B and IV-D).
+Q_EQ = np.array([0.9250, 1.1170, 0.9250, 1.0647])  # rad, IC1 = design equilibrium
+XO_EQ = np.array([-0.0175, 0.0665, 0.0])  # m, m, rad
+Q_IC2 = np.array([0.6807, 1.7453, 0.6981, 1.7453])  # rad
+XO_IC2 = np.array([-0.0175, 0.0365, 0.0])  # m, m, rad
+
+R0 = 0.0175  # m, half-width of the object (eq. 30)
+FINGERTIP_RADIUS = 0.005  # m, our choice (the paper's fingers are drawn as lines)
+
+# Contact points and outward face normals in the object frame at delta = 0 (read from G, eq. 30):
+# contact 1 at (+r0, 0) with the finger pushing along -x; contact 2 at (-r0, -delta) pushing along +x.
+OUTWARD_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0]])
+
+HAND_DIR = MODELS_DIR / "hand"
+FINGER_FILES = ("hand/finger_1.sdf", "hand/finger_2.sdf")
+OBJECT_FILE = "hand/object.sdf"
+FINGER_MIRRORED = (True, False)
+
+
+def _unit(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle), math.sin(angle)])
+
+
+def solve_finger_geometry(
+    fingertip_radius: float = FINGERTIP_RADIUS, r0: float = R0
+) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """Base point and link lengths (bx, by, l1, l2) of each finger, in m, such that the fingertip
+    centres sit at contact + radius * outward normal for (Q_EQ, XO_EQ) and (Q_IC2, XO_IC2).
+
+    Forward kinematics is linear in (bx, by, l1, l2), so each finger is a 4x4 linear system
+    (2 coordinates x 2 grasps). Raises ValueError if the solution has a non-positive length.
+    """
+    if not (0.0 <= fingertip_radius < r0):
+        raise ValueError(f"fingertip_radius={fingertip_radius!r} m must lie in [0, r0={r0})")
+    mirror = np.diag([-1.0, 1.0])
+    solutions = []
+    for finger in range(2):
+        rows, rhs = [], []
+        for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
+            q_a, q_b = q[2 * finger : 2 * finger + 2]
+            s = mirror if FINGER_MIRRORED[finger] else np.eye(2)
+            rows.append(np.column_stack([np.eye(2), s @ _unit(q_a), s @ _unit(q_a + q_b)]))
+            contact = np.array([r0, 0.0]) if finger == 0 else np.array([-r0, 0.0])
+            rhs.append(x_o[:2] + contact + fingertip_radius * OUTWARD_NORMALS[finger])
+        bx, by, l1, l2 = scipy.linalg.solve(np.vstack(rows), np.concatenate(rhs))
+        if min(l1, l2) <= 0.0:
+            raise ValueError(
+                f"finger {finger + 1}: the IC1/IC2 grasp equations give non-positive link lengths "
+                f"({l1:.4f}, {l2:.4f}) m for fingertip_radius={fingertip_radius}"
+            )
+        solutions.append((float(bx), float(by), float(l1), float(l2)))
+    return solutions[0], solutions[1]
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    """Geometry and inertia of the hand and object (SI). Defaults: lengths and bases solved by
+    :func:`solve_finger_geometry` for ``fingertip_radius`` = 5 mm (tested to match); masses and
+    inertias are our choice (the paper gives none): uniform rods of 0.5 kg/m."""
+
+    finger1_base: tuple[float, float] = (0.03803656995, -0.06261428209)
+    finger1_links: tuple[float, float] = (0.0979639257, 0.05710097793)
+    finger2_base: tuple[float, float] = (-0.08462125428, -0.06399421106)
+    finger2_links: tuple[float, float] = (0.1072926386, 0.04904909067)
+    fingertip_radius: float = FINGERTIP_RADIUS
+    # Links are uniform rods: centre of mass at mid-link, izz = m l^2 / 12.
+    link_mass_per_length: float = 0.5  # kg/m
+    r0: float = R0  # object half-width (eq. 30)
+    object_height: float = 0.06  # m, along the object's y axis (not given in the paper)
+    object_mass: float = 0.03  # kg
+    friction: float = 0.8  # Coulomb coefficient, fingertips and object (A.5)
+    # In-plane gravity along world -y (m/s^2). 0: the hand plane is horizontal (A.3, neglected).
+    gravity_in_plane: float = 0.0
+
+    def __post_init__(self):
+        lengths = (*self.finger1_links, *self.finger2_links)
+        scalars = {
+            "fingertip_radius": self.fingertip_radius,
+            "link_mass_per_length": self.link_mass_per_length,
+            "r0": self.r0,
+            "object_height": self.object_height,
+            "object_mass": self.object_mass,
+            "friction": self.friction,
+            "gravity_in_plane": self.gravity_in_plane,
+        }
+        for name, value in {**scalars, "link length": min(lengths)}.items():
+            if not math.isfinite(value):
+                raise ValueError(f"HandGeometry.{name}={value!r} must be finite")
+        if min(lengths) <= 0.0:
+            raise ValueError(f"HandGeometry link lengths {lengths} must all be positive")
+        for name in ("link_mass_per_length", "r0", "object_height", "object_mass"):
+            if scalars[name] <= 0.0:
+                raise ValueError(f"HandGeometry.{name}={scalars[name]!r} must be positive")
+        if not (0.0 <= self.fingertip_radius < self.r0):
+            raise ValueError(
+                f"HandGeometry.fingertip_radius={self.fingertip_radius!r} must lie in [0, r0)"
+            )
+        if self.friction < 0.0:
+            raise ValueError(f"HandGeometry.friction={self.friction!r} must be >= 0")
+
+    @classmethod
+    def solved(cls, fingertip_radius: float = FINGERTIP_RADIUS, **kwargs) -> HandGeometry:
+        """A geometry whose lengths and bases solve the IC1/IC2 grasp equations for this radius."""
+        (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(
+            fingertip_radius, kwargs.get("r0", R0)
+        )
+        return cls(
+            finger1_base=(b1x, b1y),
+            finger1_links=(l11, l12),
+            finger2_base=(b2x, b2y),
+            finger2_links=(l21, l22),
+            fingertip_radius=fingertip_radius,
+            **kwargs,
+        )
+
+    # Arrays used by the batched kinematics (finger index first).
+    @property
+    def bases(self) -> np.ndarray:
+        return np.array([self.finger1_base, self.finger2_base])
+
+    @property
+    def links(self) -> np.ndarray:
+        return np.array([self.finger1_links, self.finger2_links])
+
+    @property
+    def link_masses(self) -> np.ndarray:
+        return self.link_mass_per_length * self.links
+
+    @property
+    def link_inertias(self) -> np.ndarray:
+        """izz about each link's centre of mass (kg m^2)."""
+        return self.link_masses * self.links**2 / 12.0
+
+    @property
+    def object_inertia(self) -> float:
+        """izz of the rectangle about its centre (kg m^2)."""
+        return self.object_mass * ((2 * self.r0) ** 2 + self.object_height**2) / 12.0
+
+    @property
+    def contact_points(self) -> np.ndarray:
+        """Nominal contact points (delta = 0) in the object frame, (2, 2)."""
+        return np.array([[self.r0, 0.0], [-self.r0, 0.0]])
+
+
+@dataclass(frozen=True)
+class HandHandles:
+    """What a caller needs from :func:`add_hand_and_object`."""
+
+    finger_instances: tuple  # ModelInstanceIndex of finger 1, finger 2
+    object_instance: object
+    object_body: object
+    object_joint: PlanarJoint  # positions (x, y, theta) of the object frame in the world
+    finger_joints: tuple  # RevoluteJoints in the order q = [q1 q2 q3 q4]
+    fingertip_bodies: tuple  # the distal link of finger 1 and finger 2
+    fingertip_frames: tuple  # frames at the fingertip centres (on the distal links)
+    mirrored: tuple = FINGER_MIRRORED
+
+
+def _inertia_xml(mass: float, length: float, com_x: float) -> str:
+    izz = mass * length**2 / 12.0
+    ixx = max(izz * 1e-3, 1e-12)  # thin rod in the plane; tiny but valid (triangle inequality)
+    return (
+        f"<inertial><pose>{com_x:.15g} 0 0 0 0 0</pose><mass>{mass:.15g}</mass><inertia>"
+        f"<ixx>{ixx:.15g}</ixx><iyy>{izz:.15g}</iyy><izz>{izz:.15g}</izz>"
+        "<ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>"
+    )
+
+
+def _friction_xml(mu: float) -> str:
+    return (
+        "<drake:proximity_properties>"
+        "<drake:hydroelastic_modulus>1e7</drake:hydroelastic_modulus>"
+        f"<drake:mu_dynamic>{mu:.15g}</drake:mu_dynamic><drake:mu_static>{mu:.15g}</drake:mu_static>"
+        "</drake:proximity_properties>"
+    )
+
+
+def finger_sdf(
+    name: str,
+    links: tuple[float, float],
+    geometry: HandGeometry,
+    *,
+    contact_offset: float = 0.0,
+    color: str = "0.8 0.2 0.2 1",
+) -> str:
+    """SDF text of one finger in its own base frame (links along +x at zero angles, axes +z)."""
+    l1, l2 = links
+    m1, m2 = geometry.link_mass_per_length * l1, geometry.link_mass_per_length * l2
+    width = 0.008
+    tip = geometry.fingertip_radius + contact_offset
+
+    def box_link(link_name: str, length: float, mass: float, pose_x: float, extra: str) -> str:
+        return f"""    <link name="{link_name}">
+      <pose>{pose_x:.15g} 0 0 0 0 0</pose>
+      {_inertia_xml(mass, length, length / 2)}
+      <visual name="{link_name}_visual">
+        <pose>{length / 2:.15g} 0 0 0 0 0</pose>
+        <geometry><box><size>{length:.15g} {width} {width}</size></box></geometry>
+        <material><diffuse>{color}</diffuse></material>
+      </visual>{extra}
+    </link>
+"""
+
+    tip_xml = f"""
+      <visual name="fingertip_visual">
+        <pose>{l2:.15g} 0 0 0 0 0</pose>
+        <geometry><sphere><radius>{geometry.fingertip_radius:.15g}</radius></sphere></geometry>
+        <material><diffuse>0.2 0.2 0.2 1</diffuse></material>
+      </visual>
+      <collision name="fingertip_collision">
+        <pose>{l2:.15g} 0 0 0 0 0</pose>
+        <geometry><sphere><radius>{tip:.15g}</radius></sphere></geometry>
+        {_friction_xml(geometry.friction)}
+      </collision>"""
+    return f"""<?xml version="1.0"?>
+<!-- Generated by models/hand.py (finger_sdf); regenerate with
+     `python -m models.hand` after changing HandGeometry defaults. -->
+<sdf version="1.9" xmlns:drake="http://drake.mit.edu">
+  <model name="{name}">
+    <link name="base">
+      {_inertia_xml(1e-3, 0.01, 0.0)}
+      <visual name="base_visual">
+        <geometry><cylinder><radius>0.008</radius><length>0.01</length></cylinder></geometry>
+        <material><diffuse>0.3 0.3 0.3 1</diffuse></material>
+      </visual>
+    </link>
+{box_link("proximal", l1, m1, 0.0, "")}{box_link("distal", l2, m2, l1, tip_xml)}    <joint name="joint_a" type="revolute">
+      <parent>base</parent><child>proximal</child>
+      <axis><xyz>0 0 1</xyz><limit><lower>-3.2</lower><upper>3.2</upper></limit></axis>
+    </joint>
+    <joint name="joint_b" type="revolute">
+      <pose relative_to="distal">0 0 0 0 0 0</pose>
+      <parent>proximal</parent><child>distal</child>
+      <axis><xyz>0 0 1</xyz><limit><lower>-3.2</lower><upper>3.2</upper></limit></axis>
+    </joint>
+    <frame name="fingertip" attached_to="distal"><pose>{l2:.15g} 0 0 0 0 0</pose></frame>
+  </model>
+</sdf>
+"""
+
+
+def object_sdf(geometry: HandGeometry) -> str:
+    """SDF text of the rectangular object (frame at its centre, x across the 2 r0 width)."""
+    w, h, depth = 2 * geometry.r0, geometry.object_height, 0.02
+    izz = geometry.object_inertia
+    ixx = geometry.object_mass * (h**2 + depth**2) / 12.0
+    iyy = geometry.object_mass * (w**2 + depth**2) / 12.0
+    return f"""<?xml version="1.0"?>
+<!-- Generated by models/hand.py (object_sdf). -->
+<sdf version="1.9" xmlns:drake="http://drake.mit.edu">
+  <model name="object">
+    <link name="object">
+      <inertial><mass>{geometry.object_mass:.15g}</mass><inertia>
+        <ixx>{ixx:.15g}</ixx><iyy>{iyy:.15g}</iyy><izz>{izz:.15g}</izz>
+        <ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>
+      <visual name="object_visual">
+        <geometry><box><size>{w:.15g} {h:.15g} {depth}</size></box></geometry>
+        <material><diffuse>0.9 0.9 0.9 0.9</diffuse></material>
+      </visual>
+      <collision name="object_collision">
+        <geometry><box><size>{w:.15g} {h:.15g} {depth}</size></box></geometry>
+        {_friction_xml(geometry.friction)}
+      </collision>
+    </link>
+  </model>
+</sdf>
+"""
+
+
+def model_texts(geometry: HandGeometry = HandGeometry(), *, contact_offset: float = 0.0):
+    """{relative path under models/: SDF text} for this geometry."""
+    return {
+        FINGER_FILES[0]: finger_sdf(
+            "finger_1", geometry.finger1_links, geometry, contact_offset=contact_offset
+        ),
+        FINGER_FILES[1]: finger_sdf(
+            "finger_2",
+            geometry.finger2_links,
+            geometry,
+            contact_offset=contact_offset,
+            color="0.2 0.3 0.8 1",
+        ),
+        OBJECT_FILE: object_sdf(geometry),
+    }
+
+
+def write_model_files(directory: Path = MODELS_DIR) -> list[Path]:
+    """Regenerates the static SDF files of the default geometry."""
+    paths = []
+    for rel, text in model_texts().items():
+        path = Path(directory, rel)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        paths.append(path)
+    return paths
+
+
+def finger_base_pose(geometry: HandGeometry, finger: int) -> RigidTransform:
+    """World pose of finger ``finger`` (0 or 1)'s base frame; finger 1 is mirrored (R_y(pi))."""
+    bx, by = geometry.bases[finger]
+    rotation = RotationMatrix.MakeYRotation(math.pi) if FINGER_MIRRORED[finger] else None
+    if rotation is None:
+        return RigidTransform([bx, by, 0.0])
+    return RigidTransform(rotation, [bx, by, 0.0])
+
+
+def add_hand_and_object(
+    plant: MultibodyPlant,
+    geometry: HandGeometry = HandGeometry(),
+    *,
+    contact_offset: float = 0.0,
+) -> HandHandles:
+    """Adds both fingers (bases welded to the world) and the object on a planar joint.
+
+    The default geometry loads the static files ``models/hand/*.sdf`` by ``package://`` URL; any
+    other geometry parses the same SDF generated for it. ``contact_offset`` (m) inflates only the
+    fingertip collision spheres (e.g. for a compliant contact's penetration); kinematics and visuals
+    keep ``geometry.fingertip_radius``. ``geometry.gravity_in_plane`` != 0 sets the plant's gravity
+    to (0, -g, 0) (the whole plant: A.3 with gravity in the hand plane).
+    Call before ``plant.Finalize()``.
+    """
+    if not math.isfinite(contact_offset) or contact_offset < 0.0:
+        raise ValueError(f"contact_offset={contact_offset!r} m must be finite and >= 0")
+    parser = make_parser(plant)
+    texts = model_texts(geometry, contact_offset=contact_offset)
+    use_files = geometry == HandGeometry() and contact_offset == 0.0
+    instances = []
+    for rel in (*FINGER_FILES, OBJECT_FILE):
+        if use_files:
+            (instance,) = parser.AddModels(url=package_url(rel))
+        else:
+            (instance,) = parser.AddModelsFromString(texts[rel], "sdf")
+        instances.append(instance)
+    finger_instances, object_instance = tuple(instances[:2]), instances[2]
+    joints, tip_bodies, tip_frames = [], [], []
+    for finger, instance in enumerate(finger_instances):
+        plant.WeldFrames(
+            plant.world_frame(),
+            plant.GetFrameByName("base", instance),
+            finger_base_pose(geometry, finger),
+        )
+        joints += [
+            plant.GetJointByName("joint_a", instance),
+            plant.GetJointByName("joint_b", instance),
+        ]
+        tip_bodies.append(plant.GetBodyByName("distal", instance))
+        tip_frames.append(plant.GetFrameByName("fingertip", instance))
+    object_body = plant.GetBodyByName("object", object_instance)
+    object_joint = plant.AddJoint(
+        PlanarJoint("object_planar", plant.world_frame(), object_body.body_frame(), [0, 0, 0])
+    )
+    if geometry.gravity_in_plane != 0.0:
+        plant.mutable_gravity_field().set_gravity_vector([0.0, -geometry.gravity_in_plane, 0.0])
+    return HandHandles(
+        finger_instances=finger_instances,
+        object_instance=object_instance,
+        object_body=object_body,
+        object_joint=object_joint,
+        finger_joints=tuple(joints),
+        fingertip_bodies=tuple(tip_bodies),
+        fingertip_frames=tuple(tip_frames),
+    )
+
+
+def set_hand_state(plant, context, handles: HandHandles, q, x_o, q_dot=None, x_o_dot=None):
+    """Writes q = [q1..q4] (and rates) and the object pose (x, y, theta) into ``context``."""
+    q = np.asarray(q)
+    for joint, value in zip(handles.finger_joints, q, strict=True):
+        joint.set_angle(context, value)
+    handles.object_joint.set_translation(context, np.asarray(x_o)[:2])
+    handles.object_joint.set_rotation(context, np.asarray(x_o)[2])
+    if q_dot is not None:
+        for joint, value in zip(handles.finger_joints, np.asarray(q_dot), strict=True):
+            joint.set_angular_rate(context, value)
+    if x_o_dot is not None:
+        handles.object_joint.set_translational_velocity(context, np.asarray(x_o_dot)[:2])
+        handles.object_joint.set_angular_velocity(context, np.asarray(x_o_dot)[2])
+
+
+if __name__ == "__main__":
+    for written in write_model_files():
+        print(written.relative_to(MODELS_DIR))

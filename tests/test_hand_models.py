@@ -1,0 +1,128 @@
+"""The hand model: geometry solve, model files, forward kinematics at IC1/IC2, the grasp map."""
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import MultibodyPlant
+
+from models import MODELS_DIR
+from models.hand import (
+    Q_EQ,
+    Q_IC2,
+    XO_EQ,
+    XO_IC2,
+    HandGeometry,
+    add_hand_and_object,
+    model_texts,
+    set_hand_state,
+    solve_finger_geometry,
+)
+from synthesis.grasp import (
+    DELTA_RANGE,
+    grasp_map,
+    grasp_null_space,
+    grasp_pinv,
+)
+
+
+def _plant(geometry=None):
+    geometry = HandGeometry() if geometry is None else geometry
+    plant = MultibodyPlant(0.0)
+    handles = add_hand_and_object(plant, geometry)
+    plant.Finalize()
+    return plant, handles
+
+
+def test_point_fingertip_solution_matches_the_issue():
+    # The issue's numbers (mm) for point-like fingertips.
+    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(0.0)
+    np.testing.assert_allclose(
+        np.array([b1x, b1y, l11, l12]) * 1e3, [33.0, -62.6, 98.0, 57.1], atol=0.06
+    )
+    np.testing.assert_allclose(
+        np.array([b2x, b2y, l21, l22]) * 1e3, [-79.6, -64.0, 107.3, 49.1], atol=0.06
+    )
+
+
+def test_defaults_are_the_solved_geometry():
+    solved = HandGeometry.solved()
+    default = HandGeometry()
+    for field in ("finger1_base", "finger1_links", "finger2_base", "finger2_links"):
+        np.testing.assert_allclose(getattr(default, field), getattr(solved, field), atol=1e-10)
+
+
+def test_static_model_files_match_the_generator():
+    for rel, text in model_texts().items():
+        assert (MODELS_DIR / rel).read_text() == text, f"{rel} is stale: run python -m models.hand"
+
+
+@pytest.mark.parametrize(("q", "x_o"), [(Q_EQ, XO_EQ), (Q_IC2, XO_IC2)], ids=["IC1", "IC2"])
+@pytest.mark.parametrize("radius", [0.005, 0.0, 0.002])
+def test_drake_fingertips_touch_the_contacts_of_G0(q, x_o, radius):
+    geometry = HandGeometry.solved(radius)
+    plant, handles = _plant(geometry)
+    context = plant.CreateDefaultContext()
+    set_hand_state(plant, context, handles, q, x_o)
+    # Contact 1 at +r0 on the object's x axis, contact 2 at -r0; tip centres one radius outside.
+    expected = [
+        [x_o[0] + geometry.r0 + radius, x_o[1], 0.0],
+        [x_o[0] - geometry.r0 - radius, x_o[1], 0.0],
+    ]
+    for frame, point in zip(handles.fingertip_frames, expected, strict=True):
+        np.testing.assert_allclose(frame.CalcPoseInWorld(context).translation(), point, atol=1e-9)
+    # And the fingertip spheres touch the object's faces: signed distance ~ 0.
+    x_face = [x_o[0] + geometry.r0, x_o[0] - geometry.r0]
+    for frame, face in zip(handles.fingertip_frames, x_face, strict=True):
+        centre = frame.CalcPoseInWorld(context).translation()
+        assert abs(abs(centre[0] - face) - radius) < 1e-9
+
+
+def test_plant_structure():
+    plant, handles = _plant()
+    assert plant.num_positions() == 7 and plant.num_actuators() == 4
+    assert [j.name() for j in handles.finger_joints] == ["joint_a", "joint_b"] * 2
+    assert handles.object_joint.num_positions() == 3
+    # The SDF joints carry their actuators (effort unlimited), in the order of q.
+    actuated = [
+        plant.get_joint_actuator(i).joint().index() for i in plant.GetJointActuatorIndices()
+    ]
+    assert actuated == [j.index() for j in handles.finger_joints]
+
+
+def test_geometry_rejects_bad_values():
+    with pytest.raises(ValueError, match="fingertip_radius"):
+        HandGeometry(fingertip_radius=0.02)
+    with pytest.raises(ValueError, match="object_mass"):
+        HandGeometry(object_mass=float("nan"))
+    with pytest.raises(ValueError, match="contact_offset"):
+        add_hand_and_object(MultibodyPlant(0.0), contact_offset=-1.0)
+
+
+def test_grasp_map_rows():
+    g = grasp_map(0.003)
+    np.testing.assert_array_equal(g[:2], [[0, -1, 0, 1], [1, 0, -1, 0]])
+    np.testing.assert_allclose(g[2], [0.0175, 0, 0.0175, 0.003])
+    # The moment row is p x f of each column's force at its contact point (c2 = (-r0, -delta)).
+    for col, point in zip(
+        range(4), [(0.0175, 0), (0.0175, 0), (-0.0175, -0.003), (-0.0175, -0.003)], strict=True
+    ):
+        fx, fy = g[0, col], g[1, col]
+        assert g[2, col] == pytest.approx(point[0] * fy - point[1] * fx)
+
+
+@pytest.mark.parametrize("delta", np.linspace(*DELTA_RANGE, 7))
+def test_pinv_and_null_space(delta):
+    g = grasp_map(delta)
+    np.testing.assert_allclose(g @ grasp_pinv(delta), np.eye(3), atol=1e-12)
+    n = grasp_null_space(delta)
+    assert n.shape == (4, 1)
+    np.testing.assert_allclose(g @ n, 0.0, atol=1e-14)
+    assert np.linalg.norm(n) == pytest.approx(1.0)
+    assert n[1, 0] > 0 and n[3, 0] > 0  # squeezing pushes
+
+
+@pytest.mark.parametrize("bad", [-0.0041, 0.0051, float("nan"), 5.0])
+def test_grasp_map_rejects_delta_outside_Delta(bad):
+    with pytest.raises(ValueError, match="delta"):
+        grasp_map(bad)
+    with pytest.raises(ValueError, match="delta"):
+        grasp_null_space(np.array([0.0, bad]))
