@@ -316,7 +316,7 @@ def _object_level(x_o, x_o_dot, delta, geometry, *, q=None):
     _, jp, arms_f = _contact_kinematics(q, theta, geometry)
     w, arms_o = object_contact_map(x_o, delta, geometry)
     gamma = np.linalg.solve(jp, w)
-    q_dot = np.einsum("...ij,...j->...i", gamma, x_o_dot)
+    q_dot = (gamma @ x_o_dot[..., None])[..., 0]
     # J_p_dot q_dot for material points on the distal links; W_dot x_o_dot = -theta_dot^2 R c_i.
     bias_p, w_dot_x = [], []
     for i in range(2):
@@ -328,15 +328,11 @@ def _object_level(x_o, x_o_dot, delta, geometry, *, q=None):
     rhs = np.concatenate(w_dot_x, -1) - np.concatenate(bias_p, -1)
     q_ddot_bias = np.linalg.solve(jp, rhs[..., None])[..., 0]
     m_h = finger_mass_matrix(q, geometry)
-    m = object_mass_matrix(geometry) + np.einsum("...ki,...kl,...lj->...ij", gamma, m_h, gamma)
-    cv = np.einsum(
-        "...ki,...k->...i",
-        gamma,
-        finger_bias(q, q_dot, geometry) + np.einsum("...ij,...j->...i", m_h, q_ddot_bias),
-    )
-    n = -object_gravity(geometry) - np.einsum(
-        "...ki,...k->...i", gamma, finger_gravity(q, geometry)
-    )
+    gamma_t = np.swapaxes(gamma, -1, -2)
+    m = object_mass_matrix(geometry) + gamma_t @ m_h @ gamma
+    finger_terms = finger_bias(q, q_dot, geometry) + (m_h @ q_ddot_bias[..., None])[..., 0]
+    cv = (gamma_t @ finger_terms[..., None])[..., 0]
+    n = -object_gravity(geometry) - (gamma_t @ finger_gravity(q, geometry)[..., None])[..., 0]
     return m, cv, n, gamma, q, q_dot
 
 
@@ -449,7 +445,7 @@ class OperatingPoints:
 def _drift(x_o, tau, delta, geometry):
     zero = np.zeros_like(x_o)
     m, _, n, gamma, _, _ = _object_level(x_o, zero, delta, geometry)
-    rhs = np.einsum("...ki,...k->...i", gamma, tau) - n
+    rhs = (np.swapaxes(gamma, -1, -2) @ tau[..., None])[..., 0] - n
     return np.linalg.solve(m, rhs[..., None])[..., 0]
 
 

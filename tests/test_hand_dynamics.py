@@ -271,3 +271,60 @@ def test_equilibrium_torques_hold_the_object():
         np.testing.assert_allclose(acc, 0.0, atol=1e-9)
     with pytest.raises(ValueError, match="normal_force"):
         equilibrium_torques(XO_EQ, 0.0, -1.0)
+
+
+def _closed_loop_rhs(x, u, tau_star, j_h_star, delta, geometry=None):
+    """f(x, u) with tau = tau* + J_h(q*)^T G_hat^+ u (the input map of B)."""
+    from synthesis.grasp import G_HAT_PINV
+
+    geometry = HandGeometry() if geometry is None else geometry
+    tau = tau_star + j_h_star.T @ G_HAT_PINV @ u
+    acc = object_acceleration(x[:3], x[3:], tau, delta, geometry)
+    return np.concatenate([x[3:], acc])
+
+
+@pytest.mark.parametrize("geometry", [HandGeometry(), GRAVITY], ids=["planar", "gravity"])
+def test_linearize_matches_central_differences(geometry):
+    from synthesis.hand_dynamics import OperatingPoints, linearize
+
+    rng = np.random.default_rng(9)
+    poses = _random_poses(rng, 4)
+    deltas = rng.uniform(-0.004, 0.005, 4)
+    taus = equilibrium_torques(poses, deltas, 1.3, geometry) + rng.normal(size=(4, 4)) * 0.01
+    a, b, v = linearize(OperatingPoints(poses, taus, deltas), geometry)
+    for k in range(4):
+        x_star = np.concatenate([poses[k], np.zeros(3)])
+        j_h = hand_jacobian(inverse_kinematics(poses[k], deltas[k], geometry), poses[k], geometry)
+        steps = np.array([1e-6, 1e-6, 1e-5, 1e-4, 1e-4, 1e-3])
+        a_fd = np.zeros((6, 6))
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = steps[j]
+            plus = _closed_loop_rhs(x_star + e, np.zeros(3), taus[k], j_h, deltas[k], geometry)
+            minus = _closed_loop_rhs(x_star - e, np.zeros(3), taus[k], j_h, deltas[k], geometry)
+            a_fd[:, j] = (plus - minus) / (2 * steps[j])
+        b_fd = np.zeros((6, 3))
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1e-3
+            plus = _closed_loop_rhs(x_star, e, taus[k], j_h, deltas[k], geometry)
+            minus = _closed_loop_rhs(x_star, -e, taus[k], j_h, deltas[k], geometry)
+            b_fd[:, j] = (plus - minus) / 2e-3
+        np.testing.assert_allclose(a[k], a_fd, rtol=1e-5, atol=1e-6 * np.abs(a[k]).max())
+        np.testing.assert_allclose(b[k], b_fd, rtol=1e-7, atol=1e-9 * np.abs(b[k]).max())
+        f_star = _closed_loop_rhs(x_star, np.zeros(3), taus[k], j_h, deltas[k], geometry)
+        x_eq = np.concatenate([XO_EQ, np.zeros(3)])
+        np.testing.assert_allclose(v[k], f_star + a[k] @ (x_eq - x_star), rtol=1e-10, atol=1e-10)
+
+
+def test_linearize_rejects_bad_points():
+    from synthesis.hand_dynamics import OperatingPoints, linearize
+
+    with pytest.raises(ValueError, match="Delta"):
+        OperatingPoints([XO_EQ], [np.zeros(4)], [0.006])
+    with pytest.raises(ValueError, match="NaN"):
+        OperatingPoints([[np.nan, 0.05, 0.0]], [np.zeros(4)], [0.0])
+    with pytest.raises(ValueError, match="batch sizes"):
+        OperatingPoints([XO_EQ, XO_EQ], [np.zeros(4)], [0.0])
+    with pytest.raises(ValueError, match="no grasp"):
+        linearize(OperatingPoints([[0.0, 0.3, 0.0]], [np.zeros(4)], [0.0]))

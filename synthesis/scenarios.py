@@ -1,0 +1,161 @@
+"""Uncertainty sets Delta and Xi of the paper (Sec. IV-A/B) and samplers of (A, B) scenarios.
+
+Delta (controller C^Delta): delta only, on a 46-point grid of [-4, 5] mm (0.2 mm steps), at the
+design equilibrium: object at XO_EQ, fingers at q = IK(XO_EQ, delta) (the fingertips follow the
+contact, so each scenario is a grasp), squeeze normal force F_N_NOMINAL.
+
+Xi (controllers C^Xi): operating points at rest xi = (x_o*, tau*, delta), drawn as
+  - object pose uniform on POSE_BOX: y in [36.5, 66.5] mm (the paper's range), x and theta over a
+    box that strictly contains every pose whose grasp satisfies the joint box (so only the joint
+    box truncates: checked in tests);
+  - delta uniform on Delta;
+  - tau* = equilibrium torques of that grasp for a squeeze normal force f_n uniform on
+    NORMAL_FORCE_RANGE (``hand_dynamics.equilibrium_torques``: gravity compensation, if any, plus
+    the squeeze in ker G(delta); the tangential/normal ratio is |delta|/(2 r0) <= 0.143, inside the
+    friction cone for mu >= 0.143);
+  - q* = IK(x_o*, delta), and the sample is kept only if q* lies in the paper's box Q_BOX.
+The grasps form a 3-D set in the 4-D joint box, so rejection on q alone would accept nothing; this
+scheme is uniform on the accepted poses, and ``acceptance_rate`` reports the kept fraction.
+
+Nesting and reproducibility: proposals come in fixed chunks of CHUNK draws, chunk k seeded by
+``SeedSequence(seed, spawn_key=(k,))``; accepted samples are kept in proposal order. The first N
+samples of a batch therefore do not depend on the requested total.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.hand import XO_EQ, HandGeometry
+from synthesis.grasp import DELTA_RANGE, check_delta
+from synthesis.hand_dynamics import (
+    DEFAULT_GEOMETRY,
+    OperatingPoints,
+    equilibrium_torques,
+    inverse_kinematics,
+    linearize,
+)
+
+# Paper Sec. IV-B: joint operating box (rad) and object height range (m).
+Q_BOX = (
+    np.array([0.6632, 1.1170, 0.6632, 1.0472]),
+    np.array([0.9250, 1.7453, 0.9250, 1.7453]),
+)
+Y_RANGE = (0.0365, 0.0665)
+# Proposal box for the object pose (x m, y m, theta rad). x and theta are not given by the paper;
+# with the default hand, accepted poses span x in [-41.6, 8.4] mm and theta in [-0.72, 0.75] rad.
+POSE_BOX = (np.array([-0.050, Y_RANGE[0], -0.85]), np.array([0.015, Y_RANGE[1], 0.85]))
+NORMAL_FORCE_RANGE = (0.5, 2.0)  # N, squeeze per contact (our choice; the paper gives none)
+F_N_NOMINAL = 1.0  # N, squeeze at the design equilibrium
+DELTA_GRID_SIZE = 46  # C^Delta: 46 grid points (Sec. IV-A)
+CHUNK = 8192
+KINDS = ("delta", "xi")
+
+
+@dataclass(frozen=True)
+class ScenarioBatch:
+    """n scenarios: the linear models and the parameters that produced them."""
+
+    kind: str
+    A: np.ndarray  # (n, 6, 6)
+    B: np.ndarray  # (n, 6, 3), with respect to the object-level input u
+    V: np.ndarray  # (n, 6), offset of eq. (9) about x_eq = [XO_EQ, 0]
+    q: np.ndarray  # (n, 4) rad, q_*
+    x_o: np.ndarray  # (n, 3) m, m, rad, x_o*
+    delta: np.ndarray  # (n,) m
+    tau: np.ndarray  # (n, 4) N m, tau_eq = tau_*
+    normal_force: np.ndarray  # (n,) N, squeeze that defines tau
+    acceptance_rate: float  # accepted / proposed (1 for the Delta grid)
+    seed: int | None
+
+    def __len__(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def operating_points(self) -> OperatingPoints:
+        return OperatingPoints(self.x_o, self.tau, self.delta)
+
+
+def _batch(kind, x_o, delta, f_n, rate, seed, geometry) -> ScenarioBatch:
+    q = inverse_kinematics(x_o, delta, geometry)
+    tau = equilibrium_torques(x_o, delta, f_n, geometry)
+    a, b, v = linearize(OperatingPoints(x_o, tau, delta), geometry)
+    return ScenarioBatch(kind, a, b, v, q, x_o, delta, tau, f_n, rate, seed)
+
+
+def delta_grid(n: int = DELTA_GRID_SIZE, geometry: HandGeometry = DEFAULT_GEOMETRY):
+    """The C^Delta scenarios: n evenly spaced delta in Delta at the design equilibrium."""
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+        raise ValueError(f"n={n!r} must be an integer >= 2 (the paper's grid has 46 points)")
+    delta = np.linspace(*DELTA_RANGE, n)
+    x_o = np.tile(XO_EQ, (n, 1))
+    return _batch("delta", x_o, delta, np.full(n, F_N_NOMINAL), 1.0, None, geometry)
+
+
+def in_joint_box(q) -> np.ndarray:
+    q = np.asarray(q)
+    return np.all((q >= Q_BOX[0]) & (q <= Q_BOX[1]), axis=-1) & ~np.isnan(q).any(axis=-1)
+
+
+def _propose(seed: int, chunk: int, geometry):
+    """One chunk of proposals: poses, deltas, squeeze forces, and the acceptance mask."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(chunk,)))
+    x_o = rng.uniform(POSE_BOX[0], POSE_BOX[1], size=(CHUNK, 3))
+    delta = rng.uniform(*DELTA_RANGE, size=CHUNK)
+    f_n = rng.uniform(*NORMAL_FORCE_RANGE, size=CHUNK)
+    with np.errstate(invalid="ignore"):
+        q = inverse_kinematics(x_o, delta, geometry, check=False)
+    return x_o, delta, f_n, in_joint_box(q)
+
+
+def sample_scenarios(
+    kind: str,
+    n: int,
+    seed: int = 0,
+    geometry: HandGeometry = DEFAULT_GEOMETRY,
+    *,
+    progress: bool = False,
+) -> ScenarioBatch:
+    """n i.i.d. scenarios of Delta ("delta": delta uniform at the design equilibrium) or of Xi
+    ("xi": see the module docstring); reproducible by ``seed`` and nested in n."""
+    if kind not in KINDS:
+        raise ValueError(f"kind={kind!r}; valid kinds are {KINDS}")
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n={n!r} must be a positive integer")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed={seed!r} must be a non-negative integer")
+    if kind == "delta":
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
+        # One draw per sample in order: the first N do not depend on n.
+        delta = check_delta(rng.uniform(*DELTA_RANGE, size=n))
+        x_o = np.tile(XO_EQ, (n, 1))
+        return _batch(kind, x_o, delta, np.full(n, F_N_NOMINAL), 1.0, seed, geometry)
+
+    parts, proposed, accepted, chunk = [], 0, 0, 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
+    while accepted < n:
+        x_o, delta, f_n, keep = _propose(seed, chunk, geometry)
+        take = np.flatnonzero(keep)[: n - accepted]
+        # Proposals count up to the last one used, so the rate does not depend on n either.
+        proposed += CHUNK if accepted + keep.sum() <= n else int(take[-1]) + 1
+        if take.size:
+            parts.append(_batch("xi", x_o[take], delta[take], f_n[take], 0.0, seed, geometry))
+        accepted += take.size
+        chunk += 1
+        if chunk > 10_000 and accepted == 0:
+            raise RuntimeError("Xi sampler accepted nothing in 10^4 chunks: check the geometry")
+        if bar is not None:
+            bar.update(take.size)
+    if bar is not None:
+        bar.close()
+    fields = {
+        name: np.concatenate([getattr(p, name) for p in parts])
+        for name in ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
+    }
+    return ScenarioBatch(kind="xi", acceptance_rate=accepted / proposed, seed=seed, **fields)
