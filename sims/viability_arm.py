@@ -958,3 +958,114 @@ def run_all(out_dir: Path) -> dict:
         "arm_joint": run_arm_joint(out_dir=out_dir),
         "arm_cartesian": run_arm_cartesian(out_dir=out_dir),
     }
+
+
+# ------------------------------------------------------------------------------------------------
+# Command line: `rdex viability arm-joint | arm-cartesian`
+# ------------------------------------------------------------------------------------------------
+
+
+def _add_common_arguments(parser) -> None:
+    from sims.common import add_output_args
+
+    parser.add_argument(
+        "--method", choices=(*METHODS, "all"), default="all", help="bounds to compare (all)"
+    )
+    parser.add_argument(
+        "--disturbance",
+        choices=DISTURBANCES,
+        default="sign",
+        help="random: uniform in [-w, w]; max/min: +-w; sign: w sign(v) (default)",
+    )
+    parser.add_argument(
+        "--plant",
+        choices=(*PLANTS, "both"),
+        default="both",
+        help="ideal q''=a+w, the Baxter MultibodyPlant, or both (default)",
+    )
+    parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    parser.add_argument(
+        "--w-ratio", type=float, default=1.0 / 3.0, help="w_max / a_max per joint (1/3)"
+    )
+    parser.add_argument(
+        "--injected-fraction",
+        type=float,
+        default=1.0,
+        help="inject only this fraction of the filter's w_max (margin for model error; 1)",
+    )
+    parser.add_argument(
+        "--plant-time-step",
+        type=float,
+        default=1e-3,
+        help="multibody plant time step, 0 for a continuous plant (1e-3 s)",
+    )
+    parser.add_argument(
+        "--torque-period",
+        type=float,
+        default=None,
+        help="recompute the inverse-dynamics torque at this period (default: held over dt)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random disturbance")
+    parser.add_argument("--meshcat", action="store_true", help="show the multibody runs live")
+    parser.add_argument(
+        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_output_args(parser)
+
+
+def _params_from_args(kind: str, args):
+    disturbance = DisturbanceParams(
+        kind=args.disturbance,
+        ratio=args.w_ratio,
+        seed=args.seed,
+        injected_fraction=args.injected_fraction,
+    )
+    multibody = MultibodyParams(time_step=args.plant_time_step, torque_period=args.torque_period)
+    cls = ArmJointParams if kind == "joint" else ArmCartesianParams
+    params = cls(disturbance=disturbance, multibody=multibody)
+    if args.duration is not None:
+        params.duration = args.duration
+        cls.__post_init__(params)
+    return params
+
+
+def _cli_run(kind: str, args) -> int:
+    from sims.common import keep_meshcat_alive, output_dir, print_json, start_meshcat, write_json
+
+    params = _params_from_args(kind, args)
+    methods = METHODS if args.method == "all" else (args.method,)
+    plants = PLANTS if args.plant == "both" else (args.plant,)
+    out = output_dir(args.out)
+    meshcat = start_meshcat() if args.meshcat else None
+    if meshcat is not None and "multibody" not in plants:
+        print("--meshcat shows the multibody runs; add --plant multibody or both", file=sys.stderr)
+    runner = run_arm_joint if kind == "joint" else run_arm_cartesian
+    result = runner(params, methods, plants, out, meshcat, progress=not args.no_progress)
+    label = result["scenario"]
+    result["table_file"] = write_json(out / f"{label}.json", result)
+    if args.json:
+        print_json(result)
+    else:
+        print_tables(result)
+        for figure in result["figures"]:
+            print(f"figure: {figure}")
+    if meshcat is not None:
+        keep_meshcat_alive(meshcat, hold=not args.no_hold)
+    return 0
+
+
+def add_arm_subcommands(subparsers) -> None:
+    """Adds ``arm-joint`` and ``arm-cartesian`` to the ``rdex viability`` subcommands."""
+    joint = subparsers.add_parser(
+        "arm-joint",
+        help="Baxter joint space: PD to 0.5 rad beyond joint 0's limit (Figs. 2.12-2.23)",
+    )
+    _add_common_arguments(joint)
+    joint.set_defaults(run=lambda args: _cli_run("joint", args))
+    cartesian = subparsers.add_parser(
+        "arm-cartesian",
+        help="Baxter Cartesian: task-space QP (2.56) to an unreachable target (Figs. 2.24-2.32)",
+    )
+    _add_common_arguments(cartesian)
+    cartesian.set_defaults(run=lambda args: _cli_run("cartesian", args))

@@ -1,0 +1,164 @@
+"""Baxter under the viability filters: the thesis' joint-space and Cartesian tests (Sec. 2.4.2)."""
+
+import json
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from models import baxter
+from sims import viability_arm as arm
+from synthesis.viability import step_double_integrator
+from systems.acceleration_plant import IdealAccelerationPlant, InverseDynamicsTorque
+
+
+def _ideal_joint(method, kind, duration=2.0):
+    params = arm.ArmJointParams(duration=duration, disturbance=arm.DisturbanceParams(kind=kind))
+    diagram, handles = arm.build_arm_joint_diagram(params, method, "ideal")
+    return arm.violation_metrics(arm.simulate(diagram, handles, params.duration))
+
+
+@pytest.mark.parametrize("kind", ["max", "sign"])
+def test_joint_space_robust_has_no_violation_and_naive_violates(kind):
+    robust = _ideal_joint("robust", kind)
+    assert robust["steps_in_violation"] == 0
+    assert robust["max_position_violation"] <= arm.VIOLATION_TOLERANCE
+    assert robust["max_velocity_violation"] <= arm.VIOLATION_TOLERANCE
+    naive = _ideal_joint("naive", kind)
+    # Joint 0 (left_s0) is driven past its upper limit.
+    assert naive["steps_in_violation"] > 0
+    assert naive["worst_joint"] == "left_s0"
+    assert naive["max_position_violation"] > 0.01 or naive["max_velocity_violation"] > 0.01
+
+
+def test_joint_space_target_and_capped_disturbance():
+    params = arm.ArmJointParams(duration=0.5)
+    _, handles = arm.build_arm_joint_diagram(params, "robust", "ideal")
+    limits = baxter.baxter_arm_limits()
+    # At dt = 0.05 s the elbows (v_max = 1.5, a_max = 30) admit no disturbance at all.
+    assert handles.capped_joints == ["left_e0", "left_e1", "right_e0", "right_e1"]
+    capped = [baxter.ARM_JOINT_NAMES.index(n) for n in handles.capped_joints]
+    np.testing.assert_array_equal(handles.w_max[capped], 0.0)
+    others = np.setdiff1d(np.arange(14), capped)
+    np.testing.assert_allclose(handles.w_max[others], limits.a_max[others] / 3.0)
+    # Without the cap the robust filter refuses the scenario rather than weakening its claim.
+    strict = arm.ArmJointParams(disturbance=arm.DisturbanceParams(cap_to_admissible=False))
+    with pytest.raises(ValueError, match="discrete-time condition"):
+        arm.build_arm_joint_diagram(strict, "robust", "ideal")
+
+
+@pytest.mark.parametrize("kind", ["max", "sign"])
+def test_cartesian_robust_has_no_violation_and_naive_violates(kind):
+    params = arm.ArmCartesianParams(duration=1.5, disturbance=arm.DisturbanceParams(kind=kind))
+    metrics = {}
+    for method in ("robust", "naive"):
+        diagram, handles = arm.build_arm_cartesian_diagram(params, method, "ideal")
+        metrics[method] = arm.violation_metrics(arm.simulate(diagram, handles, params.duration))
+    assert metrics["robust"]["steps_in_violation"] == 0
+    assert metrics["naive"]["steps_in_violation"] > 0
+
+
+def test_ideal_plant_is_the_exact_discrete_double_integrator():
+    # Constant acceleration and disturbance over one control period, RK2 steps of that period.
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(IdealAccelerationPlant(2, q0=[0.3, -0.2], v0=[1.0, -0.5]))
+    accel = builder.AddSystem(ConstantVectorSource([2.0, -7.0]))
+    dist = builder.AddSystem(ConstantVectorSource([0.5, 1.5]))
+    builder.Connect(accel.get_output_port(), plant.GetInputPort("acceleration"))
+    builder.Connect(dist.get_output_port(), plant.GetInputPort("disturbance"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    arm.ResetIntegratorFromFlags(simulator, "runge_kutta2", 0.05)
+    simulator.AdvanceTo(0.05)
+    x = plant.GetOutputPort("state").Eval(plant.GetMyContextFromRoot(simulator.get_context()))
+    q, v = step_double_integrator([0.3, -0.2], [1.0, -0.5], [2.5, -5.5], 0.05)
+    np.testing.assert_allclose(x, np.concatenate([q, v]), rtol=0, atol=1e-14)
+
+
+def test_inverse_dynamics_torque_realizes_the_acceleration_at_the_sample():
+    plant = MultibodyPlant(time_step=0.0)
+    baxter.add_baxter(plant)
+    builder = DiagramBuilder()
+    builder.AddSystem(plant)
+    torque = builder.AddSystem(InverseDynamicsTorque(plant, 0.01))
+    rng = np.random.default_rng(3)
+    a, w = rng.uniform(-5, 5, 14), rng.uniform(-1, 1, 14)
+    accel = builder.AddSystem(ConstantVectorSource(a))
+    dist = builder.AddSystem(ConstantVectorSource(w))
+    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
+    builder.Connect(accel.get_output_port(), torque.GetInputPort("acceleration"))
+    builder.Connect(dist.get_output_port(), torque.GetInputPort("disturbance"))
+    builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(
+        plant_context, baxter.default_arm_configuration() + rng.uniform(-0.3, 0.3, 14)
+    )
+    plant.SetVelocities(plant_context, rng.uniform(-1, 1, 14))
+    diagram.ExecuteInitializationEvents(context)  # samples M(q), C v - g + D v
+    vdot = plant.get_generalized_acceleration_output_port().Eval(plant_context)
+    np.testing.assert_allclose(vdot, a + w, atol=1e-8)
+
+
+def test_multibody_run_simulates_and_reports_the_gap():
+    params = arm.ArmJointParams(duration=0.3)
+    result = arm.run_arm_joint(
+        params, methods=["robust"], plants=["multibody"], out_dir=_tmp(), progress=False
+    )
+    entry = result["plants"]["multibody"]
+    row = entry["table"]["robust"]
+    assert row["steps"] == 6
+    assert np.isfinite(row["max_position_violation"]) and row["max_position_violation"] >= 0
+    gap = entry["acceleration_gap"]["robust"]
+    assert np.isfinite(gap["max_per_step"]) and gap["max_per_step"] > 0
+    assert set(gap["covering_ratio"]) == set(baxter.ARM_JOINT_NAMES)
+
+
+def _tmp():
+    import tempfile
+    from pathlib import Path
+
+    return Path(tempfile.mkdtemp(prefix="arm_"))
+
+
+def test_cli_json_run(tmp_path, capsys):
+    pytest.importorskip("sims.viability_cli")  # the command group module; TODO drop when merged
+    from sims.cli import main
+
+    code = main(
+        [
+            "viability",
+            "arm-joint",
+            "--method",
+            "robust",
+            "--plant",
+            "ideal",
+            "--disturbance",
+            "max",
+            "--duration",
+            "0.5",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ]
+    )
+    assert code == 0
+    payload = json.loads(capsys.readouterr().out)
+    row = payload["plants"]["ideal"]["table"]["robust"]
+    assert row["steps_in_violation"] == 0 and row["steps"] == 10
+    assert (tmp_path / "arm_joint_ideal_time.png").stat().st_size > 0
+    assert (tmp_path / "arm_joint.json").is_file()
+
+
+def test_bad_choices_are_clear_errors():
+    with pytest.raises(ValueError, match="disturbance"):
+        arm.DisturbanceParams(kind="gaussian")
+    with pytest.raises(ValueError, match="plant"):
+        arm.run_arm_joint(arm.ArmJointParams(duration=0.1), ["robust"], ["rigid"], _tmp())
+    with pytest.raises(ValueError, match="side"):
+        arm.ArmCartesianParams(side="middle")
