@@ -144,7 +144,8 @@ def max_viable_velocity(q, limits: JointLimits, w_max=0.0) -> np.ndarray:
 def is_viable(q, v, limits: JointLimits, w_max=0.0, tol: float = 0.0) -> np.ndarray:
     """Membership in the robust kernel (2.7), braking authority ``a_max - w_max``.
 
-    ``tol`` widens every inequality by that amount (rad and rad/s); 0 is the exact kernel.
+    ``tol`` widens every inequality by that amount (rad and rad/s; the position gaps inside the
+    square roots too); 0 is the exact kernel.
     """
     w = _disturbance_bound(limits, w_max)
     return _is_viable(np.asarray(q, dtype=float), np.asarray(v, dtype=float), limits, w, tol)
@@ -152,8 +153,10 @@ def is_viable(q, v, limits: JointLimits, w_max=0.0, tol: float = 0.0) -> np.ndar
 
 def _is_viable(q, v, limits: JointLimits, w: np.ndarray, tol: float) -> np.ndarray:
     braking = 2.0 * (limits.a_max - w)
-    v_up = np.sqrt(braking * np.maximum(limits.q_max - q, 0.0))
-    v_down = np.sqrt(braking * np.maximum(q - limits.q_min, 0.0))
+    # The tolerance widens the position gaps as well: near the corners sqrt(2 B gap) turns the
+    # rounding of q into a much larger velocity error.
+    v_up = np.sqrt(braking * np.maximum(limits.q_max - q + tol, 0.0))
+    v_down = np.sqrt(braking * np.maximum(q - limits.q_min + tol, 0.0))
     return (
         (q >= limits.q_min - tol)
         & (q <= limits.q_max + tol)
@@ -333,10 +336,12 @@ class _BoundsEvaluator:
             middle = 0.5 * (lb + ub)
             lb = np.where(crossed, middle, lb)
             ub = np.where(crossed, middle, ub)
-        # Kernel (2.7) on both sides at once: gap >= 0 and v <= min(v_max, sqrt(2 B gap)).
+        # Kernel (2.7) on both sides at once: gap >= 0 and v <= min(v_max, sqrt(2 B gap)), each
+        # widened by the tolerance (in position too: sqrt is ill-conditioned at the corners).
+        widened_gap = np.maximum(gap + KERNEL_TOLERANCE, 0.0)
         inside_s = (gap >= -KERNEL_TOLERANCE) & (
             v_s
-            <= np.minimum(self.v_max_s, np.sqrt(self.two_braking_s * np.maximum(gap, 0.0)))
+            <= np.minimum(self.v_max_s, np.sqrt(self.two_braking_s * widened_gap))
             + KERNEL_TOLERANCE
         )
         viable = inside_s[..., :n] & inside_s[..., n:]
@@ -522,11 +527,11 @@ def max_position_within_step(q, v, a, dt: float) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     a = np.asarray(a, dtype=float)
     end = q + dt * v + 0.5 * dt * dt * a
-    # Interior maximum when decelerating from an upward velocity: t* = -v/a in (0, dt).
-    safe_a = np.where(a < 0.0, a, -1.0)
-    t_star = -v / safe_a
-    interior = (a < 0.0) & (v > 0.0) & (t_star < dt)
-    peak = np.where(interior, q - v * v / (2.0 * safe_a), -np.inf)
+    # Interior maximum when decelerating from an upward velocity: t* = -v/a in (0, dt), i.e.
+    # 0 < v < -a dt (written without dividing, so a tiny a cannot overflow).
+    interior = (v > 0.0) & (v < -a * dt)
+    rise = np.divide(v * v, -2.0 * a, out=np.zeros(np.broadcast(q, v, a).shape), where=interior)
+    peak = np.where(interior, q + rise, -np.inf)
     return np.maximum(np.maximum(q, end), peak)
 
 
