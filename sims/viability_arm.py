@@ -621,6 +621,7 @@ def acceleration_gap(run: ArmRun) -> dict:
         "admissible_ratio": admissible,
         "max_instantaneous": float(instantaneous.max()),
         "max_per_step": float(per_step.max()),
+        "max_per_step_joint": baxter.ARM_JOINT_NAMES[int(np.argmax(per_step))],
         "worst_joint": baxter.ARM_JOINT_NAMES[int(np.argmax(per_step / h.limits.a_max))],
         "max_per_step_over_a_max": float((per_step / h.limits.a_max).max()),
     }
@@ -817,6 +818,7 @@ def _gap_summary(gap: dict) -> dict:
     return {
         "max_instantaneous": gap["max_instantaneous"],
         "max_per_step": gap["max_per_step"],
+        "max_per_step_joint": gap["max_per_step_joint"],
         "max_per_step_over_a_max": gap["max_per_step_over_a_max"],
         "worst_joint": gap["worst_joint"],
         "per_step": dict(zip(baxter.ARM_JOINT_NAMES, gap["per_step"], strict=True)),
@@ -938,10 +940,11 @@ def print_tables(result: dict, file=None) -> None:
         print(format_table(f"{result['scenario']} on the {plant} plant", entry["table"]), file=file)
         for method, gap in entry.get("acceleration_gap", {}).items():
             print(
-                f"  {method}: real vs ideal acceleration gap: max {gap['max_instantaneous']:.3g} "
-                f"rad/s^2 instantaneous, {gap['max_per_step']:.3g} rad/s^2 per step "
-                f"({gap['max_per_step_over_a_max']:.2f} a_max, {gap['worst_joint']}); covered by "
-                f"an admissible w_max: {'yes' if gap['covered_by_admissible_w_max'] else 'no'}",
+                f"  {method}: real vs ideal acceleration: max gap {gap['max_instantaneous']:.3g} "
+                f"rad/s^2 (instantaneous), {gap['max_per_step']:.3g} rad/s^2 per step on "
+                f"{gap['max_per_step_joint']}; relative to a_max, worst on {gap['worst_joint']} "
+                f"({gap['max_per_step_over_a_max']:.2f} a_max); an admissible w_max covers it: "
+                f"{'yes' if gap['covered_by_admissible_w_max'] else 'no'}",
                 file=file,
             )
     if result.get("w_max_capped_joints"):
