@@ -1,0 +1,91 @@
+"""A torque-aware robust viability filter (beyond the thesis' chapter 3, docs/kernels.md).
+
+Chapter 2's filter clamps a desired acceleration into bounds that keep a double integrator with
+authority ``a_max`` and disturbance ``w_max`` inside its robust viability kernel. A robot with
+torque limits is not a double integrator, but :func:`synthesis.kernels.certify_invariant_set`
+finds ``a_max`` (eq. 3.12 with interval enclosures of ``M`` and ``h``) such that any commanded
+acceleration within it needs torques inside the limits everywhere in the state box, and
+``w_max`` bounding everything that makes the realized acceleration differ from the command
+(torque disturbance, ``M`` and ``h`` drifting while the torque is held). This system applies
+the chapter-2 bounds with those numbers and turns the clamped acceleration into the torque
+``tau = M(q_k) u + h(q_k, v_k)``, held for ``dt``; so the kernel is invariant and the torque
+saturation downstream never has to act.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from synthesis.kernels import CertifiedInvariantSet
+from synthesis.viability import acceleration_bounds, check_discrete_time_condition
+
+
+class TorqueViabilityFilter(LeafSystem):
+    """Every ``dt``: chapter 2's robust bounds with the certified ``a_max``/``w_max``, the desired
+    acceleration clamped into them, and the inverse-dynamics torque for the clamped command.
+
+    Inputs: ``state`` (q then v, 2n), ``desired_acceleration`` (n).
+    Outputs (held over the period): ``torque`` (n, actuator = velocity order),
+    ``acceleration`` (n, the clamped command), ``bounds`` (2n: lb then ub).
+    """
+
+    def __init__(self, plant, certified: CertifiedInvariantSet):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("TorqueViabilityFilter needs a finalized MultibodyPlant")
+        n = plant.num_velocities()
+        actuation = plant.MakeActuationMatrix()
+        if actuation.shape != (n, n) or not np.array_equal(actuation, np.eye(n)):
+            raise ValueError(
+                "TorqueViabilityFilter needs one actuator per joint in velocity order "
+                f"(the actuation matrix {actuation.shape} is not the identity)"
+            )
+        if certified.limits.n_joints != n:
+            raise ValueError(
+                f"the certified set has {certified.limits.n_joints} joints, the plant {n}"
+            )
+        check_discrete_time_condition(certified.limits, certified.dt, certified.w_max)
+        self._certified = certified
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._n = n
+        self._state_port = self.DeclareVectorInputPort("state", 2 * n)
+        self._desired_port = self.DeclareVectorInputPort("desired_acceleration", n)
+        self._torque_index = self.DeclareDiscreteState(n)
+        self._command_index = self.DeclareDiscreteState(n)
+        self._bounds_index = self.DeclareDiscreteState(2 * n)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=certified.dt, offset_sec=0.0, update=self._update
+        )
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareStateOutputPort("torque", self._torque_index)
+        self.DeclareStateOutputPort("acceleration", self._command_index)
+        self.DeclareStateOutputPort("bounds", self._bounds_index)
+
+    @property
+    def certified(self) -> CertifiedInvariantSet:
+        return self._certified
+
+    def _update(self, context, discrete_state) -> None:
+        x = self._state_port.Eval(context)
+        desired = self._desired_port.Eval(context)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(desired))):
+            raise ValueError(
+                f"TorqueViabilityFilter: non-finite input at t = {context.get_time():.6g} s: "
+                f"state {x}, desired_acceleration {desired}"
+            )
+        n, c = self._n, self._certified
+        q, v = x[:n], x[n:]
+        lb, ub = acceleration_bounds(q, v, c.limits, c.dt, c.w_max, "robust", check_condition=False)
+        command = np.minimum(np.maximum(desired, lb), ub)
+        self._plant.SetPositionsAndVelocities(self._plant_context, x)
+        mass = self._plant.CalcMassMatrix(self._plant_context)
+        bias = self._plant.CalcBiasTerm(
+            self._plant_context
+        ) - self._plant.CalcGravityGeneralizedForces(self._plant_context)
+        discrete_state.get_mutable_vector(self._torque_index).SetFromVector(mass @ command + bias)
+        discrete_state.get_mutable_vector(self._command_index).SetFromVector(command)
+        discrete_state.get_mutable_vector(self._bounds_index).SetFromVector(
+            np.concatenate([lb, ub])
+        )
