@@ -1,0 +1,79 @@
+"""``rdex viability``: the robust viability studies of thesis chapter 2.
+
+* ``joint``: the single joint of Section 2.4.1 (``sims.viability_joint``).
+* ``arm-joint``, ``arm-cartesian``: Baxter, Section 2.4.2 (``sims.viability_arm``).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from synthesis.viability import METHODS
+
+
+def _add_joint_subcommand(subparsers) -> None:
+    from sims.common import add_output_args
+
+    joint = subparsers.add_parser(
+        "joint",
+        help="single joint pushed to q_max under disturbance (Figs. 2.1, 2.4-2.11)",
+        description=(
+            "One joint (q in [-2, 2] rad, v_max 5 rad/s, a_max 10 rad/s^2, dt 0.1 s) always "
+            "takes the largest admissible acceleration toward q_max while a disturbance with "
+            "w_max = a_max/3 is added; prints the violation table of each bound method."
+        ),
+    )
+    joint.add_argument(
+        "--method", choices=(*METHODS, "all"), default="all", help="bounds to compare (all)"
+    )
+    joint.add_argument(
+        "--disturbance",
+        choices=("random", "max", "min", "sign", "all"),
+        default="all",
+        help="random: uniform in [-w, w]; max/min: +-w; sign: w sign(v); all: random, max, sign",
+    )
+    joint.add_argument("--steps", type=int, default=100, help="control steps of 0.1 s (100)")
+    joint.add_argument("--seed", type=int, default=0, help="seed of the random disturbance (0)")
+    joint.add_argument(
+        "--w-ratio", type=float, default=1.0 / 3.0, help="w_max / a_max (1/3, the largest (2.14))"
+    )
+    joint.add_argument("--no-figures", action="store_true", help="only the tables")
+    joint.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_output_args(joint)
+    joint.set_defaults(run=_run_joint)
+
+
+def _run_joint(args) -> int:
+    from sims.common import output_dir, print_json, write_json
+    from sims.viability_joint import STUDY_DISTURBANCES, JointStudyParams, print_tables, run_study
+
+    params = JointStudyParams(steps=args.steps, seed=args.seed, w_ratio=args.w_ratio)
+    methods = METHODS if args.method == "all" else (args.method,)
+    kinds = STUDY_DISTURBANCES if args.disturbance == "all" else (args.disturbance,)
+    out = output_dir(args.out, "viability_joint")
+    result = run_study(
+        params, methods, kinds, out, figures=not args.no_figures, progress=not args.no_progress
+    )
+    result["table_file"] = write_json(out / "single_joint.json", result)
+    if args.json:
+        print_json(result)
+    else:
+        print_tables(result)
+        for figure in result["figures"]:
+            print(f"figure: {figure}")
+        print(f"table: {result['table_file']}")
+    return 0
+
+
+def register(subparsers, name: str, help_text: str) -> None:
+    parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="viability_command", metavar="STUDY", required=True)
+    _add_joint_subcommand(commands)
+    # Baxter studies (arm-joint, arm-cartesian) live with their simulations.
+    from sims.viability_arm import add_arm_subcommands
+
+    add_arm_subcommands(commands)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("run through `rdex viability ...`")
