@@ -14,6 +14,7 @@ import sys
 # stays fast and one broken group cannot hide the others.
 COMMAND_GROUPS: dict[str, tuple[str, str]] = {
     "viability": ("sims.viability_cli", "robust viability filter: single joint and Baxter arm"),
+    "demo": ("sims.demo_cli", "run every study and write its figures and tables under --out"),
 }
 
 
