@@ -3,10 +3,16 @@
 Two fingers with two revolute joints each, q = [q1 q2 q3 q4] (Assumption A.1 needs J_h square and
 q_eq has four entries; the Fig. 4 caption's "three-degree-of-freedom fingers" contradicts both).
 Finger 1 touches the object's +x face (contact 1 of G), finger 2 its -x face (contact 2).
-Finger 1 is measured mirrored: its joint angles turn about -z from the -x axis, finger 2's about +z
+Finger 2 is measured mirrored: its joint angles turn about -z from the -x axis, finger 1's about +z
 from the +x axis, so both fingers bend "inwards" with positive angles as in q_eq.
 
-Forward kinematics of the fingertip centre (SI units, S = diag(-1, 1) for finger 1, I for finger 2):
+Why finger 2 and not finger 1: with either choice the IC1/IC2 equations have an exact solution with
+the same link lengths (the issue worked the finger-1-mirrored one, reproduced by
+``solve_finger_geometry(0.0, mirrored=(True, False))`` in the tests), but with finger 1 mirrored the
+distal links reach the contacts from inside the object (at IC2 they cut through it); mirroring
+finger 2 puts both elbows outside the object, so each fingertip pushes its face from outside.
+
+Forward kinematics of the fingertip centre (SI units, S = I for finger 1, diag(-1, 1) for finger 2):
 
     p_i(q_a, q_b) = b_i + S (l_1 e(q_a) + l_2 e(q_a + q_b)),   e(phi) = (cos phi, sin phi).
 
@@ -46,7 +52,7 @@ OUTWARD_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0]])
 HAND_DIR = MODELS_DIR / "hand"
 FINGER_FILES = ("hand/finger_1.sdf", "hand/finger_2.sdf")
 OBJECT_FILE = "hand/object.sdf"
-FINGER_MIRRORED = (True, False)
+FINGER_MIRRORED = (False, True)  # see the module docstring
 
 
 def _unit(angle: float) -> np.ndarray:
@@ -54,7 +60,9 @@ def _unit(angle: float) -> np.ndarray:
 
 
 def solve_finger_geometry(
-    fingertip_radius: float = FINGERTIP_RADIUS, r0: float = R0
+    fingertip_radius: float = FINGERTIP_RADIUS,
+    r0: float = R0,
+    mirrored: tuple[bool, bool] = FINGER_MIRRORED,
 ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
     """Base point and link lengths (bx, by, l1, l2) of each finger, in m, such that the fingertip
     centres sit at contact + radius * outward normal for (Q_EQ, XO_EQ) and (Q_IC2, XO_IC2).
@@ -70,7 +78,7 @@ def solve_finger_geometry(
         rows, rhs = [], []
         for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
             q_a, q_b = q[2 * finger : 2 * finger + 2]
-            s = mirror if FINGER_MIRRORED[finger] else np.eye(2)
+            s = mirror if mirrored[finger] else np.eye(2)
             rows.append(np.column_stack([np.eye(2), s @ _unit(q_a), s @ _unit(q_a + q_b)]))
             contact = np.array([r0, 0.0]) if finger == 0 else np.array([-r0, 0.0])
             rhs.append(x_o[:2] + contact + fingertip_radius * OUTWARD_NORMALS[finger])
@@ -90,9 +98,9 @@ class HandGeometry:
     :func:`solve_finger_geometry` for ``fingertip_radius`` = 5 mm (tested to match); masses and
     inertias are our choice (the paper gives none): uniform rods of 0.5 kg/m."""
 
-    finger1_base: tuple[float, float] = (0.03803656995, -0.06261428209)
+    finger1_base: tuple[float, float] = (-0.02803656995, -0.06261428209)
     finger1_links: tuple[float, float] = (0.0979639257, 0.05710097793)
-    finger2_base: tuple[float, float] = (-0.08462125428, -0.06399421106)
+    finger2_base: tuple[float, float] = (0.004621254279, -0.06399421106)
     finger2_links: tuple[float, float] = (0.1072926386, 0.04904909067)
     fingertip_radius: float = FINGERTIP_RADIUS
     # Links are uniform rods: centre of mass at mid-link, izz = m l^2 / 12.
@@ -328,7 +336,7 @@ def write_model_files(directory: Path = MODELS_DIR) -> list[Path]:
 
 
 def finger_base_pose(geometry: HandGeometry, finger: int) -> RigidTransform:
-    """World pose of finger ``finger`` (0 or 1)'s base frame; finger 1 is mirrored (R_y(pi))."""
+    """World pose of finger ``finger`` (0 or 1)'s base frame; a mirrored finger's is R_y(pi)."""
     bx, by = geometry.bases[finger]
     rotation = RotationMatrix.MakeYRotation(math.pi) if FINGER_MIRRORED[finger] else None
     if rotation is None:

@@ -15,6 +15,7 @@ import sys
 COMMAND_GROUPS: dict[str, tuple[str, str]] = {
     "viability": ("sims.viability_cli", "robust viability filter: single joint and Baxter arm"),
     "demo": ("sims.demo_cli", "run every study and write its figures and tables under --out"),
+    "hand": ("sims.hand_cli", "planar two-finger hand: model info, Meshcat view, closed-loop sims"),
 }
 
 

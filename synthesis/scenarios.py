@@ -45,7 +45,7 @@ Q_BOX = (
 )
 Y_RANGE = (0.0365, 0.0665)
 # Proposal box for the object pose (x m, y m, theta rad). x and theta are not given by the paper;
-# with the default hand, accepted poses span x in [-41.6, 8.4] mm and theta in [-0.72, 0.75] rad.
+# with the default hand, accepted poses span x in [-41.5, 5.4] mm and theta in [-0.71, 0.66] rad.
 POSE_BOX = (np.array([-0.050, Y_RANGE[0], -0.85]), np.array([0.015, Y_RANGE[1], 0.85]))
 NORMAL_FORCE_RANGE = (0.5, 2.0)  # N, squeeze per contact (our choice; the paper gives none)
 F_N_NOMINAL = 1.0  # N, squeeze at the design equilibrium

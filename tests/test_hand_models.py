@@ -33,14 +33,30 @@ def _plant(geometry=None):
 
 
 def test_point_fingertip_solution_matches_the_issue():
-    # The issue's numbers (mm) for point-like fingertips.
-    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(0.0)
+    # The issue's numbers (mm) for point-like fingertips, with finger 1 measured mirrored.
+    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(0.0, mirrored=(True, False))
     np.testing.assert_allclose(
         np.array([b1x, b1y, l11, l12]) * 1e3, [33.0, -62.6, 98.0, 57.1], atol=0.06
     )
     np.testing.assert_allclose(
         np.array([b2x, b2y, l21, l22]) * 1e3, [-79.6, -64.0, 107.3, 49.1], atol=0.06
     )
+    # Our convention (finger 2 mirrored): same link lengths, each base reflected about the vertical
+    # line through its contact (x = 0 and x = -35 mm at IC1 and IC2).
+    (c1x, c1y, m11, m12), (c2x, c2y, m21, m22) = solve_finger_geometry(0.0)
+    np.testing.assert_allclose([m11, m12, m21, m22], [l11, l12, l21, l22], rtol=1e-12)
+    np.testing.assert_allclose([c1x, c1y, c2x, c2y], [-b1x, b1y, -0.070 - b2x, b2y], atol=1e-12)
+
+
+def test_elbows_stay_outside_the_object():
+    """Each distal link reaches its face from outside: at IC1 and IC2 the elbow of finger 1 is to
+    the right of the +x face and that of finger 2 to the left of the -x face."""
+    g = HandGeometry()
+    for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
+        elbow_1 = g.finger1_base[0] + g.finger1_links[0] * np.cos(q[0])
+        elbow_2 = g.finger2_base[0] - g.finger2_links[0] * np.cos(q[2])
+        assert elbow_1 > x_o[0] + g.r0 + g.fingertip_radius
+        assert elbow_2 < x_o[0] - g.r0 - g.fingertip_radius
 
 
 def test_defaults_are_the_solved_geometry():
