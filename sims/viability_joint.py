@@ -107,7 +107,7 @@ def simulate_loop(params: JointStudyParams, method: str, kind: str) -> JointRun:
     q[0], v[0] = params.q0, params.v0
     for k in range(n):
         low, high = acceleration_bounds(q[k], v[k], limits, dt, w_max, method)
-        lb[k], ub[k] = float(low), float(high)
+        lb[k], ub[k] = low[0], high[0]
         a[k] = ub[k]  # the largest admissible acceleration toward the upper bound
         w[k] = disturbance(kind, w_max, np.array([v[k]]), rng)[0]
         q[k + 1], v[k + 1] = step_double_integrator(q[k], v[k], a[k] + w[k], dt)

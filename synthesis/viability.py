@@ -297,7 +297,7 @@ class _BoundsEvaluator:
         n = self.n
         if q.shape != (n,) or v.shape != (n,):
             shape = np.broadcast_shapes(q.shape, v.shape)
-            if n == 1 and shape[-1:] != (1,):
+            if n == 1 and shape and shape[-1] != 1:
                 # One joint: any array of states is a batch; joints go on a new last axis.
                 lb, ub = self(q[..., np.newaxis], v[..., np.newaxis])
                 return lb[..., 0], ub[..., 0]
@@ -396,7 +396,7 @@ def acceleration_bounds(
       * ``"robust"``: Alg. 3 with ``w_max``; Alg. 4 outside the robust kernel.
 
     ``q`` and ``v`` have the joints on the last axis (any leading batch shape; scalars
-    broadcast). ``dt`` must be the period the plant holds the command for (no ``1.01 dt``
+    broadcast to every joint). With one joint, any array of states is a batch. ``dt`` must be the period the plant holds the command for (no ``1.01 dt``
     margins). ``check_condition`` raises if ``w_max`` breaks the discrete-time condition (2.28),
     under which the guarantee (``lb <= ub`` on the whole kernel) holds. The set-up (validation,
     condition check, stacked limits) is cached per (limits, dt, w_max, method).

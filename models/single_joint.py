@@ -1,0 +1,16 @@
+"""The one-link, one-revolute-joint model of the single-joint study (thesis Section 2.4.1)."""
+
+from __future__ import annotations
+
+from pydrake.multibody.plant import MultibodyPlant
+
+from models import make_parser, package_url
+
+SINGLE_JOINT_URL = package_url("single_joint.sdf")
+TIP_FRAME = "tip"  # the link's free end, an end-effector frame for task-space tests
+
+
+def add_single_joint(plant: MultibodyPlant):
+    """Adds the model (joint about world z, so gravity exerts no torque); returns its instance."""
+    (instance,) = make_parser(plant).AddModels(url=SINGLE_JOINT_URL)
+    return instance

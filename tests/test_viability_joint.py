@@ -1,0 +1,96 @@
+"""``rdex viability joint``: the single-joint study end to end through the command line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sims import cli
+
+
+def _run_json(capsys, *args):
+    code = cli.main(["viability", "joint", "--json", "--no-progress", *args])
+    assert code == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_joint_json_table_robust_has_zero_violations(tmp_path, capsys):
+    result = _run_json(capsys, "--out", str(tmp_path), "--steps", "80")
+    tables = result["tables"]
+    assert set(tables) == {"random", "max", "sign"}
+    for kind, rows in tables.items():
+        assert set(rows) == {"naive", "viability", "robust"}
+        robust = rows["robust"]
+        assert robust["steps_in_violation"] == 0, kind
+        assert robust["max_position_violation"] < 1e-9, kind
+        assert robust["max_velocity_violation"] < 1e-9, kind
+        assert robust["steps"] == 80
+        # It is not trivially safe: it rides the bound.
+        assert robust["max_position"] > 1.9, kind
+    # The non-robust methods violate under the constant and the velocity-sign disturbances
+    # (Figs. 2.8, 2.10), as the thesis reports.
+    for kind in ("max", "sign"):
+        for method in ("naive", "viability"):
+            assert tables[kind][method]["steps_in_violation"] > 0, (kind, method)
+    assert result["diagram_step_consistency"] < 1e-10
+    figures = [p for p in result["figures"]]
+    assert len(figures) == 8
+    for figure in figures:
+        assert (tmp_path / "viability_joint").joinpath(figure.split("/")[-1]).stat().st_size > 5000
+    saved = json.loads((tmp_path / "viability_joint" / "single_joint.json").read_text())
+    assert saved["tables"] == tables
+
+
+def test_joint_single_method_and_disturbance(tmp_path, capsys):
+    result = _run_json(
+        capsys,
+        "--out",
+        str(tmp_path),
+        "--method",
+        "viability",
+        "--disturbance",
+        "max",
+        "--steps",
+        "40",
+        "--no-figures",
+    )
+    assert list(result["tables"]) == ["max"]
+    assert list(result["tables"]["max"]) == ["viability"]
+    assert result["figures"] == []
+
+
+def test_joint_text_output_names_the_figures(tmp_path, capsys):
+    code = cli.main(
+        [
+            "viability",
+            "joint",
+            "--out",
+            str(tmp_path),
+            "--steps",
+            "20",
+            "--no-progress",
+            "--disturbance",
+            "sign",
+        ]
+    )
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "robust" in text and "steps in violation" in text
+    assert "joint_state_space_sign.png" in text
+
+
+def test_joint_bad_ratio_is_an_error(tmp_path, capsys):
+    code = cli.main(
+        ["viability", "joint", "--out", str(tmp_path), "--w-ratio", "0.5", "--no-progress"]
+    )
+    assert code == 2
+    assert "discrete-time condition" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("group", "expected"), [("viability", "joint"), ("demo", "--out")])
+def test_help(group, expected, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([group, "--help"])
+    assert exit_info.value.code == 0
+    assert expected in capsys.readouterr().out
