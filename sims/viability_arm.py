@@ -5,8 +5,8 @@
   control period (:class:`systems.acceleration_plant.IdealAccelerationPlant`). The robust filter
   must show zero violations here.
 * ``multibody``: the real Baxter ``MultibodyPlant`` (14 arm joints) driven by the inverse-dynamics
-  torques ``tau = M(q_k)(a + w) + C v - g`` sampled at each control instant and held over the
-  period (:class:`systems.acceleration_plant.InverseDynamicsTorque`). Within a period ``M``, ``C``
+  torques ``tau = M(q_k)(a + w) + C v - g + D v`` (D: the URDF's joint damping) sampled at each
+  control instant and held over the period (or recomputed at ``MultibodyParams.torque_period``) (:class:`systems.acceleration_plant.InverseDynamicsTorque`). Within a period ``M``, ``C``
   and ``g`` change while the torque does not, so the real acceleration drifts from ``a + w``; the
   run measures that gap and the ``w_max`` that would cover it.
 
@@ -163,7 +163,7 @@ class ArmCartesianParams:
     postural_weight: float = 1e-3  # a of (2.56)
     side: str = "left"  # which arm's end effector is driven
     # Target: the initial gripper position moved by this offset (m, world frame), orientation
-    # kept. 1.5 m forward and sideways is beyond Baxter's ~1.2 m reach from the shoulder.
+    # kept. Without disturbance the gripper stops 1.11 m short of it: outside the workspace.
     target_offset: tuple[float, float, float] = (1.2, 0.6, 0.4)
     disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
     multibody: MultibodyParams = field(default_factory=MultibodyParams)
@@ -217,6 +217,7 @@ class ArmDiagramHandles:
     plant: MultibodyPlant | None = None  # the simulated MultibodyPlant (multibody runs)
     acceleration_log: object | None = None  # multibody: the plant's real accelerations
     log_period: float = 0.0  # of state_log
+    max_step: float = 1e-3  # integrator step bound of a continuous multibody plant
     ee_frame: object = None  # Cartesian: the driven end-effector frame (of model_plant)
     model_plant: MultibodyPlant | None = None  # Cartesian: the kinematic model of the QP
     ee_target: RigidTransform | None = None
@@ -312,6 +313,7 @@ def _connect_plant_and_logs(
         plant=system if plant_kind == "multibody" else None,
         acceleration_log=acceleration_log,
         log_period=log_period,
+        max_step=mb.max_step,
     )
 
 
@@ -493,7 +495,7 @@ def simulate(diagram, handles: ArmDiagramHandles, duration: float, meshcat=None)
         ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
         simulator.get_mutable_integrator().set_fixed_step_mode(True)
     elif handles.plant is not None and handles.plant.time_step() == 0.0:
-        ResetIntegratorFromFlags(simulator, "runge_kutta3", handles.log_period)
+        ResetIntegratorFromFlags(simulator, "runge_kutta3", handles.max_step)
     simulator.Initialize()
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)
