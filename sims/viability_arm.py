@@ -1041,7 +1041,7 @@ def _cli_run(kind: str, args) -> int:
     params = _params_from_args(kind, args)
     methods = METHODS if args.method == "all" else (args.method,)
     plants = PLANTS if args.plant == "both" else (args.plant,)
-    out = output_dir(args.out)
+    out = output_dir(args.out, "viability_arm")  # the same folder as `rdex demo`
     meshcat = start_meshcat() if args.meshcat else None
     if meshcat is not None and "multibody" not in plants:
         print("--meshcat shows the multibody runs; add --plant multibody or both", file=sys.stderr)

@@ -126,7 +126,6 @@ def _tmp():
 
 
 def test_cli_json_run(tmp_path, capsys):
-    pytest.importorskip("sims.viability_cli")  # the command group module; TODO drop when merged
     from sims.cli import main
 
     code = main(
@@ -151,8 +150,9 @@ def test_cli_json_run(tmp_path, capsys):
     payload = json.loads(capsys.readouterr().out)
     row = payload["plants"]["ideal"]["table"]["robust"]
     assert row["steps_in_violation"] == 0 and row["steps"] == 10
-    assert (tmp_path / "arm_joint_ideal_time.png").stat().st_size > 0
-    assert (tmp_path / "arm_joint.json").is_file()
+    folder = tmp_path / "viability_arm"
+    assert (folder / "arm_joint_ideal_time.png").stat().st_size > 0
+    assert json.loads((folder / "arm_joint.json").read_text())["scenario"] == "arm_joint"
 
 
 def test_bad_choices_are_clear_errors():
