@@ -1,0 +1,317 @@
+"""The exact scenario program at full size by constraint generation.
+
+A direct solve puts all N scenarios' LMIs into one SDP, which stops scaling near N = 1000. Here the SDP
+only ever holds a small working set W:
+
+1. solve min gamma on W (``dregion.solve_region_program``);
+2. find every scenario whose LMIs fail at that solution, by batched eigenvalues over all N (chunked);
+3. add the most violated few to W and repeat, until every scenario holds within ``tol``.
+
+The result is the optimum of the full program: it is optimal on W, a relaxation, and feasible on all N.
+Step 2 is screened by Weyl's inequality: once a scenario's violation v_i is known exactly at some point
+z_ref, at any later z it is at most ``v_i + ||M_i(z) - M_i(z_ref)|| - (gamma - gamma_ref)``, and
+``||M_i(dz)||`` is bounded through ``||dX_i|| <= ||A_i||_F ||dP|| + ||B_i||_F ||dY||``. Only scenarios whose
+bound does not rule out a violation are re-evaluated; a full exact pass at the end gives the certificate
+(the largest LMI eigenvalue over all N). Support scenarios are verified by removal: scenario i is of
+support when the optimum without it is lower.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from synthesis.dregion import (
+    DEFAULT_CHUNK,
+    REGION_LMIS,
+    LMISolution,
+    ProgramSpec,
+    RegionInfeasibleError,
+    check_batch,
+    lmi_max_eigenvalues,
+    n_decision,
+    solve_region_program,
+)
+
+
+@dataclass
+class ConstraintGenerationResult:
+    solution: LMISolution
+    working_set: np.ndarray  # scenario indices in the final SDP
+    support: np.ndarray  # verified support scenarios (removal lowers the optimum)
+    support_gammas: np.ndarray  # the optimum without each support scenario
+    certificate: float  # max over all N scenarios and LMIs of lambda_max(M) - (gamma - margin)
+    max_lmi_eigenvalues: dict[
+        str, float
+    ]  # per region LMI, max over N of lambda_max(M) - (gamma - margin)
+    n_scenarios: int
+    rounds: int
+    full_passes: int
+    evaluations: int  # scenario LMI evaluations, counting each scenario once per evaluation
+    solve_time: float  # time inside the SDP solver
+    total_time: float
+    history: list[dict] = field(default_factory=list)
+
+
+class _Screen:
+    """Exact violations at reference points plus Weyl bounds for every later point."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, spec: ProgramSpec, chunk: int):
+        self.A, self.B, self.spec, self.chunk = A, B, spec, chunk
+        N = A.shape[0]
+        self.norm_a = np.linalg.norm(A.reshape(N, -1), axis=1)  # Frobenius >= spectral
+        self.norm_b = np.linalg.norm(B.reshape(N, -1), axis=1)
+        self.v_ref = np.full((N, 3), np.inf)
+        self.ref_id = np.full(N, -1, dtype=np.int64)
+        self.refs: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self.full_passes = 0
+        self.evaluations = 0
+
+    def exact(self, idx: np.ndarray | None, sol: LMISolution) -> np.ndarray:
+        """Exact violations lambda_max(M_k) - (gamma - margin) of scenarios idx (all if None)."""
+        A = self.A if idx is None else self.A[idx]
+        B = self.B if idx is None else self.B[idx]
+        lam = lmi_max_eigenvalues(A, B, sol.P, sol.Y, self.spec.region, chunk=self.chunk)
+        self.evaluations += A.shape[0]
+        return lam - (sol.gamma - self.spec.margin)
+
+    def record(self, idx: np.ndarray | None, sol: LMISolution, v: np.ndarray) -> None:
+        self.refs.append((sol.P.copy(), sol.Y.copy(), sol.gamma))
+        rid = len(self.refs) - 1
+        if idx is None:
+            self.v_ref[:] = v
+            self.ref_id[:] = rid
+            self.full_passes += 1
+        else:
+            self.v_ref[idx] = v
+            self.ref_id[idx] = rid
+
+    def upper_bounds(self, sol: LMISolution) -> np.ndarray:
+        """(N, 3) upper bounds on every scenario's violations at ``sol``."""
+        if not self.refs:
+            return np.full(self.v_ref.shape, np.inf)
+        region = self.spec.region
+        dp = np.array([np.linalg.norm(sol.P - P, 2) for P, _, _ in self.refs])
+        dy = np.array([np.linalg.norm(sol.Y - Y, 2) for _, Y, _ in self.refs])
+        dg = np.array([sol.gamma - g for _, _, g in self.refs])
+        rid = self.ref_id
+        dx = self.norm_a * dp[rid] + self.norm_b * dy[rid]
+        s, c = math.sin(region.theta), math.cos(region.theta)
+        growth = np.stack(
+            [
+                2.0 * dx + 2.0 * region.alpha * dp[rid],
+                dx + region.r * dp[rid],
+                2.0 * (s + c) * dx,
+            ],
+            axis=1,
+        )
+        return self.v_ref + growth - dg[rid][:, None]
+
+
+def _pick(viol: np.ndarray, idx: np.ndarray, tol: float, k: int) -> np.ndarray:
+    """Up to k violated scenarios: the worst of each region LMI first, then the worst overall."""
+    worst = viol.max(axis=1)
+    chosen: list[int] = []
+    for col in range(viol.shape[1]):
+        j = int(np.argmax(viol[:, col]))
+        if viol[j, col] > tol and idx[j] not in chosen:
+            chosen.append(int(idx[j]))
+    order = np.argsort(-worst)
+    for j in order:
+        if len(chosen) >= k or worst[j] <= tol:
+            break
+        if idx[j] not in chosen:
+            chosen.append(int(idx[j]))
+    return np.array(chosen[: max(k, viol.shape[1])], dtype=np.int64)
+
+
+def _generate(
+    screen: _Screen,
+    pool_mask: np.ndarray,
+    working: list[int],
+    *,
+    solver: str,
+    tol: float,
+    add_per_round: int,
+    max_rounds: int,
+    full_fraction: float,
+    require_region: bool,
+    history: list[dict] | None,
+    progress: Callable[[dict], None] | None,
+) -> tuple[LMISolution, list[int], float, int]:
+    """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
+    the time in the solver and the number of rounds. Does not do the final certificate pass."""
+    A, B, spec = screen.A, screen.B, screen.spec
+    solve_time = 0.0
+    for rnd in range(1, max_rounds + 1):
+        w = np.array(sorted(working), dtype=np.int64)
+        sol = solve_region_program(A[w], B[w], spec, solver=solver, require_region=require_region)
+        solve_time += sol.solve_time
+        bounds = screen.upper_bounds(sol)
+        suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
+        if suspect.size > full_fraction * pool_mask.sum():
+            v = screen.exact(None, sol)
+            screen.record(None, sol, v)
+            idx = np.flatnonzero(pool_mask)
+            viol = v[idx]
+        else:
+            viol = screen.exact(suspect, sol) if suspect.size else np.empty((0, 3))
+            if suspect.size:
+                screen.record(suspect, sol, viol)
+            idx = suspect
+        worst = float(viol.max()) if viol.size else -math.inf
+        entry = {
+            "round": rnd,
+            "working_set": len(working),
+            "gamma": sol.gamma,
+            "checked": int(idx.size),
+            "max_violation": worst,
+            "solver_time": sol.solve_time,
+        }
+        if history is not None:
+            history.append(entry)
+        if progress is not None:
+            progress(entry)
+        if worst <= tol:
+            return sol, working, solve_time, rnd
+        new = _pick(viol, idx, tol, add_per_round)
+        new = [j for j in new.tolist() if j not in set(working)]
+        if not new:
+            raise RuntimeError(
+                f"constraint generation stalled in round {rnd}: the worst scenario violates by "
+                f"{worst:.3g} > tol {tol:.1g} but is already in the working set (solver {solver} "
+                "inaccurate?)"
+            )
+        working = working + new
+    raise RuntimeError(f"constraint generation did not converge in {max_rounds} rounds")
+
+
+def solve_constraint_generation(
+    A: np.ndarray,
+    B: np.ndarray,
+    spec: ProgramSpec = ProgramSpec(),
+    *,
+    solver: str = "clarabel",
+    tol: float = 1e-7,
+    n_initial: int | None = None,
+    add_per_round: int = 8,
+    max_rounds: int = 500,
+    full_fraction: float = 0.25,
+    find_support: bool = True,
+    support_rtol: float = 1e-5,
+    seed: int = 0,
+    chunk: int = DEFAULT_CHUNK,
+    progress: Callable[[dict], None] | None = None,
+) -> ConstraintGenerationResult:
+    """The exact optimum of min gamma over all N scenarios (see the module docstring).
+
+    ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied. Support
+    scenarios are the active working-set scenarios whose removal lowers gamma* by more than
+    ``support_rtol * |gamma*|``. Raises RegionInfeasibleError when gamma* >= 0.
+    """
+    t_start = time.perf_counter()
+    A, B = check_batch(A, B)
+    N = A.shape[0]
+    scale = max(1.0, spec.mu)
+    tol_abs = tol * scale
+    d = n_decision(A.shape[1], B.shape[2])
+    rng = np.random.default_rng(seed)
+    n0 = min(N, d if n_initial is None else n_initial)
+    if n0 < 1:
+        raise ValueError(f"n_initial must be >= 1, got {n_initial}")
+    if add_per_round < 1:
+        raise ValueError(f"add_per_round must be >= 1, got {add_per_round}")
+    working = sorted(rng.choice(N, size=n0, replace=False).tolist())
+    screen = _Screen(A, B, spec, chunk)
+    history: list[dict] = []
+    everyone = np.ones(N, dtype=bool)
+    common = dict(
+        solver=solver,
+        tol=tol_abs,
+        add_per_round=add_per_round,
+        max_rounds=max_rounds,
+        full_fraction=full_fraction,
+    )
+    sol, working, solve_time, rounds = _generate(
+        screen,
+        everyone,
+        working,
+        require_region=False,
+        history=history,
+        progress=progress,
+        **common,
+    )
+    # Certificate: one exact pass over all N at the final point (the screen is only a bound).
+    while True:
+        v = screen.exact(None, sol)
+        screen.record(None, sol, v)
+        if v.max() <= tol_abs:
+            break
+        sol, working, more_time, more_rounds = _generate(
+            screen,
+            everyone,
+            working,
+            require_region=False,
+            history=history,
+            progress=progress,
+            **common,
+        )
+        solve_time += more_time
+        rounds += more_rounds
+    if sol.gamma >= 0:
+        # Re-solve on the working set with the diagnosis switched on, which names the region.
+        w = np.array(working)
+        solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
+        raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
+    v_final = v
+    certificate = float(v_final.max())
+    per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
+
+    support, support_gammas = [], []
+    if find_support:
+        v_saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
+        w = np.array(working)
+        active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
+        threshold = sol.gamma - support_rtol * abs(sol.gamma)
+        for i in active.tolist():
+            screen.v_ref, screen.ref_id, screen.refs = (
+                v_saved[0].copy(),
+                v_saved[1].copy(),
+                list(v_saved[2]),
+            )
+            pool = everyone.copy()
+            pool[i] = False
+            reduced = [j for j in working if j != i]
+            relaxed = solve_region_program(
+                A[reduced], B[reduced], spec, solver=solver, require_region=False
+            )
+            solve_time += relaxed.solve_time
+            if relaxed.gamma >= threshold:
+                continue  # even the relaxation keeps the optimum: not of support
+            without, _, more_time, _ = _generate(
+                screen, pool, reduced, require_region=False, history=None, progress=None, **common
+            )
+            solve_time += more_time
+            if without.gamma < threshold:
+                support.append(i)
+                support_gammas.append(without.gamma)
+        screen.v_ref, screen.ref_id, screen.refs = v_saved
+    return ConstraintGenerationResult(
+        solution=sol,
+        working_set=np.array(sorted(working), dtype=np.int64),
+        support=np.array(support, dtype=np.int64),
+        support_gammas=np.array(support_gammas),
+        certificate=certificate,
+        max_lmi_eigenvalues=per_lmi,
+        n_scenarios=N,
+        rounds=rounds,
+        full_passes=screen.full_passes,
+        evaluations=screen.evaluations,
+        solve_time=solve_time,
+        total_time=time.perf_counter() - t_start,
+        history=history,
+    )
