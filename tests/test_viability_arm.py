@@ -4,10 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
 
 from models import baxter
 from sims import viability_arm as arm
@@ -61,47 +62,61 @@ def test_cartesian_robust_has_no_violation_and_naive_violates(kind):
     assert metrics["naive"]["steps_in_violation"] > 0
 
 
-def test_ideal_plant_is_the_exact_discrete_double_integrator():
-    # Constant acceleration and disturbance over one control period, RK2 steps of that period.
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(IdealAccelerationPlant(2, q0=[0.3, -0.2], v0=[1.0, -0.5]))
-    accel = builder.AddSystem(ConstantVectorSource([2.0, -7.0]))
-    dist = builder.AddSystem(ConstantVectorSource([0.5, 1.5]))
-    builder.Connect(accel.get_output_port(), plant.GetInputPort("acceleration"))
-    builder.Connect(dist.get_output_port(), plant.GetInputPort("disturbance"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    arm.ResetIntegratorFromFlags(simulator, "runge_kutta2", 0.05)
-    simulator.AdvanceTo(0.05)
-    x = plant.GetOutputPort("state").Eval(plant.GetMyContextFromRoot(simulator.get_context()))
-    q, v = step_double_integrator([0.3, -0.2], [1.0, -0.5], [2.5, -5.5], 0.05)
-    np.testing.assert_allclose(x, np.concatenate([q, v]), rtol=0, atol=1e-14)
+_finite = st.floats(-20.0, 20.0, allow_nan=False)
 
 
-def test_inverse_dynamics_torque_realizes_the_acceleration_at_the_sample():
+@settings(max_examples=60, deadline=None)
+@given(
+    q=st.lists(_finite, min_size=2, max_size=2),
+    v=st.lists(_finite, min_size=2, max_size=2),
+    a=st.lists(_finite, min_size=2, max_size=2),
+    w=st.lists(_finite, min_size=2, max_size=2),
+    dt=st.sampled_from([0.01, 0.05, 0.1]),
+)
+def test_ideal_plant_is_the_exact_discrete_double_integrator(q, v, a, w, dt):
+    # Constant acceleration and disturbance over one control period, one RK2 step of it.
+    plant = IdealAccelerationPlant(2, q0=q, v0=v)
+    simulator = Simulator(plant)
+    context = simulator.get_mutable_context()
+    plant.GetInputPort("acceleration").FixValue(context, a)
+    plant.GetInputPort("disturbance").FixValue(context, w)
+    arm.ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
+    simulator.AdvanceTo(dt)
+    x = plant.GetOutputPort("state").Eval(context)
+    q1, v1 = step_double_integrator(q, v, np.add(a, w), dt)
+    np.testing.assert_allclose(x, np.concatenate([q1, v1]), rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def torque_diagram():
     plant = MultibodyPlant(time_step=0.0)
     baxter.add_baxter(plant)
     builder = DiagramBuilder()
     builder.AddSystem(plant)
     torque = builder.AddSystem(InverseDynamicsTorque(plant, 0.01))
-    rng = np.random.default_rng(3)
-    a, w = rng.uniform(-5, 5, 14), rng.uniform(-1, 1, 14)
-    accel = builder.AddSystem(ConstantVectorSource(a))
-    dist = builder.AddSystem(ConstantVectorSource(w))
+    builder.ExportInput(torque.GetInputPort("acceleration"), "acceleration")
+    builder.ExportInput(torque.GetInputPort("disturbance"), "disturbance")
     builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
-    builder.Connect(accel.get_output_port(), torque.GetInputPort("acceleration"))
-    builder.Connect(dist.get_output_port(), torque.GetInputPort("disturbance"))
     builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
-    diagram = builder.Build()
+    return builder.Build(), plant
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_inverse_dynamics_torque_realizes_the_acceleration_at_the_sample(torque_diagram, seed):
+    diagram, plant = torque_diagram
+    rng = np.random.default_rng(seed)
+    limits = baxter.urdf_arm_joint_limits()
     context = diagram.CreateDefaultContext()
+    a, w = rng.uniform(-30, 30, 14), rng.uniform(-10, 10, 14)
+    diagram.GetInputPort("acceleration").FixValue(context, a)
+    diagram.GetInputPort("disturbance").FixValue(context, w)
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositions(
-        plant_context, baxter.default_arm_configuration() + rng.uniform(-0.3, 0.3, 14)
-    )
-    plant.SetVelocities(plant_context, rng.uniform(-1, 1, 14))
-    diagram.ExecuteInitializationEvents(context)  # samples M(q), C v - g + D v
+    plant.SetPositions(plant_context, rng.uniform(limits.q_min, limits.q_max))
+    plant.SetVelocities(plant_context, rng.uniform(-limits.v_max, limits.v_max))
+    diagram.ExecuteInitializationEvents(context)  # samples M(q) and C v - g + D v
     vdot = plant.get_generalized_acceleration_output_port().Eval(plant_context)
-    np.testing.assert_allclose(vdot, a + w, atol=1e-8)
+    np.testing.assert_allclose(vdot, a + w, rtol=1e-9, atol=1e-8)
 
 
 def test_multibody_run_simulates_and_reports_the_gap():
