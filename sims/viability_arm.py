@@ -847,7 +847,16 @@ def _run_scenario(kind: str, params, methods, plants, out_dir: Path, meshcat, pr
 
     jobs = [(plant, method) for plant in plants for method in methods]
     runs: dict[str, dict[str, ArmRun]] = {plant: {} for plant in plants}
-    result: dict = {"scenario": label, "params": _params_summary(params), "plants": {}}
+    # File names carry the disturbance kind: the thesis shows both max (Figs. 2.12-2.17) and
+    # velocity-sign (Figs. 2.18-2.32) runs.
+    stem = f"{label}_{params.disturbance.kind}"
+    result: dict = {
+        "scenario": label,
+        "disturbance": params.disturbance.kind,
+        "name": stem,
+        "params": _params_summary(params),
+        "plants": {},
+    }
     for plant, method in tqdm(jobs, desc=label, file=sys.stderr, disable=not progress):
         live = meshcat if plant == "multibody" else None
         diagram, handles = build(params, method, plant, live)
@@ -861,7 +870,7 @@ def _run_scenario(kind: str, params, methods, plants, out_dir: Path, meshcat, pr
             if live is not None:
                 from sims.common import save_replay
 
-                replay = save_replay(live, out_dir / f"{label}_{method}_replay.html")
+                replay = save_replay(live, out_dir / f"{stem}_{method}_replay.html")
                 entry.setdefault("replays", {})[method] = replay
                 live.DeleteRecording()
         result["w_max"] = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
@@ -878,13 +887,13 @@ def _run_scenario(kind: str, params, methods, plants, out_dir: Path, meshcat, pr
             result["plants"][plant]["plotted_joint"] = baxter.ARM_JOINT_NAMES[joint]
         title = f"Baxter {label.replace('_', ' ')}, {plant} plant, {params.disturbance.kind} w"
         figures.append(
-            plot_joint_time(by_method, joint, out_dir / f"{label}_{plant}_time.png", title)
+            plot_joint_time(by_method, joint, out_dir / f"{stem}_{plant}_time.png", title)
         )
         figures.append(
-            plot_state_space(by_method, joint, out_dir / f"{label}_{plant}_state_space.png", title)
+            plot_state_space(by_method, joint, out_dir / f"{stem}_{plant}_state_space.png", title)
         )
         if kind == "cartesian":
-            figures.append(plot_cartesian(by_method, out_dir / f"{label}_{plant}_ee.png", title))
+            figures.append(plot_cartesian(by_method, out_dir / f"{stem}_{plant}_ee.png", title))
     result["figures"] = figures
     return result
 
@@ -957,12 +966,18 @@ def print_tables(result: dict, file=None) -> None:
 
 
 def run_all(out_dir: Path) -> dict:
-    """Both Baxter tests on both plants, every method (for ``rdex demo``)."""
+    """The thesis' Baxter tests on both plants, every method (for ``rdex demo``): joint space
+    with the maximal (Figs. 2.12-2.17) and the velocity-sign (Figs. 2.18-2.23) disturbance,
+    Cartesian with the velocity-sign disturbance (Figs. 2.24-2.32)."""
     out_dir = Path(out_dir)
-    return {
-        "arm_joint": run_arm_joint(out_dir=out_dir),
-        "arm_cartesian": run_arm_cartesian(out_dir=out_dir),
-    }
+    runs = [
+        run_arm_joint(ArmJointParams(disturbance=DisturbanceParams(kind="max")), out_dir=out_dir),
+        run_arm_joint(ArmJointParams(disturbance=DisturbanceParams(kind="sign")), out_dir=out_dir),
+        run_arm_cartesian(
+            ArmCartesianParams(disturbance=DisturbanceParams(kind="sign")), out_dir=out_dir
+        ),
+    ]
+    return {result["name"]: result for result in runs}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -1047,8 +1062,7 @@ def _cli_run(kind: str, args) -> int:
         print("--meshcat shows the multibody runs; add --plant multibody or both", file=sys.stderr)
     runner = run_arm_joint if kind == "joint" else run_arm_cartesian
     result = runner(params, methods, plants, out, meshcat, progress=not args.no_progress)
-    label = result["scenario"]
-    result["table_file"] = write_json(out / f"{label}.json", result)
+    result["table_file"] = write_json(out / f"{result['name']}.json", result)
     if args.json:
         print_json(result)
     else:

@@ -166,8 +166,8 @@ def test_cli_json_run(tmp_path, capsys):
     row = payload["plants"]["ideal"]["table"]["robust"]
     assert row["steps_in_violation"] == 0 and row["steps"] == 10
     folder = tmp_path / "viability_arm"
-    assert (folder / "arm_joint_ideal_time.png").stat().st_size > 0
-    assert json.loads((folder / "arm_joint.json").read_text())["scenario"] == "arm_joint"
+    assert (folder / "arm_joint_max_ideal_time.png").stat().st_size > 0
+    assert json.loads((folder / "arm_joint_max.json").read_text())["scenario"] == "arm_joint"
 
 
 def test_bad_choices_are_clear_errors():
