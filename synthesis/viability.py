@@ -38,6 +38,9 @@ DISTURBANCES = ("random", "max", "min", "sign")
 # States within this distance (rad or rad/s) of the kernel count as inside it, so one rounding
 # error on an active bound does not switch a safe trajectory to the emergency brake of Alg. 4.
 KERNEL_TOLERANCE = 1e-9
+# Floor for q_max - q in -v^2 / (2 (q_max - q)): far below any meaningful gap, large enough that
+# the quotient cannot overflow for any physical velocity.
+_TINY_GAP = 1e-150
 
 
 def _as_float_array(name: str, value) -> np.ndarray:
@@ -186,36 +189,38 @@ class UpperBoundTerms:
         )
 
 
-def _position_upper(gap, v, dt):
-    """Alg. 1, upper half: the largest effective acceleration ``a = u + w`` keeping
-    ``q + t v + t^2 a / 2 <= q_max`` for all ``t`` in ``[0, dt]``; ``gap = q_max - q``."""
-    stop_in_step = -v / dt  # (2.37): below it the velocity changes sign inside the step
-    at_step_end = (2.0 / dt**2) * (gap - dt * v)  # (2.40)
-    # (2.39): the peak inside the step stays below q_max. At q >= q_max with v > 0 no
-    # acceleration avoids leaving the bound (-inf); the v == 0 case never uses this term.
-    peak_inside = np.divide(
-        -(v * v), 2.0 * gap, out=np.full(np.shape(gap), -np.inf), where=gap > 0.0
-    )
-    # For v > 0 the feasible set is {a <= min(a1, a2)} U {a1 <= a <= a3}; a3 >= a1 <=> a2 >= a1,
-    # so it is the half-line up to a3 exactly when a3 >= a1 (">=" so q == q_max, v == 0 gives 0).
-    must_turn = (v > 0.0) & (at_step_end < stop_in_step)
-    return np.where(must_turn, np.minimum(stop_in_step, peak_inside), at_step_end)
+def _effective_upper(gap, v, braking, dt):
+    """Upper bounds on the effective acceleration ``a = u + w`` from the position inequality
+    (Alg. 1, upper half) and the viability inequality (Alg. 2, upper half), sharing their terms;
+    ``gap = q_max - q``, ``braking`` the kernel's braking authority ``a_max - w_max``.
 
-
-def _viability_upper(gap, v, braking, dt):
-    """Alg. 2, upper half: the largest effective acceleration with the next state below the
-    kernel's upper boundary ``v+ <= sqrt(2 braking (q_max - q+))``; ``gap = q_max - q``.
-
-    The left side increases and the right side decreases with ``a``, so the feasible set is a
-    half-line; it ends at ``-v/dt`` (next velocity <= 0) or at the larger root of (2.49).
+    Returns ``(position, viability)``.
     """
+    stop = v * (-1.0 / dt)  # (2.37), (2.48): below it the velocity changes sign in the step
+    end_gap = gap - dt * v  # q_max - (q + dt v)
+    vv = v * v
+    # Position, all t in [0, dt]. At the step's end (2.40):
+    at_step_end = end_gap * (2.0 / dt**2)
+    # (2.39): the peak inside the step stays below q_max. At q >= q_max with v > 0 no
+    # acceleration avoids leaving the bound: the floored gap makes the term hugely negative
+    # (clipped to -a_max later; such states are outside the kernel). v == 0 never uses it.
+    peak_inside = vv * -0.5 / np.maximum(gap, _TINY_GAP)
+    # For v > 0 the feasible set is {a <= min(a1, a2)} U {a1 <= a <= a3}, and a3 >= a1 <=>
+    # a2 >= a1 <=> 2 gap >= dt v: the half-line up to a3 when a3 >= a1 (">=" so q == q_max,
+    # v == 0 gives 0), else up to a2 (then a2 < a1, so min(a1, a2) = a2).
+    must_turn = (v > 0.0) & (at_step_end < stop)
+    position = np.where(must_turn, peak_inside, at_step_end)
+    # Viability (2.46)-(2.52): v+ <= sqrt(2 braking (q_max - q+)). The left side increases and
+    # the right side decreases with a, so the feasible set is a half-line ending at -v/dt (next
+    # velocity <= 0) or at the larger root of a a^2 + b a + c = 0 (Alg. 2).
     a = dt * dt
-    b = 2.0 * dt * v + braking * a
-    c = v * v - 2.0 * braking * (gap - dt * v)
-    discriminant = b * b - 4.0 * a * c
-    root = (np.sqrt(np.maximum(discriminant, 0.0)) - b) / (2.0 * a)
-    stop = -v / dt  # (2.48)
-    return np.where(discriminant >= 0.0, np.maximum(stop, root), stop)
+    b = v * (2.0 * dt) + braking * a
+    c = vv - 2.0 * braking * end_gap
+    discriminant = b * b - (4.0 * a) * c
+    # Without real roots (discriminant < 0) the clamped "root" is -b / 2a = -v/dt - braking/2,
+    # below -v/dt, so the maximum falls back to -v/dt as Alg. 2 does.
+    root = (np.sqrt(np.maximum(discriminant, 0.0)) - b) * (0.5 / a)
+    return position, np.maximum(stop, root)
 
 
 def _naive_upper(gap, v, v_max, a_max, dt):
@@ -233,11 +238,11 @@ def upper_bound_terms(q, v, limits: JointLimits, dt: float, w_max=0.0) -> UpperB
     dt = _check_dt(dt)
     w = _disturbance_bound(limits, w_max)
     q, v = _check_state(q, v)
-    gap = limits.q_max - q
+    position, viability = _effective_upper(limits.q_max - q, v, limits.a_max - w, dt)
     return UpperBoundTerms(
-        position=_position_upper(gap, v, dt) - w,
+        position=position - w,
         velocity=(limits.v_max - v) / dt - w,
-        viability=_viability_upper(gap, v, limits.a_max - w, dt) - w,
+        viability=viability - w,
         actuator=np.broadcast_to(limits.a_max, np.broadcast(q, v, limits.a_max).shape),
     )
 
@@ -321,10 +326,8 @@ class _BoundsEvaluator:
                 ub = np.where(conflict, brake, ub)
             return lb, ub
         # Alg. 3 on the effective acceleration u + w, minus the worst disturbance +w.
-        effective = np.minimum(
-            np.minimum(_position_upper(gap, v_s, dt), (self.v_max_s - v_s) / dt),
-            _viability_upper(gap, v_s, self.braking_s, dt),
-        )
+        position, viability = _effective_upper(gap, v_s, self.braking_s, dt)
+        effective = np.minimum(np.minimum(position, (self.v_max_s - v_s) / dt), viability)
         # The command range stays [-a_max, a_max]; on the kernel -a_max <= upper holds in exact
         # arithmetic, the lower clip only removes rounding.
         upper = np.maximum(np.minimum(effective - self.w_s, self.a_max_s), -self.a_max_s)
