@@ -177,3 +177,30 @@ def test_bad_choices_are_clear_errors():
         arm.run_arm_joint(arm.ArmJointParams(duration=0.1), ["robust"], ["rigid"], _tmp())
     with pytest.raises(ValueError, match="side"):
         arm.ArmCartesianParams(side="middle")
+
+
+@pytest.mark.slow
+def test_cli_meshcat_replay(tmp_path):
+    from sims.cli import main
+
+    code = main(
+        [
+            "viability",
+            "arm-joint",
+            "--method",
+            "robust",
+            "--plant",
+            "multibody",
+            "--duration",
+            "0.2",
+            "--meshcat",
+            "--no-hold",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert code == 0
+    replay = tmp_path / "viability_arm" / "arm_joint_sign_robust_replay.html"
+    text = replay.read_text()
+    assert "<html" in text.lower() and "animation" in text.lower()
