@@ -29,6 +29,7 @@ from typing import ClassVar
 import numpy as np
 
 _TWO_PI = 2.0 * math.pi
+_FOUR_EPS = 4.0 * float(np.finfo(float).eps)
 
 
 def _down(x: np.ndarray, steps: int = 1) -> np.ndarray:
@@ -197,7 +198,7 @@ def ipow(x: Interval, exponent) -> Interval:
 
 def _contains_point_mod_2pi(lo: np.ndarray, hi: np.ndarray, phase: float) -> np.ndarray:
     """Does ``[lo, hi]`` contain some ``phase + 2 k pi``? Errs towards yes (safe for enclosures)."""
-    slack = 4.0 * np.finfo(float).eps * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    slack = _FOUR_EPS * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
     k0 = np.floor((lo - phase) / _TWO_PI)
     hit = np.zeros(lo.shape, dtype=bool)
     for dk in (0.0, 1.0, 2.0):

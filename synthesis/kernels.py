@@ -290,29 +290,38 @@ def _braking_decel(dynamics, qa, qb, va, vb) -> float:
     return -float(low[0])
 
 
-def _extended_target(boxes, qa, qb, va, dynamics, chain_limit):
+def _extended_target(boxes_by_left_edge, qa, qb, va, dynamics, chain_limit):
     """Alg. 9 (ModifyL1Area), generalized: an Area 1 region ``[qa, qb] x [va, ...]`` sits on a
     box whose top is ``va``; the boxes right of ``qb`` (Area 2's, analyzed first) are viable
     with everything below them. Walking right along them with the running minimum ``L`` of
     their tops, target ``(q_e, L)`` is valid (every state at ``v <= L`` on ``[qa, q_e]`` is
     viable) and gives the braking curve ``L^2 + 2 a (q_e - qa)`` at ``qa``, ``a`` bounded on
-    ``[qa, q_e]``. Returns the best ``(q_end, base, target_v)`` (the original if none is better)."""
-    best = (qb, va, va)
-    best_score = va * va + 2.0 * _braking_decel(dynamics, qa, qb, va, va) * (qb - qa)
+    ``[qa, q_e]``. Returns the best ``(q_end, base, target_v)`` (the original if none is better).
+    """
+    edges, levels = [qb], [va]
     edge, level = qb, va
     for _ in range(chain_limit):
         step = next(
-            (b for b in reversed(boxes) if abs(b.q_min - edge) <= 1e-12 and b.v_min <= level),
-            None,
+            (b for b in reversed(boxes_by_left_edge.get(edge, ())) if b.v_min <= level), None
         )
         if step is None:
             break
         level = min(level, step.v_max)
         edge = step.q_max
-        score = level * level + 2.0 * _braking_decel(dynamics, qa, edge, level, level) * (edge - qa)
-        if score > best_score:
-            best, best_score = (edge, level, level), score
-    return best
+        edges.append(edge)
+        levels.append(level)
+    if len(edges) == 1:
+        return qb, va, va
+    ends = np.array(edges)
+    bases = np.array(levels)
+    low, _ = inner_acceleration_bounds_1dof(
+        dynamics,
+        Interval(np.full((1, ends.size), qa), ends[None, :]),
+        Interval(bases[None, :], bases[None, :]),
+    )
+    scores = bases**2 + 2.0 * (-low) * (ends - qa)
+    best = int(np.argmax(scores))
+    return float(ends[best]), float(bases[best]), float(bases[best])
 
 
 def extended_bravo(
@@ -353,6 +362,7 @@ def extended_bravo(
     trh_pos = threshold_fraction * (params.q_max - params.q_min)
     trh_vel = threshold_fraction * (params.v_max - params.v_min)
     boxes: list[Box] = []
+    by_left_edge: dict[float, list[Box]] = {}  # boxes by exact left edge, for Alg. 9
     # priority: larger q_max first; a counter keeps the order deterministic
     queue: list[tuple[float, int, tuple]] = []
     counter = 0
@@ -368,6 +378,10 @@ def extended_bravo(
     def too_small(region) -> bool:
         return region[1] - region[0] <= trh_pos or region[3] - region[2] <= trh_vel
 
+    def small_but_not_empty(region) -> bool:
+        # extents below 1e-9 are the rounding of a box that reaches the region's side
+        return region[1] - region[0] > 1e-9 and region[3] - region[2] > 1e-9 and too_small(region)
+
     while queue:
         region = heapq.heappop(queue)[2]
         qa, qb, va, vb, target_v, parent_box = region
@@ -380,7 +394,7 @@ def extended_bravo(
                 f"extended_bravo: more than {max_regions} regions; raise the threshold"
             )
         if extend_targets and parent_box is not None:
-            qb, va, target_v = _extended_target(boxes, qa, qb, va, dynamics, chain_limit)
+            qb, va, target_v = _extended_target(by_left_edge, qa, qb, va, dynamics, chain_limit)
         low, _ = inner_acceleration_bounds_1dof(
             dynamics, Interval([[qa]], [[qb]]), Interval([[va]], [[vb]])
         )
@@ -395,11 +409,14 @@ def extended_bravo(
         box = Box(qa, q_star, va, v_star)
         area2 = (q_star, qb, va, vb, target_v, None)  # right of the box, same target
         area1 = (qa, q_star, v_star, vb, v_star, box)  # above the box, target: its top
-        if literal_alg8 and (too_small(area1) or too_small(area2)):
-            # Alg. 8 as printed: one child under a threshold discards both and the box
+        if literal_alg8 and (small_but_not_empty(area1) or small_but_not_empty(area2)):
+            # Alg. 8 as printed: one child under a threshold discards both and the box. A child
+            # of zero extent (the box reaches the region's top or right side) is not "under a
+            # threshold": it does not exist, and keeping the box is what Fig. 3.7 shows.
             discarded += 3
             continue
         boxes.append(box)
+        by_left_edge.setdefault(box.q_min, []).append(box)
         push(area2)
         push(area1)
     return BravoResult(

@@ -59,6 +59,7 @@ class TorqueViabilityFilter(LeafSystem):
             period_sec=certified.dt, offset_sec=0.0, update=self._update
         )
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)  # lets tests trigger one update
         self.DeclareStateOutputPort("torque", self._torque_index)
         self.DeclareStateOutputPort("acceleration", self._command_index)
         self.DeclareStateOutputPort("bounds", self._bounds_index)

@@ -1,0 +1,546 @@
+"""``rdex kernel``: viability kernels under torque limits (thesis chapter 3 and beyond).
+
+* ``rdex kernel pendulum [--length 1.5|2.0] [--method exact|bravo|certified|all]
+  [--threshold T] [--out DIR] [--json]``: the torque-limited pendulum of Sec. 3.4; figures of
+  the boxes over the exact kernel (Figs. 3.7-3.9 style).
+* ``rdex kernel double-pendulum [--out DIR] [--json] [--meshcat [--no-hold]]``: a certified
+  invariant set, the torque-aware filter in simulation, and a coarse brute-force comparison.
+* ``rdex kernel gilbert-tan [--out DIR] [--json]``: the LP-based admissible set of Sec. 3.2.1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from sims.common import (
+    add_output_args,
+    keep_meshcat_alive,
+    output_dir,
+    print_json,
+    save_replay,
+    start_meshcat,
+    write_json,
+)
+from synthesis import kernels as K
+
+METHODS = ("exact", "bravo", "certified", "all")
+DOUBLE_PENDULUM_BOX = {"q_min": -0.6, "q_max": 0.6, "v_max": 2.0}  # as in double_pendulum.sdf
+DOUBLE_PENDULUM_DT = 1e-3  # s, filter period
+DOUBLE_PENDULUM_TORQUE_DISTURBANCE = 0.05  # N m per joint
+BRUTE_FORCE_POINTS = 7  # per state dimension: 7^4 = 2401 grid states
+
+
+def _threshold(text: str) -> float:
+    try:
+        value = float(Fraction(text))
+    except (ValueError, ZeroDivisionError) as err:
+        raise argparse.ArgumentTypeError(
+            f"threshold {text!r} is not a number or a fraction like 1/200"
+        ) from err
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"threshold {text} must be in (0, 1), e.g. 1/200")
+    return value
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"{text} must be > 0")
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
+
+
+def _plot_boxes(params, exact, result, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    for box in result.boxes:
+        ax.add_patch(
+            Rectangle(
+                (box.q_min, box.v_min),
+                box.q_max - box.q_min,
+                box.v_max - box.v_min,
+                facecolor="tab:blue",
+                edgecolor="white",
+                linewidth=0.3,
+                alpha=0.75,
+            )
+        )
+    ax.plot(exact.q, exact.v_upper, "k", lw=1.6, label="exact kernel boundary")
+    ax.set_xlim(params.q_min, params.q_max)
+    ax.set_ylim(params.v_min, params.v_max * 1.05)
+    ax.set_xlabel("q [rad]")
+    ax.set_ylabel("v [rad/s]")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _plot_certified(params, exact, certified, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    q = np.linspace(params.q_min, params.q_max, 2001)
+    fig, (ax, ax_gap) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
+    ax.fill_between(q, 0.0, certified.upper(q), color="tab:green", alpha=0.5, label="certified")
+    ax.plot(exact.q, exact.v_upper, "k", lw=1.2, label="exact kernel")
+    ax.plot(exact.q, exact.boundary_upper, "k--", lw=0.8, label="braking boundary (uncapped)")
+    ax.set_ylim(0.0, params.v_max * 1.25)
+    ax.set_ylabel("v [rad/s]")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    exact_q = np.minimum(K.energy_boundary(params, q[:-1]), params.v_max)
+    ax_gap.plot(q[:-1], 100.0 * (exact_q - certified.upper(q[:-1])) / exact_q, "tab:green")
+    ax_gap.set_ylabel("gap [% of exact]")
+    ax_gap.set_xlabel("q [rad]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _plot_gilbert_tan(result, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    q_lim, v_lim, a_lim = 2.0, 5.0, 10.0
+    q = np.linspace(-q_lim, q_lim, 400)
+    continuous = np.minimum(np.sqrt(2.0 * a_lim * (q_lim - q)), v_lim)
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    ax.plot(q, continuous, "k", label="chapter 2 kernel (continuous time)")
+    ax.plot(
+        result.q, result.v_max_viable, "o-", ms=3, label=f"Gilbert-Tan LPs, t* = {result.horizon}"
+    )
+    ax.set_xlabel("q [rad]")
+    ax.set_ylabel("largest admissible v [rad/s]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _plot_double_pendulum(certified, grid_q, grid_v, brute, run, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from synthesis.viability import max_viable_velocity
+
+    lim = certified.limits
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0))
+    for j, ax in enumerate(axes[:2]):
+        q = np.linspace(lim.q_min[j], lim.q_max[j], 300)
+        up = np.minimum(max_viable_velocity(q, lim.select(j), certified.w_max[j]), lim.v_max[j])
+        down = -np.minimum(
+            max_viable_velocity(-q, lim.select(j).mirrored(), certified.w_max[j]), lim.v_max[j]
+        )
+        ax.fill_between(q, down, up, color="tab:green", alpha=0.4, label="certified (per joint)")
+        others = [i for i in range(2) if i != j]
+        at_rest = np.all(np.abs(grid_q[:, others]) < 1e-9, axis=1) & np.all(
+            np.abs(grid_v[:, others]) < 1e-9, axis=1
+        )
+        ok = brute & at_rest
+        ax.plot(grid_q[ok, j], grid_v[ok, j], "k.", ms=5, label="brute force viable")
+        ax.plot(grid_q[~brute & at_rest, j], grid_v[~brute & at_rest, j], "rx", ms=5, label="not")
+        ax.set_xlabel(f"q{j + 1} [rad]")
+        ax.set_ylabel(f"v{j + 1} [rad/s]")
+        ax.set_title(f"joint {j + 1} (other joint at 0, at rest)", fontsize=10)
+        ax.legend(fontsize=7, loc="lower left")
+    ax = axes[2]
+    for j in range(2):
+        ax.plot(run.times, run.q[:, j], label=f"q{j + 1}")
+        ax.axhline(lim.q_max[j], color="gray", lw=0.6, ls="--")
+        ax.axhline(lim.q_min[j], color="gray", lw=0.6, ls="--")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("q [rad]")
+    ax.set_title("filtered reckless command, saturated torques", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Commands
+# ---------------------------------------------------------------------------------------------
+
+
+def pendulum_report(
+    length: float,
+    method: str,
+    threshold: float | None,
+    out_dir: Path | None,
+    num_cells: int = 1000,
+) -> dict:
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
+    params = K.PendulumParameters(length=length)
+    dynamics = K.pendulum_dynamics(params)
+    start = time.perf_counter()
+    exact = K.exact_kernel_boundary(params)
+    report: dict = {
+        "length_m": length,
+        "mass_kg": params.mass,
+        "torque_limit_Nm": params.torque_limit,
+        "q_range_rad": [params.q_min, params.q_max],
+        "v_range_rad_s": [params.v_min, params.v_max],
+        "exact": {
+            "v_max_viable_at_q0": float(exact.v_upper[0]),
+            "braking_boundary_at_q0_uncapped": float(exact.boundary_upper[0]),
+            "closed_form_v_at_q0": float(K.energy_boundary(params, params.q_min)),
+            "integration_vs_closed_form_max_error": exact.closed_form_error,
+            "seconds": time.perf_counter() - start,
+        },
+    }
+    if method in ("bravo", "all"):
+        fractions = K.THRESHOLD_FRACTIONS if threshold is None else (threshold,)
+        runs = []
+        for fraction in fractions:
+            result = K.extended_bravo(params, fraction, dynamics=dynamics)
+            gap = K.worst_case_gap(exact, result.coverage)
+            entry = {
+                "threshold_fraction": fraction,
+                "boxes": len(result.boxes),
+                "thesis_boxes": K.THESIS_BOX_COUNTS.get(fraction),
+                "v_at_q0_exact": gap["exact_at_q_min"],
+                "v_at_q0_approx": gap["approx_at_q_min"],
+                "gap_at_q0_percent": gap["gap_at_q_min_percent"],
+                "thesis_v_at_q0": K.THESIS_WORST_POINT.get(fraction),
+                "inside_exact": bool(
+                    all(
+                        b.v_max <= min(params.v_max, float(K.energy_boundary(params, b.q_max)))
+                        for b in result.boxes
+                    )
+                ),
+                "seconds": result.seconds,
+            }
+            if out_dir is not None:
+                entry["figure"] = _plot_boxes(
+                    params,
+                    exact,
+                    result,
+                    out_dir / f"kernel_pendulum_l{length:g}_bravo_{round(1 / fraction)}.png",
+                    f"extended Bravo, l = {length:g} m, threshold 1/{round(1 / fraction)}: "
+                    f"{len(result.boxes)} boxes, gap at q=0 {gap['gap_at_q_min_percent']:.2f} %",
+                )
+            runs.append(entry)
+        report["bravo"] = runs
+    if method in ("certified", "all"):
+        certified = K.certified_pendulum_kernel(params, num_cells, dynamics=dynamics)
+        # the timing of a warm call (the first one also pays numpy's first-use costs)
+        certified = K.certified_pendulum_kernel(params, num_cells, dynamics=dynamics)
+        gap = K.worst_case_gap(exact, certified.upper)
+        entry = {
+            "cells": num_cells,
+            "v_at_q0_exact": gap["exact_at_q_min"],
+            "v_at_q0_approx": gap["approx_at_q_min"],
+            "gap_at_q0_percent": gap["gap_at_q_min_percent"],
+            "worst_gap_percent": gap["worst_gap_percent"],
+            "inside_exact": gap["inside_exact"],
+            "seconds": certified.seconds,
+            "mpmath_verified": K.verify_certified_kernel_mpmath(certified),
+            "boxes": num_cells,
+        }
+        if out_dir is not None:
+            entry["figure"] = _plot_certified(
+                params,
+                exact,
+                certified,
+                out_dir / f"kernel_pendulum_l{length:g}_certified.png",
+                f"certified inner kernel, l = {length:g} m, {num_cells} cells: worst gap "
+                f"{gap['worst_gap_percent']:.3f} %, {1e3 * certified.seconds:.2f} ms",
+            )
+        report["certified"] = entry
+    summary = report.get("certified") or (report.get("bravo") or [None])[-1]
+    report["v_max_viable_at_q0_exact"] = report["exact"]["v_max_viable_at_q0"]
+    if summary is not None:
+        report["v_max_viable_at_q0_approx"] = summary["v_at_q0_approx"]
+        report["worst_gap_percent"] = summary.get("worst_gap_percent", summary["gap_at_q0_percent"])
+        report["box_count"] = summary["boxes"]
+        report["seconds"] = summary["seconds"]
+    else:
+        report["v_max_viable_at_q0_approx"] = report["v_max_viable_at_q0_exact"]
+        report["worst_gap_percent"] = 0.0
+        report["box_count"] = 0
+        report["seconds"] = report["exact"]["seconds"]
+    return report
+
+
+def double_pendulum_dynamics():
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from models.pendulums import add_double_pendulum
+    from synthesis.intervals import PlantIntervalDynamics
+
+    plant = MultibodyPlant(0.0)
+    add_double_pendulum(plant)
+    plant.Finalize()
+    return PlantIntervalDynamics(plant)
+
+
+def sample_certified_states(certified, count: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """States in the certified set, most of them on its boundary (the hardest to keep)."""
+    from synthesis.viability import max_viable_velocity
+
+    lim = certified.limits
+    n = lim.n_joints
+    q = rng.uniform(lim.q_min, lim.q_max, (count, n))
+    up = np.minimum(max_viable_velocity(q, lim, certified.w_max), lim.v_max)
+    down = -np.minimum(max_viable_velocity(-q, lim.mirrored(), certified.w_max), lim.v_max)
+    side = rng.choice([0.0, 1.0], (count, n))
+    depth = np.where(rng.uniform(size=(count, 1)) < 0.7, 1.0 - 1e-9, rng.uniform(size=(count, n)))
+    v = np.where(side > 0.5, up, down) * depth
+    return q, v
+
+
+def double_pendulum_report(
+    out_dir: Path | None, *, num_sims: int = 6, duration: float = 2.0, meshcat=None
+) -> dict:
+    from models.pendulums import add_double_pendulum
+    from sims.kernel_sim import simulate_torque_limited
+
+    dynamics = double_pendulum_dynamics()
+    box = DOUBLE_PENDULUM_BOX
+    certified = K.certify_invariant_set(
+        dynamics,
+        box["q_min"],
+        box["q_max"],
+        box["v_max"],
+        DOUBLE_PENDULUM_DT,
+        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+    )
+    start = time.perf_counter()
+    grid_q, grid_v, brute = K.brute_force_viable(
+        dynamics, box["q_min"], box["q_max"], box["v_max"], points_per_dim=BRUTE_FORCE_POINTS
+    )
+    brute_seconds = time.perf_counter() - start
+    inside = certified.contains(grid_q, grid_v)
+    union = inside | brute
+    rng = np.random.default_rng(3)
+    q0s, v0s = sample_certified_states(certified, num_sims, rng)
+    runs = []
+    for k in range(num_sims):
+        run = simulate_torque_limited(
+            add_double_pendulum,
+            certified,
+            q0s[k],
+            v0s[k],
+            duration,
+            seed=k,
+            disturbance_kind=("random", "sign", "max")[k % 3],
+            meshcat=meshcat if k == 0 else None,
+        )
+        runs.append(run)
+    report = {
+        "state_box": box,
+        "dt_s": DOUBLE_PENDULUM_DT,
+        "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+        "effort_limits_Nm": dynamics.effort_upper,
+        "certified": {
+            "alpha": certified.alpha,
+            "a_max": certified.limits.a_max,
+            "w_max": certified.w_max,
+            "cells": certified.num_cells,
+            "discrete_time_condition": certified.condition_satisfied,
+            "seconds": certified.seconds,
+        },
+        "brute_force": {
+            "grid_points_per_dim": BRUTE_FORCE_POINTS,
+            "grid_states": len(brute),
+            "viable_by_braking": int(brute.sum()),
+            "seconds": brute_seconds,
+        },
+        "grid_states_in_certified_set": int(inside.sum()),
+        "grid_states_viable_union": int(union.sum()),
+        "certified_share_of_viable_percent": float(100.0 * inside.sum() / union.sum()),
+        "certified_not_found_by_braking": int((inside & ~brute).sum()),
+        "simulations": {
+            "runs": num_sims,
+            "duration_s": duration,
+            "max_limit_violation": max(r.max_limit_violation for r in runs),
+            "left_certified_set": any(r.left_certified_set for r in runs),
+            "saturation_acted": any(r.saturation_acted for r in runs),
+            "peak_torque_fraction": float(
+                max(np.max(np.abs(r.commanded_torque) / dynamics.effort_upper) for r in runs)
+            ),
+        },
+    }
+    # CLI summary keys, as for the pendulum (velocity at q = 0 of joint 1, others at rest)
+    from synthesis.viability import max_viable_velocity
+
+    at_zero = np.all(np.abs(grid_q) < 1e-9, axis=1) & (np.abs(grid_v[:, 1]) < 1e-9)
+    report["v_max_viable_at_q0_approx"] = float(
+        min(
+            max_viable_velocity(0.0, certified.limits.select(0), certified.w_max[0])[0],
+            box["v_max"],
+        )
+    )
+    viable_speeds = grid_v[at_zero & brute & (grid_v[:, 0] >= 0), 0]
+    report["v_max_viable_at_q0_exact"] = float(viable_speeds.max()) if viable_speeds.size else 0.0
+    report["worst_gap_percent"] = 100.0 - report["certified_share_of_viable_percent"]
+    report["box_count"] = certified.num_cells
+    report["seconds"] = certified.seconds
+    if out_dir is not None:
+        report["figure"] = _plot_double_pendulum(
+            certified, grid_q, grid_v, brute, runs[0], out_dir / "kernel_double_pendulum.png"
+        )
+    return report
+
+
+def gilbert_tan_report(out_dir: Path | None) -> dict:
+    result = K.gilbert_tan_kernel()
+    start = time.perf_counter()
+    q = result.q
+    closed = np.minimum(np.sqrt(2.0 * 10.0 * (2.0 - q)), 5.0)
+    closed_seconds = time.perf_counter() - start
+    interior = q < 2.0
+    report = {
+        "limits_q_v_a": [2.0, 5.0, 10.0],
+        "dt_s": 0.05,
+        "horizon_t_star": result.horizon,
+        "linear_programs": result.num_lps,
+        "seconds": result.seconds,
+        "closed_form_seconds": closed_seconds,
+        # positions are constrained at the samples only, so the discrete set may exceed the
+        # continuous-time kernel slightly; both signs are reported
+        "max_relative_shortfall_vs_continuous_kernel_percent": float(
+            100.0 * np.max((closed[interior] - result.v_max_viable[interior]) / closed[interior])
+        ),
+        "max_relative_excess_vs_continuous_kernel_percent": float(
+            100.0 * np.max((result.v_max_viable[interior] - closed[interior]) / closed[interior])
+        ),
+    }
+    if out_dir is not None:
+        report["figure"] = _plot_gilbert_tan(result, out_dir / "kernel_gilbert_tan.png")
+    return report
+
+
+def _run_pendulum(args) -> int:
+    out = output_dir(args.out)
+    report = pendulum_report(args.length, args.method, args.threshold, out, args.cells)
+    write_json(out / f"kernel_pendulum_l{args.length:g}.json", report)
+    if args.json:
+        print_json(report)
+    else:
+        print(
+            f"pendulum l = {args.length:g} m: exact v(q=0) = {report['v_max_viable_at_q0_exact']:.4f}"
+            f" rad/s, approx {report['v_max_viable_at_q0_approx']:.4f}, worst gap "
+            f"{report['worst_gap_percent']:.3f} %, {report['box_count']} boxes/cells, "
+            f"{1e3 * report['seconds']:.2f} ms"
+        )
+    return 0
+
+
+def _run_double_pendulum(args) -> int:
+    out = output_dir(args.out)
+    meshcat = start_meshcat() if args.meshcat else None
+    report = double_pendulum_report(out, num_sims=args.sims, meshcat=meshcat)
+    write_json(out / "kernel_double_pendulum.json", report)
+    if meshcat is not None:
+        save_replay(meshcat, out / "kernel_double_pendulum_replay.html")
+    if args.json:
+        print_json(report)
+    else:
+        sims = report["simulations"]
+        print(
+            f"double pendulum: a_max = {np.round(report['certified']['a_max'], 3)}, w_max = "
+            f"{np.round(report['certified']['w_max'], 3)}; certified {report['grid_states_in_certified_set']}"
+            f" of {report['grid_states_viable_union']} viable grid states; sims: max violation "
+            f"{sims['max_limit_violation']:.2e}, saturation acted: {sims['saturation_acted']}"
+        )
+    if meshcat is not None:
+        keep_meshcat_alive(meshcat, hold=not args.no_hold)
+    return 0
+
+
+def _run_gilbert_tan(args) -> int:
+    out = output_dir(args.out)
+    report = gilbert_tan_report(out)
+    write_json(out / "kernel_gilbert_tan.json", report)
+    if args.json:
+        print_json(report)
+    else:
+        print(
+            f"Gilbert-Tan: t* = {report['horizon_t_star']}, {report['linear_programs']} LPs in "
+            f"{report['seconds']:.3f} s (closed form {report['closed_form_seconds'] * 1e6:.1f} us)"
+        )
+    return 0
+
+
+def run_all(out_dir: Path) -> dict:
+    """Every kernel result of this group (for the demo): both pendulum lengths, all methods,
+    Gilbert-Tan, and the double pendulum."""
+    out = output_dir(Path(out_dir))
+    results = {
+        f"pendulum_l{length:g}": pendulum_report(length, "all", None, out)
+        for length in (K.THESIS_LENGTH, K.FITTED_LENGTH)
+    }
+    results["gilbert_tan"] = gilbert_tan_report(out)
+    results["double_pendulum"] = double_pendulum_report(out)
+    write_json(out / "kernel_all.json", results)
+    return results
+
+
+def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(name, help=help_text, description=help_text)
+    commands = parser.add_subparsers(dest="subcommand", metavar="SUBCOMMAND", required=True)
+
+    pendulum = commands.add_parser(
+        "pendulum", help="torque-limited pendulum of Sec. 3.4: exact, extended Bravo, certified"
+    )
+    pendulum.add_argument(
+        "--length",
+        type=_positive,
+        default=K.THESIS_LENGTH,
+        help="pendulum length in m: 1.5 as printed (default), 2.0 reproduces the reported 1.92",
+    )
+    pendulum.add_argument("--method", choices=METHODS, default="all")
+    pendulum.add_argument(
+        "--threshold",
+        type=_threshold,
+        default=None,
+        help="Bravo threshold as a fraction of the ranges, e.g. 1/200 (default: 1/50, 1/200, 1/2000)",
+    )
+    pendulum.add_argument(
+        "--cells", type=int, default=1000, help="cells of the certified inner kernel (default 1000)"
+    )
+    add_output_args(pendulum)
+    pendulum.set_defaults(run=_run_pendulum)
+
+    double = commands.add_parser(
+        "double-pendulum",
+        help="certified invariant set + torque-aware filter on a torque-limited double pendulum",
+    )
+    double.add_argument("--sims", type=int, default=6, help="simulations from the set (default 6)")
+    double.add_argument("--meshcat", action="store_true", help="show the first simulation")
+    double.add_argument("--no-hold", action="store_true", help="do not wait for Ctrl-C")
+    add_output_args(double)
+    double.set_defaults(run=_run_double_pendulum)
+
+    gilbert = commands.add_parser("gilbert-tan", help="Sec. 3.2.1: LP admissible set, [2, 5, 10]")
+    add_output_args(gilbert)
+    gilbert.set_defaults(run=_run_gilbert_tan)
+    return parser
