@@ -948,7 +948,12 @@ def run_arm_cartesian(
 def print_tables(result: dict, file=None) -> None:
     file = file or sys.stdout
     for plant, entry in result["plants"].items():
-        print(format_table(f"{result['scenario']} on the {plant} plant", entry["table"]), file=file)
+        print(
+            format_table(
+                f"{result.get('name', result['scenario'])} on the {plant} plant", entry["table"]
+            ),
+            file=file,
+        )
         for method, gap in entry.get("acceleration_gap", {}).items():
             print(
                 f"  {method}: real vs ideal acceleration: max gap {gap['max_instantaneous']:.3g} "
