@@ -417,6 +417,33 @@ def set_hand_state(plant, context, handles: HandHandles, q, x_o, q_dot=None, x_o
         handles.object_joint.set_angular_velocity(context, np.asarray(x_o_dot)[2])
 
 
+def plant_contact_jacobian(plant, context, handles: HandHandles, theta: float, geometry=None):
+    """J_h (4x4) from the plant: the translational Jacobians of the finger contact points (the
+    material points of the distal links one fingertip radius from the centres, towards the object)
+    w.r.t. the finger joint rates, in the object-fixed contact components of eq. (30) (object
+    angle ``theta``). The plant-side twin of ``synthesis.hand_dynamics.hand_jacobian``."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    geometry = HandGeometry() if geometry is None else geometry
+    c, s = math.cos(theta), math.sin(theta)
+    rot = np.array([[c, -s], [s, c]])
+    # Component directions in the object frame: contact 1 (+y, -x), contact 2 (-y, +x), eq. (30).
+    directions = (np.array([[0.0, 1.0], [-1.0, 0.0]]), np.array([[0.0, -1.0], [1.0, 0.0]]))
+    columns = [j.velocity_start() for j in handles.finger_joints]
+    world = plant.world_frame()
+    rows = []
+    for i, frame in enumerate(handles.fingertip_frames):
+        body_frame = handles.fingertip_bodies[i].body_frame()
+        point_w = frame.CalcPoseInWorld(context).translation().copy()
+        point_w[:2] -= geometry.fingertip_radius * rot @ OUTWARD_NORMALS[i]
+        point_b = body_frame.CalcPoseInWorld(context).inverse() @ point_w
+        jac = plant.CalcJacobianTranslationalVelocity(
+            context, JacobianWrtVariable.kV, body_frame, point_b, world, world
+        )[:2][:, columns]
+        rows.append((rot @ directions[i].T).T @ jac)
+    return np.vstack(rows)
+
+
 if __name__ == "__main__":
     for written in write_model_files():
         print(written.relative_to(MODELS_DIR))

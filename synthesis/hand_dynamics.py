@@ -164,6 +164,37 @@ def inverse_kinematics(x_o, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY
     return np.stack(q, axis=-1)
 
 
+def object_pose_from_joints(
+    q, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY, *, tolerance: float = 1e-6
+):
+    """The object pose x_o (S+(3,)) grasped by the hand at joint angles q: the forward map of the
+    closed chain, inverse of :func:`inverse_kinematics`. Most q admit no grasp (the fingertip
+    centres must be exactly as far apart as the object's two contact-side points); those raise
+    ValueError when the distance misses by more than ``tolerance`` (m)."""
+    q = _check_shape("q", q, 4)
+    delta = check_delta(delta)
+    centres = fingertip_centres(q, geometry)
+    local = contact_points(delta, geometry) + geometry.fingertip_radius * OUTWARD_NORMALS
+    gap_world = centres[..., 0, :] - centres[..., 1, :]
+    gap_object = local[..., 0, :] - local[..., 1, :]
+    miss = np.abs(np.linalg.norm(gap_world, axis=-1) - np.linalg.norm(gap_object, axis=-1))
+    if (miss > tolerance).any():
+        index = np.unravel_index(np.argmax(miss), miss.shape) if miss.ndim else ()
+        raise ValueError(
+            f"q={np.asarray(q)[index].tolist()} rad admits no grasp: the fingertip centres are "
+            f"{np.linalg.norm(gap_world[index]) * 1e3:.3f} mm apart, a grasp of the object needs "
+            f"{np.linalg.norm(gap_object[index]) * 1e3:.3f} mm (tolerance {tolerance * 1e3} mm)"
+        )
+    theta = np.arctan2(gap_world[..., 1], gap_world[..., 0]) - np.arctan2(
+        gap_object[..., 1], gap_object[..., 0]
+    )
+    theta = (theta + np.pi) % (2 * np.pi) - np.pi
+    position = centres[..., 0, :] - np.einsum(
+        "...ij,...j->...i", _rotation(theta), local[..., 0, :]
+    )
+    return np.concatenate([position, theta[..., None]], axis=-1)
+
+
 def _contact_kinematics(q, theta, geometry):
     """World points, Jacobian J_p (S+(4,4)) and the lever arms of the finger contact points."""
     centres = fingertip_centres(q, geometry)

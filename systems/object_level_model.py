@@ -1,7 +1,8 @@
 """The reduced object-level model of the hand-object system (paper eqs. 1-3) as a Drake system.
 
 Continuous state x = [x_o, x_o_dot] (x_o = object pose (x, y, theta) in the world, SI), input port
-``u`` (the object-level motion command of eq. 3), output port ``state``. The joint torques are
+``u`` (the object-level motion command of eq. 3), output ports ``state`` and ``q`` (the joint
+angles of the grasp closure). The joint torques are
 
     tau = tau* + J_h(q*)^T G_hat^+ u,     G_hat = G(0), q* = IK(x_o*, delta)
 
@@ -108,6 +109,9 @@ def ObjectLevelModel_(T):
             state_index = self.DeclareContinuousState(6)
             self._u_port = self.DeclareVectorInputPort("u", 3)
             self._state_port = self.DeclareStateOutputPort("state", state_index)
+            self._q_port = self.DeclareVectorOutputPort(
+                "q", 4, self._calc_joint_angles, prerequisites_of_calc={self.xc_ticket()}
+            )
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(
@@ -125,6 +129,14 @@ def ObjectLevelModel_(T):
 
         def get_state_output_port(self):
             return self._state_port
+
+        def get_q_output_port(self):
+            """Joint angles of the grasp closure, q = IK(x_o, delta) (for visualization)."""
+            return self._q_port
+
+        def _calc_joint_angles(self, context, output):
+            x_o = context.get_continuous_state_vector().CopyToVector()[:3]
+            output.SetFromVector(self.joint_angles(x_o))
 
         def DoCalcTimeDerivatives(self, context, derivatives):
             x = context.get_continuous_state_vector().CopyToVector()

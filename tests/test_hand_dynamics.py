@@ -328,3 +328,35 @@ def test_linearize_rejects_bad_points():
         OperatingPoints([XO_EQ, XO_EQ], [np.zeros(4)], [0.0])
     with pytest.raises(ValueError, match="no grasp"):
         linearize(OperatingPoints([[0.0, 0.3, 0.0]], [np.zeros(4)], [0.0]))
+
+
+def test_object_pose_from_joints_inverts_the_grasp_closure():
+    from synthesis.hand_dynamics import object_pose_from_joints
+
+    np.testing.assert_allclose(object_pose_from_joints(Q_EQ), XO_EQ, atol=1e-9)
+    np.testing.assert_allclose(object_pose_from_joints(Q_IC2), XO_IC2, atol=1e-9)
+    rng = np.random.default_rng(13)
+    x_o = _random_poses(rng, 300)
+    delta = rng.uniform(-0.004, 0.005, 300)
+    np.testing.assert_allclose(
+        object_pose_from_joints(inverse_kinematics(x_o, delta), delta), x_o, atol=1e-12
+    )
+    with pytest.raises(ValueError, match="admits no grasp"):
+        object_pose_from_joints(Q_EQ + np.array([0.1, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="NaN"):
+        object_pose_from_joints([np.nan, 1.0, 1.0, 1.0])
+
+
+def test_plant_contact_jacobian_equals_the_closed_form():
+    from models.hand import plant_contact_jacobian
+
+    plant, handles, context = _plant(HandGeometry())
+    rng = np.random.default_rng(14)
+    for pose in _random_poses(rng, 5):
+        q = inverse_kinematics(pose)
+        set_hand_state(plant, context, handles, q, pose)
+        np.testing.assert_allclose(
+            plant_contact_jacobian(plant, context, handles, pose[2]),
+            hand_jacobian(q, pose),
+            atol=1e-14,
+        )

@@ -7,8 +7,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Linearize
 
-from models.hand import XO_EQ, XO_IC2, HandGeometry
-from synthesis.hand_dynamics import OperatingPoints, linearize, object_acceleration
+from models.hand import Q_IC2, XO_EQ, XO_IC2, HandGeometry
+from synthesis.hand_dynamics import (
+    OperatingPoints,
+    inverse_kinematics,
+    linearize,
+    object_acceleration,
+)
 from systems.object_level_model import ObjectLevelModel, linearize_object_level_model
 
 X_EQ = np.concatenate([XO_EQ, np.zeros(3)])
@@ -35,6 +40,12 @@ def test_scalar_conversion_keeps_the_parameters():
     assert system.get_u_input_port().size() == 3
     assert system.get_state_output_port().size() == 6
     assert system.get_input_port(0).get_name() == "u"
+    context = system.CreateDefaultContext()
+    context.SetContinuousState(np.concatenate([XO_IC2, np.zeros(3)]))
+    q = system.get_q_output_port().Eval(context)
+    # delta = 2 mm moves contact 2 only: finger 1 keeps IC2's angles, finger 2 follows the contact.
+    np.testing.assert_allclose(q[:2], Q_IC2[:2], atol=1e-8)
+    np.testing.assert_allclose(q, inverse_kinematics(XO_IC2, 0.002), atol=1e-14)
 
 
 @pytest.mark.parametrize(("delta", "x_o", "geometry"), CASES)
