@@ -283,10 +283,9 @@ def _connect_plant_and_logs(
         log_period, acceleration_log = dt, None
     else:
         torque_period = dt if mb.torque_period is None else mb.torque_period
-        if not math.isclose(dt / torque_period, round(dt / torque_period), rel_tol=1e-9):
-            raise ValueError(
-                f"torque_period = {torque_period} must divide the control period dt = {dt}"
-            )
+        for name, period in (("torque_period", torque_period), ("log_period", mb.log_period)):
+            if not math.isclose(dt / period, round(dt / period), rel_tol=1e-9):
+                raise ValueError(f"{name} = {period} must divide the control period dt = {dt}")
         torque = builder.AddSystem(InverseDynamicsTorque(system, torque_period))
         torque.set_name("inverse_dynamics_torque")
         builder.Connect(state_port, torque.GetInputPort("state"))
