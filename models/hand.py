@@ -24,6 +24,7 @@ perpendicular to it unless ``HandGeometry.gravity_in_plane`` puts a component al
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -180,6 +181,27 @@ class HandGeometry:
     def contact_points(self) -> np.ndarray:
         """Nominal contact points (delta = 0) in the object frame, (2, 2)."""
         return np.array([[self.r0, 0.0], [-self.r0, 0.0]])
+
+
+def load_hand_geometry(source: str | Path) -> HandGeometry:
+    """A HandGeometry from YAML (a path or YAML text) holding any subset of its fields, e.g.
+    ``fingertip_radius: 0.004`` or ``gravity_in_plane: 9.81``; unknown keys are an error.
+    Note: changing the radius alone keeps the default bases; use ``HandGeometry.solved`` to
+    re-solve the IC1/IC2 grasp equations for another radius."""
+    import yaml
+
+    text = Path(source).read_text() if isinstance(source, Path) else source
+    data = yaml.safe_load(text) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"hand geometry YAML must be a mapping of field: value, got {data!r}")
+    fields = {f.name for f in dataclasses.fields(HandGeometry)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise ValueError(f"unknown HandGeometry fields {unknown}; valid fields: {sorted(fields)}")
+    for key in ("finger1_base", "finger1_links", "finger2_base", "finger2_links"):
+        if key in data:
+            data[key] = tuple(float(v) for v in data[key])
+    return HandGeometry(**data)
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -360,3 +362,29 @@ def test_plant_contact_jacobian_equals_the_closed_form():
             hand_jacobian(q, pose),
             atol=1e-14,
         )
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    x=st.floats(-0.040, 0.004),
+    y=st.floats(0.0365, 0.0665),
+    theta=st.floats(-0.6, 0.6),
+    delta=st.floats(-0.004, 0.005),
+    rates=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+)
+def test_grasp_closure_properties(x, y, theta, delta, rates):
+    """For any pose of the operating region: IK and the forward map invert each other, eq. (2)
+    holds with q_dot = Gamma x_o_dot, and Gamma^T is the transpose of the velocity map (power
+    balance: tau . q_dot = (Gamma^T tau) . x_o_dot)."""
+    from synthesis.hand_dynamics import object_pose_from_joints
+
+    x_o = np.array([x, y, theta])
+    q = inverse_kinematics(x_o, delta)
+    np.testing.assert_allclose(object_pose_from_joints(q, delta), x_o, atol=1e-11)
+    terms = object_level_terms(x_o, np.array(rates), delta)
+    x_o_dot = np.array(rates)
+    np.testing.assert_allclose(
+        terms.J_h @ terms.q_dot, terms.G_w.T @ x_o_dot, atol=1e-12 * (1 + np.abs(x_o_dot).max())
+    )
+    tau = np.array([0.1, -0.2, 0.05, 0.3])
+    assert tau @ terms.q_dot == pytest.approx((terms.Gamma.T @ tau) @ x_o_dot, abs=1e-14)

@@ -12,6 +12,7 @@ from models.hand import (
     XO_IC2,
     HandGeometry,
     add_hand_and_object,
+    load_hand_geometry,
     model_texts,
     set_hand_state,
     solve_finger_geometry,
@@ -102,6 +103,16 @@ def test_plant_structure():
         plant.get_joint_actuator(i).joint().index() for i in plant.GetJointActuatorIndices()
     ]
     assert actuated == [j.index() for j in handles.finger_joints]
+
+
+def test_geometry_from_yaml(tmp_path):
+    path = tmp_path / "hand.yaml"
+    path.write_text("gravity_in_plane: 9.81\nfinger1_links: [0.1, 0.05]\n")
+    geometry = load_hand_geometry(path)
+    assert geometry.gravity_in_plane == 9.81 and geometry.finger1_links == (0.1, 0.05)
+    assert load_hand_geometry("") == HandGeometry()
+    with pytest.raises(ValueError, match="unknown HandGeometry fields"):
+        load_hand_geometry("finger_radius: 0.004")
 
 
 def test_geometry_rejects_bad_values():
