@@ -1,0 +1,690 @@
+"""The scenario neither source has: Baxter's left arm, under the robust viability filter and moving
+in task space with disturbances, carries the planar two-finger hand on its wrist while the hand
+moves the object (paper Sec. IV-D's move: 40 mm along x with an 11 degree turn).
+
+One discrete MultibodyPlant (SAP, point contact) holds both: Baxter (model instance ``baxter``), the
+two fingers and the object (instances ``finger_1``, ``finger_2``, ``object``) whose base frames are
+welded to a ``hand_palm`` frame fixed on the left gripper, and whose object sits on a planar joint
+in that palm frame (the hand's plane moves with the wrist).
+
+* Arm: ``TaskSpaceViabilityQP`` (2.56) drives the left gripper along a closed path, its bounds
+  ``RobustViabilityFilter``'s (Alg. 3-4); a held disturbance ``w`` (velocity-sign adversary,
+  ``w_max = a_max / 3`` capped to (2.28)) is added; ``ArmComputedTorque`` turns ``a + w`` into the
+  arm's torques on the combined plant.
+* Hand: :class:`systems.mounted_hand.ObjectPDStandIn` (a stand-in for the scenario controller,
+  see there) moves the object in the hand frame.
+
+The object-level model of the paper assumes a fixed hand base. Here the base accelerates; the
+resulting inertial force on the object is an unmodelled disturbance. :func:`run_arm_hand` measures
+what it costs by running the same hand task with the arm still and comparing the tracking errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import (
+    AddMultibodyPlantSceneGraph,
+    ContactModel,
+    DiscreteContactApproximation,
+    MultibodyPlant,
+)
+from pydrake.multibody.tree import FixedOffsetFrame, PlanarJoint
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from models import baxter, make_parser, package_url
+from models.hand import (
+    FINGER_FILES,
+    OBJECT_FILE,
+    Q_EQ,
+    XO_EQ,
+    HandGeometry,
+    HandHandles,
+    finger_base_pose,
+    model_texts,
+    set_hand_state,
+)
+from sims.viability_arm import DisturbanceParams
+from synthesis.hand_dynamics import object_level_terms
+from systems.acceleration_plant import HeldDisturbance
+from systems.mounted_hand import (
+    ArmComputedTorque,
+    ContactForceMonitor,
+    ObjectPDGains,
+    ObjectPDStandIn,
+    PoseTrajectorySource,
+)
+from systems.viability_filter import TaskSpaceQPParams, TaskSpaceViabilityQP, ViabilityFilterParams
+
+# Contact counts as "kept" while both fingertips touch; the first instants settle the squeeze.
+SETTLE_TIME = 0.05  # s
+
+
+# ------------------------------------------------------------------------------------------------
+# Parameters (each loadable from YAML with pydrake.common.yaml.yaml_load_typed)
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ArmMotionParams:
+    """The arm's task: the left gripper runs a closed path ``p0 + (a_x (1 - cos wt), a_y sin^2
+    (wt), a_z (1 - cos wt) / 2)``, ``w = 2 pi / period``, orientation kept, under the task-space QP
+    (2.56)/(2.57) with the Cartesian test's gains (Sec. 2.4.2)."""
+
+    dt: float = 0.01  # s, control period (Cartesian tests, Sec. 2.4.2)
+    kp: float = 10.0  # (2.57)
+    kd: float = 2.0 * math.sqrt(10.0)
+    postural_weight: float = 1e-3  # a of (2.56)
+    amplitude: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.10])  # m
+    period: float = 4.0  # s
+    method: str = "robust"  # bounds of the QP: naive | viability | robust
+    # The velocity-sign adversary with w_max = a_max / 3 (capped to (2.28)), injected at 80 %:
+    # the other 20 % is left for the hand's unmodelled reaction on the light wrist joints (with
+    # the full w_max injected, left_w2 overshoots its limit by ~1e-3 rad; docs/demo.md).
+    disturbance: DisturbanceParams = field(
+        default_factory=lambda: DisturbanceParams(kind="sign", injected_fraction=0.8)
+    )
+    # The arm's inverse-dynamics torque is recomputed at this servo period from the held
+    # acceleration (as the thesis' controller runs: 1 kHz torque loop, 100 Hz QP).
+    torque_period: float = 1e-3  # s
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "kp", "period", "torque_period"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"arm.{name} = {value} must be finite and > 0")
+        if len(self.amplitude) != 3:
+            raise ValueError(f"arm.amplitude = {self.amplitude} needs 3 entries (x, y, z in m)")
+
+
+@dataclass
+class HandTaskParams:
+    """The hand's task: from IC1 (q_eq, x_o,eq) a smooth move by ``move`` (x, y in m, theta in rad)
+    between ``start`` and ``start + move_duration``; the paper's move is 40 mm and ~11 degrees."""
+
+    move: list[float] = field(default_factory=lambda: [0.04, 0.0, math.radians(11.0)])
+    start: float = 0.5  # s
+    move_duration: float = 2.0  # s
+    control_period: float = 1e-3  # s
+    # Stand-in PID gains (our choice: 50 rad/s, critically damped, integral on the rolling
+    # contacts' restoring moment), per object coordinate (x, y, theta).
+    kp: list[float] = field(default_factory=lambda: [2500.0, 2500.0, 2500.0])  # 1/s^2
+    kd: list[float] = field(default_factory=lambda: [100.0, 100.0, 100.0])  # 1/s
+    ki: list[float] = field(default_factory=lambda: [1e4, 1e4, 5e4])  # 1/s^3
+    squeeze: float = 2.0 * math.sqrt(2.0)  # lambda of eq. (3), N (2 N normal force per finger)
+    tracking_tolerance: float = 0.005  # m: "grasp kept" needs the final error below this
+
+    def __post_init__(self) -> None:
+        if any(len(v) != 3 for v in (self.move, self.kp, self.kd, self.ki)):
+            raise ValueError("hand.move, hand.kp, hand.kd and hand.ki need 3 entries (x, y, theta)")
+        for name in ("move_duration", "control_period", "squeeze", "tracking_tolerance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"hand.{name} = {value} must be finite and > 0")
+        if self.start < 0.0:
+            raise ValueError(f"hand.start = {self.start} must be >= 0")
+
+
+@dataclass
+class ArmHandParams:
+    """The whole scenario."""
+
+    duration: float = 6.0  # s
+    time_step: float = 1e-3  # s, discrete plant (SAP)
+    log_period: float = 2e-3  # s
+    # The palm frame H in the left gripper frame G: H's y axis (along which the fingers reach)
+    # is G's z axis (out of the gripper); the finger bases sit this far out along it.
+    palm_offset: float = 0.07  # m
+    arm: ArmMotionParams = field(default_factory=ArmMotionParams)
+    hand: HandTaskParams = field(default_factory=HandTaskParams)
+
+    def __post_init__(self) -> None:
+        for name in ("duration", "time_step", "log_period"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} = {value} must be finite and > 0")
+
+
+# ------------------------------------------------------------------------------------------------
+# The plant
+# ------------------------------------------------------------------------------------------------
+
+
+def add_hand_on_frame(
+    plant, parent_frame, X_PH: RigidTransform, geometry: HandGeometry | None = None
+) -> tuple[HandHandles, object]:
+    """Adds the two fingers and the object (``models.hand``'s SDF models) with their base frames
+    welded to a new frame ``hand_palm`` = ``parent_frame`` * ``X_PH``, and the object on a planar
+    joint in that palm frame. Drake's SDF parser gives each finger joint an actuator (the SDF sets
+    no zero effort limit). Returns ``(handles, palm)``.
+
+    ``models.hand.add_hand_and_object`` does the same for a hand welded to the world.
+    """
+    geometry = geometry or HandGeometry()
+    parser = make_parser(plant)
+    texts = model_texts(geometry)
+    instances = []
+    for rel in (*FINGER_FILES, OBJECT_FILE):
+        if geometry == HandGeometry():
+            (instance,) = parser.AddModels(url=package_url(rel))
+        else:
+            (instance,) = parser.AddModelsFromString(texts[rel], "sdf")
+        instances.append(instance)
+    palm = plant.AddFrame(FixedOffsetFrame("hand_palm", parent_frame, X_PH))
+    joints, tip_bodies, tip_frames = [], [], []
+    for finger, instance in enumerate(instances[:2]):
+        plant.WeldFrames(
+            palm, plant.GetFrameByName("base", instance), finger_base_pose(geometry, finger)
+        )
+        joints += [plant.GetJointByName(name, instance) for name in ("joint_a", "joint_b")]
+        tip_bodies.append(plant.GetBodyByName("distal", instance))
+        tip_frames.append(plant.GetFrameByName("fingertip", instance))
+    object_body = plant.GetBodyByName("object", instances[2])
+    object_joint = plant.AddJoint(
+        PlanarJoint("object_planar", palm, object_body.body_frame(), [0.0, 0.0, 0.0])
+    )
+    handles = HandHandles(
+        finger_instances=tuple(instances[:2]),
+        object_instance=instances[2],
+        object_body=object_body,
+        object_joint=object_joint,
+        finger_joints=tuple(joints),
+        fingertip_bodies=tuple(tip_bodies),
+        fingertip_frames=tuple(tip_frames),
+    )
+    return handles, palm
+
+
+def palm_in_gripper(offset: float) -> RigidTransform:
+    """X_GH: H's y axis along G's z axis (R_x(90 deg): y -> z, z -> -y), origin ``offset`` out."""
+    return RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, 0.0, offset])
+
+
+def object_reference(hand: HandTaskParams) -> PiecewisePolynomial:
+    """(x, y, theta) in the hand frame: at rest at x_o,eq, a cubic move, at rest again."""
+    start, end = XO_EQ, XO_EQ + np.asarray(hand.move)
+    t0, t1 = hand.start, hand.start + hand.move_duration
+    breaks = [0.0, t0, t1, t1 + 1e4] if t0 > 0.0 else [0.0, t1, t1 + 1e4]
+    samples = [start, start, end, end] if t0 > 0.0 else [start, end, end]
+    zeros = [np.zeros(3)] * len(breaks)
+    return PiecewisePolynomial.CubicHermite(breaks, np.array(samples).T, np.array(zeros).T)
+
+
+def wrist_path(X_WE0: RigidTransform, arm: ArmMotionParams):
+    """The left gripper's desired pose as a function of time (zero velocity at t = 0)."""
+    a = np.asarray(arm.amplitude, dtype=float)
+    w = 2.0 * math.pi / arm.period
+    p0 = X_WE0.translation()
+
+    def pose(t: float) -> RigidTransform:
+        s = np.array([1.0 - math.cos(w * t), math.sin(w * t) ** 2, 0.5 * (1.0 - math.cos(w * t))])
+        return RigidTransform(X_WE0.rotation(), p0 + a * s)
+
+    return pose
+
+
+@dataclass
+class ArmHandHandles:
+    plant: object
+    baxter: baxter.BaxterHandles
+    hand: HandHandles
+    palm: object
+    limits: object  # JointLimits of the 14 arm joints
+    w_max: np.ndarray
+    capped_joints: list[str]
+    qp: TaskSpaceViabilityQP
+    hand_controller: ObjectPDStandIn
+    state_log: object
+    contact_log: object
+    reference_log: object
+    bounds_log: object
+    command_log: object
+    wrist_target: object  # callable t -> RigidTransform
+    params: ArmHandParams
+    visualizer: object = None
+
+
+def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bool = False):
+    """Baxter with the hand on its left wrist, the task-space viability QP on the arm, the stand-in
+    object controller on the hand. ``arm_still``: the arm holds its initial pose undisturbed (the
+    baseline that isolates the cost of a moving hand base). Returns ``(diagram, ArmHandHandles)``.
+    """
+    arm, hand = params.arm, params.hand
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=params.time_step)
+    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
+    # Point contact: the fingertip spheres and the object box declare no compliant hydroelastic
+    # geometry, and point-contact results give one force per fingertip for the cone check.
+    plant.set_contact_model(ContactModel.kPoint)
+    plant.set_name("arm_hand_plant")
+    bax = baxter.add_baxter(plant, finalize=False)
+    geometry = HandGeometry()
+    hand_handles, palm = add_hand_on_frame(
+        plant, bax.end_effector_frames["left"], palm_in_gripper(params.palm_offset), geometry
+    )
+    plant.Finalize()
+    bax = baxter.baxter_handles(plant, bax.model_instance)
+
+    q0 = baxter.default_arm_configuration()
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, bax.model_instance, q0)
+    set_hand_state(plant, context, hand_handles, Q_EQ, XO_EQ)
+    plant.SetDefaultPositions(plant.GetPositions(context))
+
+    limits = baxter.baxter_arm_limits()
+    disturbance = arm.disturbance
+    if arm_still:
+        disturbance = dataclasses.replace(disturbance, injected_fraction=0.0)
+    w_max, capped = disturbance.w_max(limits, arm.dt)
+
+    # The QP's own kinematic Baxter (14 velocities, one limit each); it never reads the plant.
+    model = MultibodyPlant(time_step=0.0)
+    model_handles = baxter.add_baxter(model)
+    model_context = model.CreateDefaultContext()
+    model.SetPositions(model_context, q0)
+    X_WE0 = model_handles.end_effector_frames["left"].CalcPoseInWorld(model_context)
+    target = (lambda t: X_WE0) if arm_still else wrist_path(X_WE0, arm)
+    qp = builder.AddSystem(
+        TaskSpaceViabilityQP(
+            model,
+            model_handles.end_effector_frames["left"],
+            TaskSpaceQPParams(
+                filter=ViabilityFilterParams(limits, arm.dt, w_max, arm.method),
+                kp=arm.kp,
+                kd=arm.kd,
+                postural_weight=arm.postural_weight,
+                q_posture=q0,
+            ),
+        )
+    )
+    qp.set_name(f"task_space_viability_qp_{arm.method}")
+    pose_source = builder.AddSystem(PoseTrajectorySource(target))
+    pose_source.set_name("wrist_path")
+    builder.Connect(pose_source.get_output_port(), qp.GetInputPort("ee_pose_desired"))
+
+    # The arm's state (14 + 14) out of the combined plant's state.
+    arm_state = builder.AddSystem(_Selector(plant, bax))
+    arm_state.set_name("arm_state")
+    builder.Connect(plant.get_state_output_port(), arm_state.get_input_port())
+    builder.Connect(arm_state.get_output_port(), qp.GetInputPort("state"))
+
+    held = builder.AddSystem(
+        HeldDisturbance(disturbance.injected_fraction * w_max, arm.dt, disturbance.kind, 0)
+    )
+    held.set_name(f"disturbance_{disturbance.kind}")
+    builder.Connect(arm_state.get_output_port(), held.GetInputPort("state"))
+    torque = builder.AddSystem(ArmComputedTorque(plant, bax.velocity_indices, arm.torque_period))
+    torque.set_name("arm_computed_torque")
+    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
+    builder.Connect(qp.GetOutputPort("acceleration"), torque.GetInputPort("acceleration"))
+    builder.Connect(held.GetOutputPort("disturbance"), torque.GetInputPort("disturbance"))
+
+    m_eq = object_level_terms(XO_EQ, geometry=geometry).M
+    controller = builder.AddSystem(
+        ObjectPDStandIn(
+            plant,
+            hand_handles,
+            geometry,
+            m_eq,
+            ObjectPDGains(tuple(hand.kp), tuple(hand.kd), tuple(hand.ki), hand.squeeze),
+            hand.control_period,
+        )
+    )
+    controller.set_name("object_pd_stand_in")
+    reference = builder.AddSystem(TrajectorySource(object_reference(hand), 1))
+    reference.set_name("object_reference")
+    builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
+    builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+
+    _check_actuator_order(plant, bax, hand_handles)
+    mux = builder.AddSystem(Multiplexer([baxter.NUM_ARM_JOINTS, 4]))
+    builder.Connect(torque.GetOutputPort("arm_actuation"), mux.get_input_port(0))
+    builder.Connect(controller.GetOutputPort("hand_actuation"), mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), plant.get_actuation_input_port())
+
+    monitor = builder.AddSystem(ContactForceMonitor(plant, hand_handles))
+    builder.Connect(plant.get_contact_results_output_port(), monitor.get_input_port())
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+
+    handles = ArmHandHandles(
+        plant=plant,
+        baxter=bax,
+        hand=hand_handles,
+        palm=palm,
+        limits=limits,
+        w_max=disturbance.injected_fraction * w_max,
+        capped_joints=capped,
+        qp=qp,
+        hand_controller=controller,
+        state_log=LogVectorOutput(plant.get_state_output_port(), builder, params.log_period),
+        contact_log=LogVectorOutput(monitor.get_output_port(), builder, params.log_period),
+        reference_log=LogVectorOutput(reference.get_output_port(), builder, params.log_period),
+        bounds_log=LogVectorOutput(qp.GetOutputPort("bounds"), builder, arm.dt),
+        command_log=LogVectorOutput(qp.GetOutputPort("acceleration"), builder, arm.dt),
+        wrist_target=target,
+        params=params,
+        visualizer=visualizer,
+    )
+    diagram = builder.Build()
+    diagram.set_name("baxter_carrying_the_hand" + ("_arm_still" if arm_still else ""))
+    return diagram, handles
+
+
+def _check_actuator_order(plant, bax, hand) -> None:
+    arm_starts = [a.input_start() for a in bax.arm_actuators]
+    if arm_starts != list(range(baxter.NUM_ARM_JOINTS)):
+        raise RuntimeError(f"Baxter's actuators are not first in the plant: {arm_starts}")
+    if plant.num_actuated_dofs() != baxter.NUM_ARM_JOINTS + 4:
+        raise RuntimeError(f"expected 18 actuators, the plant has {plant.num_actuated_dofs()}")
+
+
+class _Selector(LeafSystem):
+    """The arm's ``[q, v]`` (28) out of the combined plant's state."""
+
+    def __init__(self, plant, bax: baxter.BaxterHandles):
+        super().__init__()
+        nq = plant.num_positions()
+        self._rows = np.concatenate([bax.position_indices, nq + bax.velocity_indices])
+        self.DeclareVectorInputPort("plant_state", nq + plant.num_velocities())
+        self.DeclareVectorOutputPort("arm_state", self._rows.size, self._calc)
+
+    def _calc(self, context, output) -> None:
+        output.SetFromVector(self.get_input_port().Eval(context)[self._rows])
+
+
+# ------------------------------------------------------------------------------------------------
+# Simulation and metrics
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ArmHandRun:
+    handles: ArmHandHandles
+    t: np.ndarray
+    q_arm: np.ndarray  # 14 x T
+    v_arm: np.ndarray
+    q_hand: np.ndarray  # 4 x T
+    x_o: np.ndarray  # 3 x T, in the hand frame
+    reference: np.ndarray  # 3 x T
+    contact: np.ndarray  # 5 x T: fn1, ft1, fn2, ft2, count
+    wall_time: float
+
+    @property
+    def realtime_factor(self) -> float:
+        return float(self.t[-1] / self.wall_time) if self.wall_time > 0 else math.inf
+
+
+def simulate_arm_hand(diagram, handles: ArmHandHandles, duration: float, meshcat=None):
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    if handles.visualizer is not None:
+        handles.visualizer.StartRecording(set_transforms_while_recording=True)
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - start
+    if handles.visualizer is not None:
+        handles.visualizer.StopRecording()
+        handles.visualizer.PublishRecording()
+    context = simulator.get_context()
+    plant = handles.plant
+    nq = plant.num_positions()
+    state = handles.state_log.FindLog(context)
+    x = state.data()
+    bax, hand = handles.baxter, handles.hand
+    obj = hand.object_joint.position_start() + np.arange(3)
+    fingers = np.array([j.position_start() for j in hand.finger_joints])
+    return ArmHandRun(
+        handles=handles,
+        t=state.sample_times(),
+        q_arm=x[bax.position_indices],
+        v_arm=x[nq + bax.velocity_indices],
+        q_hand=x[fingers],
+        x_o=x[obj],
+        reference=handles.reference_log.FindLog(context).data()[:3],
+        contact=handles.contact_log.FindLog(context).data(),
+        wall_time=wall,
+    )
+
+
+def arm_metrics(run: ArmHandRun) -> dict:
+    """The first guarantee: every arm joint inside its position and velocity limits."""
+    lim = run.handles.limits
+    lo, hi, vmax = lim.q_min[:, None], lim.q_max[:, None], lim.v_max[:, None]
+    position = np.maximum(np.maximum(run.q_arm - hi, lo - run.q_arm), 0.0)
+    velocity = np.maximum(np.abs(run.v_arm) - vmax, 0.0)
+    margin = np.minimum(run.q_arm - lo, hi - run.q_arm)
+    return {
+        "max_position_violation": float(position.max()),
+        "max_velocity_violation": float(velocity.max()),
+        "min_position_margin": float(margin.min()),
+        "max_speed_fraction_of_v_max": float((np.abs(run.v_arm) / vmax).max()),
+        "joint_closest_to_its_limit": baxter.ARM_JOINT_NAMES[int(np.argmin(margin.min(axis=1)))],
+    }
+
+
+def hand_metrics(run: ArmHandRun) -> dict:
+    """The second guarantee: object tracking, both contacts kept, forces inside the cones."""
+    params = run.handles.params.hand
+    mu = HandGeometry().friction
+    error = run.x_o - run.reference
+    after = run.t >= SETTLE_TIME
+    position_error = np.linalg.norm(error[:2], axis=0)
+    fn = run.contact[[0, 2]]
+    ft = run.contact[[1, 3]]
+    touching = fn > 1e-6
+    both = touching.all(axis=0)
+    ratio = np.where(touching, ft / (mu * np.maximum(fn, 1e-12)), 0.0)
+    final_error = float(position_error[-1])
+    return {
+        "rms_position_error_mm": float(1e3 * np.sqrt(np.mean(position_error[after] ** 2))),
+        "max_position_error_mm": float(1e3 * position_error[after].max()),
+        "final_position_error_mm": 1e3 * final_error,
+        "rms_rotation_error_deg": float(np.degrees(np.sqrt(np.mean(error[2, after] ** 2)))),
+        "final_rotation_error_deg": float(np.degrees(error[2, -1])),
+        "both_contacts_fraction": float(both[after].mean()),
+        "max_cone_ratio": float(ratio[:, after].max()),  # |f_t| / (mu f_n); <= 1 inside the cone
+        "max_normal_force": float(fn.max()),
+        "grasp_kept": bool(both[after].all() and final_error < params.tracking_tolerance),
+    }
+
+
+def palm_acceleration(run: ArmHandRun, stride: int = 5) -> dict:
+    """The hand base's acceleration in the hand plane (finite differences of the palm origin's
+    world velocity): what the fixed-base object-level model leaves out, as a force on the object
+    relative to its weight."""
+    plant = run.handles.plant
+    context = plant.CreateDefaultContext()
+    palm = run.handles.palm
+    bax = run.handles.baxter
+    t = run.t[::stride]
+    velocities, rotations = [], []
+    for k in range(0, run.t.size, stride):
+        plant.SetPositions(context, bax.model_instance, run.q_arm[:, k])
+        plant.SetVelocities(context, bax.model_instance, run.v_arm[:, k])
+        velocities.append(palm.CalcSpatialVelocityInWorld(context).translational())
+        rotations.append(palm.CalcPoseInWorld(context).rotation().matrix())
+    v = np.array(velocities)
+    if len(t) < 3:
+        return {"max_in_plane_acceleration": 0.0, "max_inertial_force_over_weight": 0.0}
+    a_world = np.gradient(v, t, axis=0)
+    a_hand = np.einsum("kji,kj->ki", np.array(rotations), a_world)  # R^T a
+    in_plane = np.linalg.norm(a_hand[:, :2], axis=1)
+    return {
+        "max_in_plane_acceleration": float(in_plane.max()),
+        "max_inertial_force_over_weight": float(in_plane.max() / 9.81),
+    }
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_joint_bounds(run: ArmHandRun, path: Path) -> Path:
+    """Arm joints against their limits: (q - q_min) / (q_max - q_min) in [0, 1], |v| / v_max <= 1."""
+    plt = _pyplot()
+    lim = run.handles.limits
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    span = (lim.q_max - lim.q_min)[:, None]
+    for i, name in enumerate(baxter.ARM_JOINT_NAMES):
+        style = "-" if i < 7 else ":"
+        axes[0].plot(run.t, (run.q_arm[i] - lim.q_min[i]) / span[i], style, lw=1, label=name)
+        axes[1].plot(run.t, np.abs(run.v_arm[i]) / lim.v_max[i], style, lw=1)
+    for ax, (lo, hi) in zip(axes, [(0.0, 1.0), (None, 1.0)], strict=True):
+        for bound in (lo, hi):
+            if bound is not None:
+                ax.axhline(bound, color="k", ls="--", lw=0.8)
+    axes[0].set_ylabel("(q - q_min) / (q_max - q_min)")
+    axes[1].set_ylabel("|v| / v_max")
+    axes[1].set_xlabel("t [s]")
+    axes[0].legend(fontsize=6, ncol=7, loc="upper center")
+    axes[0].set_title("Baxter carrying the hand: arm joints inside their limits (dashed)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
+    """Object tracking in the hand frame and the contact forces against the friction cones, with
+    the arm moving and with the arm still."""
+    plt = _pyplot()
+    mu = HandGeometry().friction
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    ref = next(iter(runs.values()))
+    units = [("x [mm]", 1e3), ("y [mm]", 1e3), ("theta [deg]", 180 / math.pi)]
+    ax = axes[0]
+    for i, (_label, scale) in enumerate(units[:2]):
+        ax.plot(ref.t, scale * ref.reference[i], "k--", lw=0.8)
+    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
+        for i in range(2):
+            ax.plot(run.t, 1e3 * run.x_o[i], style, color=f"C{i}", label=f"{'xy'[i]}, {name}")
+    ax.set_ylabel("object x, y [mm] (dashed: ref.)")
+    ax.legend(fontsize=7, ncol=2)
+    ax = axes[1]
+    ax.plot(ref.t, np.degrees(ref.reference[2]), "k--", lw=0.8)
+    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
+        ax.plot(run.t, np.degrees(run.x_o[2]), style, color="C2", label=name)
+    ax.set_ylabel("object theta [deg]")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
+        for finger in range(2):
+            fn, ft = run.contact[2 * finger], run.contact[2 * finger + 1]
+            ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
+            ax.plot(run.t, ratio, style, color=f"C{3 + finger}", label=f"tip {finger + 1}, {name}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8)
+    ax.set_ylabel("|f_t| / (mu f_n)  (cone: <= 1)")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=7, ncol=2)
+    axes[0].set_title("Object in the hand frame; contact forces against the friction cones")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run_arm_hand(
+    params: ArmHandParams | None = None,
+    out_dir: Path = Path("out"),
+    meshcat=None,
+    *,
+    baseline: bool = True,
+    progress: bool = True,
+) -> dict:
+    """The moving-arm run (shown in Meshcat when given) and, with ``baseline``, the same hand task
+    with the arm still; metrics, figures and the replay path."""
+    from tqdm import tqdm
+
+    params = params or ArmHandParams()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cases = [("arm moving", False)] + ([("arm still", True)] if baseline else [])
+    runs: dict[str, ArmHandRun] = {}
+    result: dict = {"params": dataclasses.asdict(params), "runs": {}}
+    for name, still in tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress):
+        live = meshcat if not still else None
+        diagram, handles = build_arm_hand_diagram(params, live, arm_still=still)
+        run = simulate_arm_hand(diagram, handles, params.duration)
+        runs[name] = run
+        result["runs"][name] = {
+            "arm": arm_metrics(run),
+            "hand": hand_metrics(run),
+            "palm": palm_acceleration(run),
+            "realtime_factor": run.realtime_factor,
+            "wall_time_s": run.wall_time,
+        }
+        if not still:
+            result["w_max"] = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
+            result["w_max_capped_joints"] = handles.capped_joints
+        if live is not None:
+            from sims.common import save_replay
+
+            result["replay"] = save_replay(live, out_dir / "arm_hand_replay.html")
+    if baseline:
+        moving = result["runs"]["arm moving"]["hand"]
+        still = result["runs"]["arm still"]["hand"]
+        result["fixed_base_cost"] = {
+            "rms_position_error_increase_mm": moving["rms_position_error_mm"]
+            - still["rms_position_error_mm"],
+            "rms_rotation_error_increase_deg": moving["rms_rotation_error_deg"]
+            - still["rms_rotation_error_deg"],
+            "max_cone_ratio_increase": moving["max_cone_ratio"] - still["max_cone_ratio"],
+        }
+    result["figures"] = [
+        plot_joint_bounds(runs["arm moving"], out_dir / "arm_hand_joint_bounds.png"),
+        plot_object(runs, out_dir / "arm_hand_object.png"),
+    ]
+    return result
+
+
+def run_all(out_dir: Path, params: ArmHandParams | None = None, meshcat=None) -> dict:
+    """For ``rdex demo``: the scenario with its baseline."""
+    return run_arm_hand(params, out_dir, meshcat)
+
+
+def format_summary(result: dict) -> str:
+    lines = ["Baxter carrying the hand (robust viability QP on the arm, stand-in PD on the hand)"]
+    for name, entry in result["runs"].items():
+        a, h, p = entry["arm"], entry["hand"], entry["palm"]
+        lines.append(
+            f"  {name:<10} arm: max pos viol {a['max_position_violation']:.2e} rad, max vel viol "
+            f"{a['max_velocity_violation']:.2e} rad/s, closest margin {a['min_position_margin']:.3f}"
+            f" rad ({a['joint_closest_to_its_limit']}), max |v|/v_max "
+            f"{a['max_speed_fraction_of_v_max']:.2f}"
+        )
+        lines.append(
+            f"  {'':<10} hand: RMS err {h['rms_position_error_mm']:.2f} mm / "
+            f"{h['rms_rotation_error_deg']:.2f} deg, final {h['final_position_error_mm']:.2f} mm, "
+            f"both contacts {100 * h['both_contacts_fraction']:.1f} %, max |f_t|/(mu f_n) "
+            f"{h['max_cone_ratio']:.2f}, grasp kept: {h['grasp_kept']}; palm in-plane accel. "
+            f"{p['max_in_plane_acceleration']:.2f} m/s^2; real-time factor "
+            f"{entry['realtime_factor']:.2f}"
+        )
+    if "fixed_base_cost" in result:
+        c = result["fixed_base_cost"]
+        lines.append(
+            f"  fixed-base assumption costs {c['rms_position_error_increase_mm']:+.2f} mm RMS, "
+            f"{c['rms_rotation_error_increase_deg']:+.2f} deg RMS, cone ratio "
+            f"{c['max_cone_ratio_increase']:+.2f}"
+        )
+    return "\n".join(lines)

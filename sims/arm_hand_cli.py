@@ -1,0 +1,67 @@
+"""``rdex arm-hand``: Baxter carrying the two-finger hand (``sims/arm_hand.py``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sims.common import (
+    add_output_args,
+    keep_meshcat_alive,
+    output_dir,
+    print_json,
+    start_meshcat,
+    write_json,
+)
+
+
+def load_params(path: Path | None):
+    """``ArmHandParams`` from a YAML file (schema: the dataclass), or the embedded defaults."""
+    from sims.arm_hand import ArmHandParams
+
+    if path is None:
+        return ArmHandParams()
+    from sims.config import load_typed
+
+    return load_typed(Path(path), ArmHandParams)
+
+
+def run(args) -> int:
+    from sims.arm_hand import format_summary, run_arm_hand
+
+    params = load_params(args.config)
+    if args.duration is not None:
+        if not args.duration > 0.0:
+            raise ValueError(f"--duration {args.duration} must be > 0 (s)")
+        params.duration = args.duration
+    out = output_dir(args.out, "arm_hand")
+    meshcat = start_meshcat() if args.meshcat else None
+    result = run_arm_hand(params, out, meshcat, baseline=not args.no_baseline)
+    result["metrics_file"] = write_json(out / "arm_hand.json", result)
+    if args.json:
+        print_json(result)
+    else:
+        print(format_summary(result))
+        for figure in result["figures"]:
+            print(f"figure: {figure}")
+    if meshcat is not None:
+        keep_meshcat_alive(meshcat, hold=not args.no_hold)
+    return 0
+
+
+def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=None, help="simulated seconds (6)")
+    parser.add_argument("--config", type=Path, default=None, help="ArmHandParams as YAML")
+    parser.add_argument(
+        "--meshcat", action="store_true", help="show the run live; save a replay HTML"
+    )
+    parser.add_argument(
+        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
+    )
+    parser.add_argument(
+        "--no-baseline", action="store_true", help="skip the arm-still baseline run"
+    )
+    add_output_args(parser)
+    parser.set_defaults(run=run)
+    return parser

@@ -1,0 +1,236 @@
+"""Systems of the arm-carrying-the-hand scenario (``sims/arm_hand.py``): the planar two-finger hand
+welded to Baxter's wrist, in one MultibodyPlant with the arm.
+
+* :class:`ArmComputedTorque`: the arm's inverse-dynamics torque for the viability filter's
+  acceleration ``a + w`` on the *combined* plant (arm, hand and object), so the hand's mass is in
+  the arm's model. ``systems.acceleration_plant.InverseDynamicsTorque`` needs one actuator per plant
+  velocity; here the hand's fingers and the object's planar joint are velocities too.
+* :class:`ObjectPDStandIn`: a **stand-in** for the scenario controller of paper Sec. IV
+  (``ObjectStateFeedback`` of issue 6, not in the tree when this was written): an object-level PD
+  in the hand frame, mapped to joint torques by the same grasp-map torque map, eq. (3),
+  ``tau = J_h^T G_hat^+ u + J_h^T N_G lambda``, with a constant squeeze ``lambda`` and gravity
+  compensation (the hand's plane turns with the wrist, so gravity has an in-plane component that
+  changes with the arm's pose).
+* :class:`ContactForceMonitor`: the normal and tangential contact force at each fingertip, for
+  the friction-cone check.
+
+All controllers are discrete (periodic update, state output port), so a command is held for its
+period, and each model-based system owns its plant context.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.multibody.tree import MultibodyForces
+from pydrake.systems.framework import LeafSystem
+
+from models.hand import HandGeometry, HandHandles
+from synthesis.hand_dynamics import control_torques
+
+
+def _check_period(name: str, value: float) -> float:
+    value = float(value)
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} = {value} must be a finite positive period (s)")
+    return value
+
+
+class ArmComputedTorque(LeafSystem):
+    """``tau_arm = [M_k (a_full) + bias_k]_arm`` with ``a_full`` = (``a + w`` on the arm joints, 0
+    on the hand's joints), ``M_k`` and ``bias_k = C v - g - D v`` sampled every ``period`` from the
+    combined plant and held in between (as ``InverseDynamicsTorque`` does).
+
+    The hand's joint accelerations and the contact forces inside the hand are left out: the
+    contact forces cancel on the arm's coordinates (both bodies of each contact ride on the
+    wrist); the finger accelerations couple through ``M[arm, hand]``, which is small (the hand is
+    ~0.16 kg on a 137 kg robot) and is measured as part of the acceleration gap.
+
+    Inputs: ``state`` (the combined plant's q then v), ``acceleration`` (arm, 14),
+    ``disturbance`` (arm, 14). Output: ``arm_actuation`` (arm actuator order = arm joint order).
+    """
+
+    def __init__(self, plant: MultibodyPlant, arm_velocity_indices, period: float):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("ArmComputedTorque needs a finalized MultibodyPlant")
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._forces = MultibodyForces(plant)
+        self._arm = np.asarray(arm_velocity_indices, dtype=int)
+        n, nv = self._arm.size, plant.num_velocities()
+        self._n, self._nv = n, nv
+        self._state_port = self.DeclareVectorInputPort(
+            "state", plant.num_positions() + plant.num_velocities()
+        )
+        self._acceleration_port = self.DeclareVectorInputPort("acceleration", n)
+        self._disturbance_port = self.DeclareVectorInputPort("disturbance", n)
+        self._sample = self.DeclareDiscreteState(n * n + n)  # M[arm, arm] row-major, bias[arm]
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=_check_period("torque period", period), offset_sec=0.0, update=self._update
+        )
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareVectorOutputPort("arm_actuation", n, self._calc_actuation)
+
+    def _update(self, context, discrete_state) -> None:
+        plant, ctx = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(ctx, self._state_port.Eval(context))
+        M = plant.CalcMassMatrix(ctx)[np.ix_(self._arm, self._arm)]
+        plant.CalcForceElementsContribution(ctx, self._forces)
+        bias = plant.CalcInverseDynamics(ctx, np.zeros(self._nv), self._forces)[self._arm]
+        discrete_state.set_value(self._sample, np.concatenate([M.ravel(), bias]))
+
+    def _calc_actuation(self, context, output) -> None:
+        sample = context.get_discrete_state(self._sample).value()
+        n = self._n
+        a = self._acceleration_port.Eval(context) + self._disturbance_port.Eval(context)
+        output.SetFromVector(sample[: n * n].reshape(n, n) @ a + sample[n * n :])
+
+
+@dataclass
+class ObjectPDGains:
+    """Gains of :class:`ObjectPDStandIn`. ``u = M_o,eq (kp e + kd e_dot + ki int e) - wrench_gravity``;
+    ``kp`` (1/s^2), ``kd`` (1/s) per object coordinate (x, y, theta), ``squeeze`` = lambda of eq. (3)
+    (N; each normal force is lambda / sqrt(2) with the unit N_G of ``synthesis.grasp``)."""
+
+    kp: tuple[float, float, float] = (400.0, 400.0, 400.0)
+    kd: tuple[float, float, float] = (40.0, 40.0, 40.0)
+    # Integral action (1/s^3): the rolling fingertips and the squeeze make a restoring moment on
+    # theta (A.2's fixed contact points do not hold for round fingertips) that a PD leaves as a
+    # static error.
+    ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    squeeze: float = 2.0 * np.sqrt(2.0)  # 2 N per finger
+
+
+class ObjectPDStandIn(LeafSystem):
+    """Stand-in object controller (see the module docstring), every ``period`` seconds.
+
+    The object pose is read from the plant (the planar joint's coordinates in the hand frame);
+    the paper's controller estimates it from q through the kinematics instead.
+
+    Inputs: ``state`` (the combined plant's q then v), ``reference`` (x, y, theta in the hand
+    frame, then their rates: 6). Output: ``hand_actuation`` (4: q1..q4 torques).
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        hand: HandHandles,
+        geometry: HandGeometry,
+        object_mass_matrix: np.ndarray,
+        gains: ObjectPDGains,
+        period: float,
+    ):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("ObjectPDStandIn needs a finalized MultibodyPlant")
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._geometry = geometry
+        self._M = np.asarray(object_mass_matrix, dtype=float)
+        if self._M.shape != (3, 3):
+            raise ValueError(f"object_mass_matrix has shape {self._M.shape}, expected (3, 3)")
+        self._kp = np.asarray(gains.kp, dtype=float)
+        self._kd = np.asarray(gains.kd, dtype=float)
+        self._ki = np.asarray(gains.ki, dtype=float)
+        if self._kp.shape != (3,) or self._kd.shape != (3,) or self._ki.shape != (3,):
+            raise ValueError(f"kp, kd, ki need 3 entries each: {gains.kp}, {gains.kd}, {gains.ki}")
+        self._period = float(period)
+        self._squeeze = float(gains.squeeze)
+        if not self._squeeze > 0.0:
+            raise ValueError(f"squeeze = {gains.squeeze} N must be > 0 to hold the object")
+        nq = plant.num_positions()
+        self._nq = nq
+        self._finger_q = np.array([j.position_start() for j in hand.finger_joints])
+        self._finger_v = np.array([j.velocity_start() for j in hand.finger_joints])
+        joint = hand.object_joint
+        self._object_q = joint.position_start() + np.arange(3)
+        self._object_v = joint.velocity_start() + np.arange(3)
+        self._state_port = self.DeclareVectorInputPort("state", nq + plant.num_velocities())
+        self._reference_port = self.DeclareVectorInputPort("reference", 6)
+        self._torque = self.DeclareDiscreteState(4)
+        self._integral = self.DeclareDiscreteState(3)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=_check_period("hand control period", period),
+            offset_sec=0.0,
+            update=self._update,
+        )
+        self.DeclareStateOutputPort("hand_actuation", self._torque)
+
+    def torques(self, x: np.ndarray, reference: np.ndarray, integral=None):
+        """Returns ``(tau, e)``: the joint torques and the object pose error."""
+        integral = np.zeros(3) if integral is None else integral
+        plant, ctx = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(ctx, x)
+        q, v = x[: self._nq], x[self._nq :]
+        x_o, x_o_dot = q[self._object_q], v[self._object_v]
+        gravity = plant.CalcGravityGeneralizedForces(ctx)
+        e, e_dot = reference[:3] - x_o, reference[3:] - x_o_dot
+        # The wrench the fingers must add: the PD's, plus the opposite of gravity on the object.
+        pid = self._kp * e + self._kd * e_dot + self._ki * integral
+        u = self._M @ pid - gravity[self._object_v]
+        q_hand = q[self._finger_q]
+        tau = control_torques(q_hand, x_o, u, self._squeeze, self._geometry)
+        return tau - gravity[self._finger_v], e
+
+    def _update(self, context, discrete_state) -> None:
+        x = self._state_port.Eval(context)
+        reference = self._reference_port.Eval(context)
+        integral = context.get_discrete_state(self._integral).value()
+        tau, e = self.torques(x, reference, integral)
+        if not np.all(np.isfinite(tau)):
+            raise RuntimeError(f"ObjectPDStandIn: non-finite torques at t = {context.get_time()}")
+        discrete_state.set_value(self._torque, tau)
+        discrete_state.set_value(self._integral, integral + self._period * e)
+
+
+class ContactForceMonitor(LeafSystem):
+    """``contact_forces`` = (f_n, |f_t|) of fingertip 1, then of fingertip 2, from the plant's
+    point-contact results (0 when a fingertip is not touching), plus the contact count: 5 entries.
+    """
+
+    def __init__(self, plant: MultibodyPlant, hand: HandHandles):
+        super().__init__()
+        self._tips = [body.index() for body in hand.fingertip_bodies]
+        self._object = hand.object_body.index()
+        self._results_port = self.DeclareAbstractInputPort(
+            "contact_results", Value(ContactResults())
+        )
+        self.DeclareVectorOutputPort("contact_forces", 5, self._calc)
+
+    def _calc(self, context, output) -> None:
+        results = self._results_port.Eval(context)
+        values = np.zeros(5)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            bodies = {info.bodyA_index(), info.bodyB_index()}
+            if self._object not in bodies:
+                continue
+            for finger, tip in enumerate(self._tips):
+                if tip in bodies:
+                    force = info.contact_force()
+                    normal = info.point_pair().nhat_BA_W
+                    f_n = abs(float(force @ normal))
+                    f_t = float(np.linalg.norm(force - (force @ normal) * normal))
+                    values[2 * finger] += f_n
+                    values[2 * finger + 1] += f_t
+                    values[4] += 1
+        output.SetFromVector(values)
+
+
+class PoseTrajectorySource(LeafSystem):
+    """``pose`` (abstract RigidTransform) = ``trajectory(t)``; ``trajectory`` is a callable."""
+
+    def __init__(self, trajectory):
+        super().__init__()
+        self._trajectory = trajectory
+        self.DeclareAbstractOutputPort(
+            "pose", lambda: Value(RigidTransform()), self._calc, {self.time_ticket()}
+        )
+
+    def _calc(self, context, output) -> None:
+        output.set_value(self._trajectory(context.get_time()))
