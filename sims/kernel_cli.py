@@ -274,6 +274,8 @@ def pendulum_report(
                 f"{gap['worst_gap_percent']:.3f} %, {1e3 * certified.seconds:.2f} ms",
             )
         report["certified"] = entry
+    if method in ("certified", "all"):
+        report["invariant_filter"] = pendulum_invariant_report(params, dynamics, exact)
     summary = report.get("certified") or (report.get("bravo") or [None])[-1]
     report["v_max_viable_at_q0_exact"] = report["exact"]["v_max_viable_at_q0"]
     if summary is not None:
@@ -287,6 +289,54 @@ def pendulum_report(
         report["box_count"] = 0
         report["seconds"] = report["exact"]["seconds"]
     return report
+
+
+def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) -> dict:
+    """Chapter 2's kernel with the eq. (3.12) authority, invariant under the torque-aware filter
+    (discrete time, symmetric accelerations), simulated from its boundary at q = q_min."""
+    from functools import partial
+
+    from models.pendulums import add_simple_pendulum
+    from sims.kernel_sim import simulate_torque_limited
+    from synthesis.viability import max_viable_velocity
+
+    certified = K.certify_invariant_set(
+        dynamics,
+        params.q_min,
+        params.q_max,
+        params.v_max,
+        DOUBLE_PENDULUM_DT,
+        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+    )
+    v_edge = float(
+        min(max_viable_velocity(params.q_min, certified.limits, certified.w_max)[0], params.v_max)
+    )
+    run = simulate_torque_limited(
+        partial(
+            add_simple_pendulum,
+            mass=params.mass,
+            length=params.length,
+            torque_limit=params.torque_limit,
+        ),
+        certified,
+        [params.q_min],
+        [v_edge * (1.0 - 1e-9)],
+        duration,
+        disturbance_kind="sign",
+    )
+    exact_v = float(exact.v_upper[0])
+    return {
+        "dt_s": certified.dt,
+        "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+        "a_max": float(certified.limits.a_max[0]),
+        "w_max": float(certified.w_max[0]),
+        "discrete_time_condition": certified.condition_satisfied,
+        "v_at_q0": v_edge,
+        "gap_at_q0_percent": 100.0 * (exact_v - v_edge) / exact_v,
+        "simulation_max_limit_violation": run.max_limit_violation,
+        "simulation_left_set": run.left_certified_set,
+        "simulation_saturation_acted": run.saturation_acted,
+    }
 
 
 def double_pendulum_dynamics():

@@ -247,3 +247,21 @@ def test_cli_rejects_bad_threshold(capsys):
     with pytest.raises(SystemExit):
         main(["kernel", "pendulum", "--threshold", "2"])
     assert "must be in (0, 1)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("params", [PRINTED, FITTED], ids=["l=1.5", "l=2.0"])
+def test_pendulum_invariant_set_under_the_torque_aware_filter(params):
+    """Chapter 2's kernel with the eq. (3.12) authority, simulated in Drake from its boundary with
+    a reckless command, saturated torques and a worst-sign torque disturbance: kept, and the
+    saturation never acts. It is far more conservative than the certified kernel (symmetric
+    accelerations: near q_max gravity leaves little torque to accelerate upward)."""
+    from sims.kernel_cli import pendulum_invariant_report
+
+    exact = K.exact_kernel_boundary(params)
+    report = pendulum_invariant_report(params, K.pendulum_dynamics(params), exact, duration=1.5)
+    assert report["discrete_time_condition"]
+    assert report["simulation_max_limit_violation"] == 0.0
+    assert not report["simulation_left_set"]
+    assert not report["simulation_saturation_acted"]
+    expected_gap = {K.THESIS_LENGTH: 43.4, K.FITTED_LENGTH: 81.2}[params.length]  # measured
+    assert report["gap_at_q0_percent"] == pytest.approx(expected_gap, abs=2.0)
