@@ -263,6 +263,8 @@ def run_show(args) -> int:
     result = {"figure": figure}
     if args.meshcat:
         meshcat = start_meshcat()
+        # The hand is ~0.2 m across: look down on its plane from close by.
+        meshcat.SetCameraPose([-0.02, -0.07, 0.17], [-0.02, 0.01, 0.0])
         diagram, plant, handles, visualizer = build_hand_scene(meshcat)
         context = diagram.CreateDefaultContext()
         plant_context = plant.GetMyMutableContextFromRoot(context)
