@@ -40,7 +40,13 @@ from synthesis.hand_dynamics import (
     equilibrium_torques,
     linearize,
 )
-from synthesis.scenarios import NORMAL_FORCE_RANGE, POSE_BOX, sample_scenarios
+from synthesis.scenarios import (
+    NORMAL_FORCE_RANGE,
+    PAPER_INPUT_SCALE,
+    PAPER_STATE_SCALE,
+    POSE_BOX,
+    sample_scenarios,
+)
 
 SAFETY_FACTOR = 1.5
 PAPER_L_XI = (7.4713, 8.0188, 2.7833)  # Sec. IV-C, L_xi1, L_xi2, L_xi3
@@ -85,11 +91,8 @@ def _scales(units: str):
         raise ValueError(f"units={units!r}; valid: {UNITS}")
     if units == "SI":
         return np.ones(6), np.ones(3), np.ones(5)
-    mm = 1000.0
-    state = np.array([mm, mm, 1.0, mm, mm, 1.0])
-    inputs = np.array([1.0, 1.0, mm])  # u = (F_x N, F_y N, M N mm)
-    xi = np.array([mm, mm, 1.0, mm, 1.0])  # (x mm, y mm, theta rad, delta mm, f_n N)
-    return state, inputs, xi
+    xi = np.array([1e3, 1e3, 1.0, 1e3, 1.0])  # (x mm, y mm, theta rad, delta mm, f_n N)
+    return PAPER_STATE_SCALE, PAPER_INPUT_SCALE, xi
 
 
 def _models(xi: np.ndarray, geometry: HandGeometry):

@@ -78,6 +78,21 @@ class ScenarioBatch:
         return OperatingPoints(self.x_o, self.tau, self.delta)
 
 
+# The paper's units: translations (and delta) in mm, angles in rad, forces in N, moments in N mm.
+PAPER_STATE_SCALE = np.array([1e3, 1e3, 1.0, 1e3, 1e3, 1.0])  # x_paper = T x_SI
+PAPER_INPUT_SCALE = np.array([1.0, 1.0, 1e3])  # u_paper = S u_SI (F_x N, F_y N, M N mm)
+
+
+def in_paper_units(a, b, v=None):
+    """(T A T^-1, T B S^-1, T V) for SI models (any leading batch shape): the same linear system
+    with the state in (mm, mm, rad, mm/s, mm/s, rad/s) and the input in (N, N, N mm). Pole
+    locations, and so the D-region LMIs, do not change; only the conditioning does."""
+    t, s = PAPER_STATE_SCALE, PAPER_INPUT_SCALE
+    a_p = np.asarray(a) * t[:, None] / t[None, :]
+    b_p = np.asarray(b) * t[:, None] / s[None, :]
+    return (a_p, b_p) if v is None else (a_p, b_p, np.asarray(v) * t)
+
+
 def _batch(kind, x_o, delta, f_n, rate, seed, geometry) -> ScenarioBatch:
     q = inverse_kinematics(x_o, delta, geometry)
     tau = equilibrium_torques(x_o, delta, f_n, geometry)

@@ -107,3 +107,19 @@ def test_bad_sampler_input(args, match):
 def test_bad_grid_input():
     with pytest.raises(ValueError, match="integer >= 2"):
         delta_grid(1)
+
+
+def test_paper_units_keep_the_poles(xi_batch):
+    from synthesis.scenarios import in_paper_units
+
+    a, b, v = in_paper_units(xi_batch.A[:20], xi_batch.B[:20], xi_batch.V[:20])
+    gain = np.random.default_rng(0).normal(size=(3, 6))
+    for k in range(20):
+        # u_SI = -K_SI x_SI  <=>  u_paper = -(S K_SI T^-1) x_paper: same closed-loop poles.
+        t = np.diag([1e3, 1e3, 1.0, 1e3, 1e3, 1.0])
+        s = np.diag([1.0, 1.0, 1e3])
+        k_paper = s @ gain @ np.linalg.inv(t)
+        poles_si = np.sort_complex(np.linalg.eigvals(xi_batch.A[k] - xi_batch.B[k] @ gain))
+        poles_paper = np.sort_complex(np.linalg.eigvals(a[k] - b[k] @ k_paper))
+        np.testing.assert_allclose(poles_paper, poles_si, rtol=1e-8, atol=1e-8)
+    assert v.shape == (20, 6)
