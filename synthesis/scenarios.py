@@ -73,6 +73,19 @@ class ScenarioBatch:
     def __len__(self) -> int:
         return self.A.shape[0]
 
+    # The paper's names for the sampled parameters.
+    @property
+    def q_star(self) -> np.ndarray:
+        return self.q
+
+    @property
+    def x_o_star(self) -> np.ndarray:
+        return self.x_o
+
+    @property
+    def tau_eq(self) -> np.ndarray:
+        return self.tau
+
     @property
     def operating_points(self) -> OperatingPoints:
         return OperatingPoints(self.x_o, self.tau, self.delta)

@@ -153,3 +153,25 @@ def test_grasp_map_rejects_delta_outside_Delta(bad):
         grasp_map(bad)
     with pytest.raises(ValueError, match="delta"):
         grasp_null_space(np.array([0.0, bad]))
+
+
+@pytest.mark.parametrize(("q", "x_o"), [(Q_EQ, XO_EQ), (Q_IC2, XO_IC2)], ids=["IC1", "IC2"])
+def test_scene_graph_sees_the_fingertips_touch_the_object(q, x_o):
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.001)
+    handles = add_hand_and_object(plant)
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    set_hand_state(plant, plant_context, handles, q, x_o)
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    inspector = query.inspector()
+    object_geometry = plant.GetCollisionGeometriesForBody(handles.object_body)[0]
+    for body in handles.fingertip_bodies:
+        (tip,) = plant.GetCollisionGeometriesForBody(body)
+        distance = query.ComputeSignedDistancePairClosestPoints(tip, object_geometry).distance
+        assert abs(distance) < 1e-9, inspector.GetName(tip)

@@ -46,6 +46,7 @@ def test_xi_shapes_and_ranges(xi_batch):
     assert (s.normal_force >= NORMAL_FORCE_RANGE[0]).all()
     assert (s.normal_force <= NORMAL_FORCE_RANGE[1]).all()
     assert 0.05 < s.acceptance_rate < 0.5
+    assert s.tau_eq is s.tau and s.q_star is s.q and s.x_o_star is s.x_o
     # Structure of the linear models: [[0, I], [*, 0]] and [[0], [*]].
     np.testing.assert_array_equal(s.A[:, :3, :3], 0.0)
     np.testing.assert_array_equal(s.A[:, :3, 3:], np.broadcast_to(np.eye(3), (n, 3, 3)))
