@@ -37,6 +37,18 @@ def _add_joint_subcommand(subparsers) -> None:
     joint.add_argument(
         "--w-ratio", type=float, default=1.0 / 3.0, help="w_max / a_max (1/3, the largest (2.14))"
     )
+    joint.add_argument(
+        "--plant",
+        choices=("ideal", "multibody", "both"),
+        default="both",
+        help="ideal q''=a+w, the one-link MultibodyPlant with held torque, or both (default)",
+    )
+    joint.add_argument(
+        "--meshcat", action="store_true", help="show the multibody runs live, save replays"
+    )
+    joint.add_argument(
+        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
+    )
     joint.add_argument("--no-figures", action="store_true", help="only the tables")
     joint.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_output_args(joint)
@@ -44,15 +56,32 @@ def _add_joint_subcommand(subparsers) -> None:
 
 
 def _run_joint(args) -> int:
-    from sims.common import output_dir, print_json, write_json
-    from sims.viability_joint import STUDY_DISTURBANCES, JointStudyParams, print_tables, run_study
+    from sims.common import keep_meshcat_alive, output_dir, print_json, start_meshcat, write_json
+    from sims.viability_joint import (
+        PLANTS,
+        STUDY_DISTURBANCES,
+        JointStudyParams,
+        print_tables,
+        run_study,
+    )
 
     params = JointStudyParams(steps=args.steps, seed=args.seed, w_ratio=args.w_ratio)
     methods = METHODS if args.method == "all" else (args.method,)
     kinds = STUDY_DISTURBANCES if args.disturbance == "all" else (args.disturbance,)
+    plants = PLANTS if args.plant == "both" else (args.plant,)
+    if args.meshcat and "multibody" not in plants:
+        raise ValueError("--meshcat shows the multibody runs: use --plant multibody or both")
     out = output_dir(args.out, "viability_joint")
+    meshcat = start_meshcat() if args.meshcat else None
     result = run_study(
-        params, methods, kinds, out, figures=not args.no_figures, progress=not args.no_progress
+        params,
+        methods,
+        kinds,
+        out,
+        figures=not args.no_figures,
+        progress=not args.no_progress,
+        plants=plants,
+        meshcat=meshcat,
     )
     result["table_file"] = write_json(out / "single_joint.json", result)
     if args.json:
@@ -61,7 +90,11 @@ def _run_joint(args) -> int:
         print_tables(result)
         for figure in result["figures"]:
             print(f"figure: {figure}")
+        for replay in result["replays"]:
+            print(f"replay: {replay}")
         print(f"table: {result['table_file']}")
+    if meshcat is not None:
+        keep_meshcat_alive(meshcat, hold=not args.no_hold)
     return 0
 
 

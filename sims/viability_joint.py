@@ -83,6 +83,7 @@ class JointRun:
 
     method: str
     disturbance: str
+    plant: str  # "ideal" or "multibody"
     t: np.ndarray
     q: np.ndarray
     v: np.ndarray
@@ -111,7 +112,10 @@ def simulate_loop(params: JointStudyParams, method: str, kind: str) -> JointRun:
         a[k] = ub[k]  # the largest admissible acceleration toward the upper bound
         w[k] = disturbance(kind, w_max, np.array([v[k]]), rng)[0]
         q[k + 1], v[k + 1] = step_double_integrator(q[k], v[k], a[k] + w[k], dt)
-    return JointRun(method, kind, dt * np.arange(n + 1), q, v, a, w, lb, ub)
+    return JointRun(method, kind, "ideal", dt * np.arange(n + 1), q, v, a, w, lb, ub)
+
+
+PLANTS = ("ideal", "multibody")
 
 
 @dataclass
@@ -123,19 +127,69 @@ class JointDiagramHandles:
     command_log: object
     bounds_log: object
     disturbance_log: object
+    plant_kind: str
 
 
-def build_joint_diagram(params: JointStudyParams, method: str, kind: str):
-    """Constant request a_max -> RobustViabilityFilter -> ideal plant q'' = a + w.
+def _add_plant(builder, params: JointStudyParams, plant_kind: str, meshcat):
+    """The joint: ``(state output, acceleration input, disturbance input, plant system)``.
 
-    Returns ``(diagram, handles)``; the logs sample every control period.
+    ``ideal``: ``q'' = a + w`` (``IdealAccelerationPlant``). ``multibody``: the one-link
+    ``MultibodyPlant`` of ``models/single_joint.sdf`` (continuous), driven by the
+    inverse-dynamics torque ``M (a + w)`` held over the period (``InverseDynamicsTorque``); the link
+    turns about the vertical, so neither gravity nor Coriolis terms act and the held torque gives
+    exactly the held acceleration.
+    """
+    from systems.acceleration_plant import IdealAccelerationPlant, InverseDynamicsTorque
+
+    if plant_kind == "ideal":
+        plant = builder.AddNamedSystem(
+            "joint", IdealAccelerationPlant(1, q0=params.q0, v0=params.v0)
+        )
+        return (
+            plant.GetOutputPort("state"),
+            plant.GetInputPort("acceleration"),
+            plant.GetInputPort("disturbance"),
+            plant,
+        )
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+
+    from models.single_joint import add_single_joint
+
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    add_single_joint(plant)
+    plant.Finalize()
+    plant.SetDefaultPositions([params.q0])
+    joint = plant.GetJointByName("joint")
+    joint.set_default_angle(params.q0)
+    torque = builder.AddNamedSystem("inverse_dynamics", InverseDynamicsTorque(plant, params.dt))
+    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
+    builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    return (
+        plant.get_state_output_port(),
+        torque.GetInputPort("acceleration"),
+        torque.GetInputPort("disturbance"),
+        plant,
+    )
+
+
+def build_joint_diagram(
+    params: JointStudyParams, method: str, kind: str, plant_kind: str = "ideal", meshcat=None
+):
+    """Constant request a_max -> RobustViabilityFilter -> the joint (ideal or multibody), with
+    the held disturbance. Returns ``(diagram, handles)``; the logs sample every control period.
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-    from systems.acceleration_plant import HeldDisturbance, IdealAccelerationPlant
+    from systems.acceleration_plant import HeldDisturbance
     from systems.viability_filter import RobustViabilityFilter, ViabilityFilterParams
 
+    if plant_kind not in PLANTS:
+        raise ValueError(f"plant = {plant_kind!r}; valid: {', '.join(PLANTS)}")
     builder = DiagramBuilder()
     dt = params.dt
     filt = builder.AddNamedSystem(
@@ -144,39 +198,62 @@ def build_joint_diagram(params: JointStudyParams, method: str, kind: str):
     )
     # Asking for a_max means "the largest admissible acceleration": the filter returns ub.
     request = builder.AddNamedSystem("request", ConstantVectorSource([params.a_max]))
-    plant = builder.AddNamedSystem("joint", IdealAccelerationPlant(1, q0=params.q0, v0=params.v0))
     push = builder.AddNamedSystem(
         "disturbance", HeldDisturbance([params.w_max], dt, kind, seed=params.seed)
     )
+    state, acceleration_in, disturbance_in, plant = _add_plant(builder, params, plant_kind, meshcat)
     builder.Connect(request.get_output_port(), filt.GetInputPort("desired_acceleration"))
-    builder.Connect(plant.GetOutputPort("state"), filt.GetInputPort("state"))
-    builder.Connect(plant.GetOutputPort("state"), push.GetInputPort("state"))
-    builder.Connect(filt.GetOutputPort("acceleration"), plant.GetInputPort("acceleration"))
-    builder.Connect(push.GetOutputPort("disturbance"), plant.GetInputPort("disturbance"))
+    builder.Connect(state, filt.GetInputPort("state"))
+    builder.Connect(state, push.GetInputPort("state"))
+    builder.Connect(filt.GetOutputPort("acceleration"), acceleration_in)
+    builder.Connect(push.GetOutputPort("disturbance"), disturbance_in)
     handles = JointDiagramHandles(
         filter=filt,
         plant=plant,
         disturbance=push,
-        state_log=LogVectorOutput(plant.GetOutputPort("state"), builder, dt),
+        state_log=LogVectorOutput(state, builder, dt),
         command_log=LogVectorOutput(filt.GetOutputPort("acceleration"), builder, dt),
         bounds_log=LogVectorOutput(filt.GetOutputPort("bounds"), builder, dt),
         disturbance_log=LogVectorOutput(push.GetOutputPort("disturbance"), builder, dt),
+        plant_kind=plant_kind,
     )
     return builder.Build(), handles
 
 
-def simulate_diagram(params: JointStudyParams, method: str, kind: str) -> JointRun:
-    """Runs :func:`build_joint_diagram`. The plant is integrated by fixed-step RK2 with the control
-    period as step: exact for an acceleration that is constant over each period."""
+def simulate_diagram(
+    params: JointStudyParams,
+    method: str,
+    kind: str,
+    plant_kind: str = "ideal",
+    meshcat=None,
+    replay: Path | None = None,
+) -> JointRun:
+    """Runs :func:`build_joint_diagram`. Both plants are continuous and integrated by fixed-step
+    RK2 with the control period as step: exact for an acceleration constant over each period.
+    With ``meshcat`` (multibody only) the run is recorded and, with ``replay``, saved as a
+    self-contained HTML file."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-    diagram, handles = build_joint_diagram(params, method, kind)
+    diagram, handles = build_joint_diagram(params, method, kind, plant_kind, meshcat)
     simulator = Simulator(diagram)
     ResetIntegratorFromFlags(simulator, "runge_kutta2", params.dt)
     simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    if plant_kind == "multibody":
+        plant_context = handles.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+        handles.plant.SetPositionsAndVelocities(plant_context, [params.q0, params.v0])
     simulator.Initialize()
+    recording = meshcat is not None and plant_kind == "multibody"
+    if recording:
+        meshcat.StartRecording(set_visualizations_while_recording=True)
     n = int(params.steps)
     simulator.AdvanceTo(n * params.dt)
+    if recording:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        if replay is not None:
+            from sims.common import save_replay
+
+            save_replay(meshcat, replay)
     context = simulator.get_context()
 
     def data(logger):
@@ -193,6 +270,7 @@ def simulate_diagram(params: JointStudyParams, method: str, kind: str) -> JointR
     return JointRun(
         method,
         kind,
+        plant_kind,
         params.dt * np.arange(n + 1),
         q=x[0, : n + 1],
         v=x[1, : n + 1],
@@ -287,7 +365,8 @@ def plot_time(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -
     """Position, velocity and command over time for each method (Figs. 2.6-2.11)."""
     plt = _pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    kind = next(iter(runs.values())).disturbance
+    first = next(iter(runs.values()))
+    kind = first.disturbance
     for method, run in runs.items():
         style = METHOD_STYLE[method]
         axes[0].plot(run.t, run.q, **style)
@@ -304,7 +383,10 @@ def plot_time(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -
         ax.grid(alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=8)
     axes[2].set_xlabel("t [s]")
-    fig.suptitle(f"Single joint toward q_max, {DISTURBANCE_TITLE[kind]}, w_max = a_max/3")
+    fig.suptitle(
+        f"Single joint toward q_max, {DISTURBANCE_TITLE[kind]}, w_max = {params.w_max:.3g}\n"
+        f"{PLANT_TITLE[first.plant]}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -319,12 +401,12 @@ def plot_state_space(runs: dict[str, JointRun], params: JointStudyParams, path: 
     for w, style in ((0.0, ":"), (params.w_max, "-")):
         qb, vb = kernel_boundary(limits, w)
         ax.plot(qb, vb, color="k", linestyle=style, linewidth=1, label=f"kernel, w_max = {w:.3g}")
-    kind = next(iter(runs.values())).disturbance
+    first = next(iter(runs.values()))
     for method, run in runs.items():
         ax.plot(run.q, run.v, marker=".", markersize=3, linewidth=0.8, **METHOD_STYLE[method])
     ax.set_xlabel("q [rad]")
     ax.set_ylabel("v [rad/s]")
-    ax.set_title(f"State space, {DISTURBANCE_TITLE[kind]}")
+    ax.set_title(f"State space, {DISTURBANCE_TITLE[first.disturbance]}\n{PLANT_TITLE[first.plant]}")
     ax.legend(fontsize=8, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -418,11 +500,14 @@ def run_study(
     out_dir: Path | None = None,
     figures: bool = True,
     progress: bool = False,
+    plants=PLANTS,
+    meshcat=None,
 ) -> dict:
-    """Every method under every disturbance: the Drake diagram, cross-checked by the numpy loop.
+    """Every method under every disturbance on each plant, as Drake diagrams, each step checked
+    against the exact double integrator and the bounds.
 
-    Returns the violation tables (per disturbance, per method), the largest diagram-vs-loop
-    difference and the figure paths.
+    Returns ``tables[plant][disturbance][method]`` (violation metrics), the largest per-step
+    inconsistency per plant, and the figure (and, with ``meshcat``, replay) paths.
     """
     params = params or JointStudyParams()
     for m in methods:
@@ -431,55 +516,78 @@ def run_study(
     for d in disturbances:
         if d not in DISTURBANCES:
             raise ValueError(f"disturbance = {d!r}; valid: {', '.join(DISTURBANCES)}")
+    for plant in plants:
+        if plant not in PLANTS:
+            raise ValueError(f"plant = {plant!r}; valid: {', '.join(PLANTS)}")
     check_discrete_time_condition(params.limits, params.dt, params.w_max)
-    tables: dict[str, dict[str, dict]] = {}
-    runs: dict[str, dict[str, JointRun]] = {}
-    difference = 0.0
-    pairs = [(d, m) for d in disturbances for m in methods]
-    iterator = pairs
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+    tables: dict[str, dict[str, dict[str, dict]]] = {}
+    runs: dict[str, dict[str, dict[str, JointRun]]] = {}
+    consistency: dict[str, float] = {}
+    replays: list[Path] = []
+    cases = [(p, d, m) for p in plants for d in disturbances for m in methods]
+    iterator = cases
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(pairs, desc="single joint", file=sys.stderr, leave=False)
-    for kind, method in iterator:
-        run = simulate_diagram(params, method, kind)
-        difference = max(difference, step_consistency(run, params))
-        runs.setdefault(kind, {})[method] = run
-        tables.setdefault(kind, {})[method] = violation_metrics(run, params)
+        iterator = tqdm(cases, desc="single joint", file=sys.stderr, leave=False)
+    for plant, kind, method in iterator:
+        replay = None
+        if meshcat is not None and plant == "multibody" and out_dir is not None:
+            replay = out_dir / f"joint_{kind}_{method}_replay.html"
+            meshcat.Delete()
+            meshcat.DeleteRecording()
+        run = simulate_diagram(params, method, kind, plant, meshcat, replay)
+        if replay is not None:
+            replays.append(replay)
+        consistency[plant] = max(consistency.get(plant, 0.0), step_consistency(run, params))
+        runs.setdefault(plant, {}).setdefault(kind, {})[method] = run
+        tables.setdefault(plant, {}).setdefault(kind, {})[method] = violation_metrics(run, params)
     result = {
         "scenario": "single_joint",
         "params": {**dataclasses.asdict(params), "w_max": params.w_max},
         "tables": tables,
-        "diagram_step_consistency": difference,
+        "diagram_step_consistency": consistency,
         "figures": [],
+        "replays": replays,
     }
     if figures and out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for kind, by_method in runs.items():
-            result["figures"].append(
-                plot_time(by_method, params, out_dir / f"joint_time_{kind}.png")
-            )
-            result["figures"].append(
-                plot_state_space(by_method, params, out_dir / f"joint_state_space_{kind}.png")
-            )
+        for plant, by_kind in runs.items():
+            for kind, by_method in by_kind.items():
+                result["figures"].append(
+                    plot_time(by_method, params, out_dir / f"joint_{plant}_time_{kind}.png")
+                )
+                result["figures"].append(
+                    plot_state_space(
+                        by_method, params, out_dir / f"joint_{plant}_state_space_{kind}.png"
+                    )
+                )
         result["figures"].append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
         result["figures"].append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
     return result
 
 
+PLANT_TITLE = {
+    "ideal": "ideal plant q'' = a + w",
+    "multibody": "one-link MultibodyPlant, held inverse-dynamics torque",
+}
+
+
 def print_tables(result: dict, file=None) -> None:
     file = file or sys.stdout
     p = result["params"]
-    for kind, rows in result["tables"].items():
-        title = (
-            f"single joint, disturbance {kind}, w_max = {p['w_max']:.4g} "
-            f"(q in [{p['q_min']}, {p['q_max']}], v_max {p['v_max']}, a_max {p['a_max']}, "
-            f"dt {p['dt']}, {p['steps']} steps)"
+    for plant, by_kind in result["tables"].items():
+        for kind, rows in by_kind.items():
+            title = (
+                f"single joint, {PLANT_TITLE[plant]}, disturbance {kind}, w_max = "
+                f"{p['w_max']:.4g} (q in [{p['q_min']}, {p['q_max']}], v_max {p['v_max']}, "
+                f"a_max {p['a_max']}, dt {p['dt']}, {p['steps']} steps)"
+            )
+            print(format_table(title, rows), file=file)
+        print(
+            f"  {plant}: Drake diagram vs the exact double integrator and the bounds, per step: "
+            f"max |difference| = {result['diagram_step_consistency'][plant]:.2e}",
+            file=file,
         )
-        print(format_table(title, rows), file=file)
-    print(
-        "  Drake diagram vs the exact double integrator and the bounds, per step: max |difference| "
-        f"= {result['diagram_step_consistency']:.2e}",
-        file=file,
-    )

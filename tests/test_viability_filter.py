@@ -112,12 +112,16 @@ def test_parameters_are_validated():
 # ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("plant", ["ideal", "multibody"])
 @pytest.mark.parametrize("kind", ["max", "sign"])
-def test_single_joint_diagram_robust_safe_others_violate(kind):
+def test_single_joint_diagram_robust_safe_others_violate(kind, plant):
+    """The ideal plant, and the one-link MultibodyPlant under the held inverse-dynamics torque
+    (exact for a link turning about the vertical)."""
     params = JointStudyParams(steps=60)
     metrics = {}
     for method in ("naive", "viability", "robust"):
-        run = simulate_diagram(params, method, kind)
+        run = simulate_diagram(params, method, kind, plant)
+        assert run.plant == plant
         assert step_consistency(run, params) < 1e-10
         metrics[method] = violation_metrics(run, params)
     assert metrics["robust"]["steps_in_violation"] == 0

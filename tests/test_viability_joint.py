@@ -17,7 +17,19 @@ def _run_json(capsys, *args):
 
 def test_joint_json_table_robust_has_zero_violations(tmp_path, capsys):
     result = _run_json(capsys, "--out", str(tmp_path), "--steps", "80")
-    tables = result["tables"]
+    assert set(result["tables"]) == {"ideal", "multibody"}
+    for plant, tables in result["tables"].items():
+        _check_tables(tables)
+        assert result["diagram_step_consistency"][plant] < 1e-10
+    figures = list(result["figures"])
+    assert len(figures) == 2 * 6 + 2
+    for figure in figures:
+        assert (tmp_path / "viability_joint").joinpath(figure.split("/")[-1]).stat().st_size > 5000
+    saved = json.loads((tmp_path / "viability_joint" / "single_joint.json").read_text())
+    assert saved["tables"] == result["tables"]
+
+
+def _check_tables(tables):
     assert set(tables) == {"random", "max", "sign"}
     for kind, rows in tables.items():
         assert set(rows) == {"naive", "viability", "robust"}
@@ -33,13 +45,6 @@ def test_joint_json_table_robust_has_zero_violations(tmp_path, capsys):
     for kind in ("max", "sign"):
         for method in ("naive", "viability"):
             assert tables[kind][method]["steps_in_violation"] > 0, (kind, method)
-    assert result["diagram_step_consistency"] < 1e-10
-    figures = [p for p in result["figures"]]
-    assert len(figures) == 8
-    for figure in figures:
-        assert (tmp_path / "viability_joint").joinpath(figure.split("/")[-1]).stat().st_size > 5000
-    saved = json.loads((tmp_path / "viability_joint" / "single_joint.json").read_text())
-    assert saved["tables"] == tables
 
 
 def test_joint_single_method_and_disturbance(tmp_path, capsys):
@@ -55,8 +60,9 @@ def test_joint_single_method_and_disturbance(tmp_path, capsys):
         "40",
         "--no-figures",
     )
-    assert list(result["tables"]) == ["max"]
-    assert list(result["tables"]["max"]) == ["viability"]
+    assert list(result["tables"]) == ["ideal", "multibody"]
+    assert list(result["tables"]["ideal"]) == ["max"]
+    assert list(result["tables"]["multibody"]["max"]) == ["viability"]
     assert result["figures"] == []
 
 
@@ -77,7 +83,8 @@ def test_joint_text_output_names_the_figures(tmp_path, capsys):
     assert code == 0
     text = capsys.readouterr().out
     assert "robust" in text and "steps in violation" in text
-    assert "joint_state_space_sign.png" in text
+    assert "joint_ideal_state_space_sign.png" in text
+    assert "joint_multibody_time_sign.png" in text
 
 
 def test_joint_bad_ratio_is_an_error(tmp_path, capsys):
@@ -94,3 +101,31 @@ def test_help(group, expected, capsys):
         cli.main([group, "--help"])
     assert exit_info.value.code == 0
     assert expected in capsys.readouterr().out
+
+
+def test_joint_meshcat_replay(tmp_path, capsys):
+    code = cli.main(
+        [
+            "viability",
+            "joint",
+            "--out",
+            str(tmp_path),
+            "--steps",
+            "10",
+            "--no-progress",
+            "--plant",
+            "multibody",
+            "--method",
+            "robust",
+            "--disturbance",
+            "max",
+            "--meshcat",
+            "--no-hold",
+            "--no-figures",
+        ]
+    )
+    assert code == 0
+    replay = tmp_path / "viability_joint" / "joint_max_robust_replay.html"
+    assert replay.stat().st_size > 10000
+    assert "<html" in replay.read_text()[:2000].lower()
+    assert "replay:" in capsys.readouterr().out
