@@ -26,7 +26,6 @@ Design choices (see docs/viability.md for the derivations and the seed's errors)
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -633,8 +632,3 @@ def escape_rollout(
             f"the {disturbance_kind!r} disturbance: the full brake of Alg. 4 cannot recover them"
         )
     return EscapeResult(recovered=recovered, steps=steps, message=message)
-
-
-def replace(limits: JointLimits, **changes) -> JointLimits:
-    """``dataclasses.replace`` for :class:`JointLimits` (re-validated)."""
-    return dataclasses.replace(limits, **changes)

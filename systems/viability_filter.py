@@ -200,6 +200,15 @@ class TaskSpaceViabilityQP(LeafSystem):
         self._solver_options = SolverOptions()
         for key, value in params.solver_options.items():
             self._solver_options.SetOption(self._solver.solver_id(), key, value)
+        # One program, built once; each period only its cost and box change.
+        self._prog = MathematicalProgram()
+        self._qdd = self._prog.NewContinuousVariables(nv, "qdd")
+        self._cost = self._prog.AddQuadraticCost(
+            np.eye(nv), np.zeros(nv), self._qdd, is_convex=True
+        ).evaluator()
+        self._box = self._prog.AddBoundingBoxConstraint(
+            -np.ones(nv), np.ones(nv), self._qdd
+        ).evaluator()
 
         self._state_port = self.DeclareVectorInputPort("state", nq + nv)
         self._pose_port = self.DeclareAbstractInputPort("ee_pose_desired", Value(RigidTransform()))
@@ -255,11 +264,9 @@ class TaskSpaceViabilityQP(LeafSystem):
         n = self._nv
         hessian = 2.0 * (J.T @ J + p.postural_weight * np.eye(n))
         gradient = -2.0 * (J.T @ (vdot_desired - bias) + p.postural_weight * qdd_posture)
-        prog = MathematicalProgram()
-        x = prog.NewContinuousVariables(n, "qdd")
-        prog.AddQuadraticCost(hessian, gradient, x, is_convex=True)
-        prog.AddBoundingBoxConstraint(lb, ub, x)
-        result = self._solver.Solve(prog, None, self._solver_options)
+        self._cost.UpdateCoefficients(hessian, gradient, 0.0, is_convex=True)
+        self._box.set_bounds(lb, ub)
+        result = self._solver.Solve(self._prog, None, self._solver_options)
         if not result.is_success():
             raise RuntimeError(
                 f"TaskSpaceViabilityQP: {result.get_solver_id().name()} failed with status "
@@ -267,7 +274,7 @@ class TaskSpaceViabilityQP(LeafSystem):
             )
         # OSQP meets the box only to its tolerance (1e-9 here); the bounds are the guarantee,
         # so the solution is projected onto them (a change of at most that tolerance).
-        qdd = np.clip(result.GetSolution(x), lb, ub)
+        qdd = np.clip(result.GetSolution(self._qdd), lb, ub)
         return qdd, lb, ub, vdot_desired, J @ qdd + bias
 
     def _update(self, context, discrete_state) -> None:

@@ -367,6 +367,13 @@ def test_mirror_symmetry(q, v, q_max, w_fraction, method):
     assert lb_m.tolist() == (-ub).tolist()
     assert ub_m.tolist() == (-lb).tolist()
     assert np.all((-10.0 <= lb) & (lb <= ub) & (ub <= 10.0))
+    # Asymmetric limits: the mirrored joint sees [-q_max, -q_min].
+    skewed = JointLimits(-0.5 * q_max, q_max, 6.0, 10.0)
+    w_max = w_fraction * 10.0 * discrete_time_condition(skewed, dt).admissible_ratio[0] * 0.999
+    lb, ub = acceleration_bounds(q, v, skewed, dt, w_max, method)
+    lb_m, ub_m = acceleration_bounds(-q, -v, skewed.mirrored(), dt, w_max, method)
+    assert lb_m.tolist() == (-ub).tolist()
+    assert ub_m.tolist() == (-lb).tolist()
 
 
 def test_published_defect_case_stays_in_actuator_range():
