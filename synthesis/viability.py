@@ -398,10 +398,11 @@ def acceleration_bounds(
       * ``"robust"``: Alg. 3 with ``w_max``; Alg. 4 outside the robust kernel.
 
     ``q`` and ``v`` have the joints on the last axis (any leading batch shape; scalars
-    broadcast to every joint). With one joint, any array of states is a batch. ``dt`` must be the period the plant holds the command for (no ``1.01 dt``
-    margins). ``check_condition`` raises if ``w_max`` breaks the discrete-time condition (2.28),
-    under which the guarantee (``lb <= ub`` on the whole kernel) holds. The set-up (validation,
-    condition check, stacked limits) is cached per (limits, dt, w_max, method).
+    broadcast to every joint); with one joint, any array of states is a batch. ``dt`` must be
+    the period the plant holds the command for (no ``1.01 dt`` margins). ``check_condition``
+    raises if ``w_max`` breaks the discrete-time condition (2.28), under which the guarantee
+    (``lb <= ub`` on the whole kernel) holds. The set-up (validation, condition check, stacked
+    limits) is cached per (limits, dt, w_max, method).
     """
     return _evaluator(limits, dt, w_max, method, check_condition)(q, v)
 
