@@ -32,7 +32,7 @@ METHODS = ("exact", "bravo", "certified", "all")
 DOUBLE_PENDULUM_BOX = {"q_min": -0.6, "q_max": 0.6, "v_max": 2.0}  # as in double_pendulum.sdf
 DOUBLE_PENDULUM_DT = 1e-3  # s, filter period
 DOUBLE_PENDULUM_TORQUE_DISTURBANCE = 0.05  # N m per joint
-BRUTE_FORCE_POINTS = 7  # per state dimension: 7^4 = 2401 grid states
+BRUTE_FORCE_POINTS = 9  # per state dimension: 9^4 = 6561 grid states (0.15 rad, 0.5 rad/s apart)
 
 
 def _threshold(text: str) -> float:
