@@ -1,62 +1,78 @@
-"""``rdex demo``: every study that is ready, with its figures and tables under ``--out``.
+"""``rdex demo``: every study of both sources, end to end, into ``--out`` with ``report.html``.
 
-For now: the robust viability studies of thesis chapter 2 (the single joint, then Baxter in joint
-and Cartesian space when ``sims.viability_arm`` is present).
+With no flags it runs on the embedded defaults (equal to ``sims/configs/demo.yaml``): the
+scenario-LMI synthesis (reusing cached gains), the hand model and closed-loop simulations, the
+robust viability studies (single joint, Baxter in joint and Cartesian space), the torque-limited
+kernels and Baxter carrying the hand; see ``sims/demo.py``.
 """
 
 from __future__ import annotations
 
-import importlib.util
+import argparse
 import sys
-import time
 from pathlib import Path
 
 
-def _single_joint(out: Path) -> dict:
-    from sims.common import output_dir, write_json
-    from sims.viability_joint import print_tables, run_study
-
-    folder = output_dir(out, "viability_joint")
-    result = run_study(out_dir=folder, progress=True)
-    result["table_file"] = write_json(folder / "single_joint.json", result)
-    print_tables(result)
-    return result
-
-
-def _baxter(out: Path) -> dict | None:
-    if importlib.util.find_spec("sims.viability_arm") is None:
-        print("Baxter studies: sims.viability_arm is not available yet, skipped", file=sys.stderr)
-        return None
-    from sims.common import output_dir, write_json
-    from sims.viability_arm import print_tables, run_all
-
-    folder = output_dir(out, "viability_arm")
-    results = run_all(folder)
-    for name, result in results.items():
-        result["table_file"] = write_json(folder / f"{name}.json", result)
-        print_tables(result)
-    return results
-
-
 def _run(args) -> int:
-    out = Path(args.out)
-    start = time.perf_counter()
-    figures: list[Path] = []
-    joint = _single_joint(out)
-    figures += joint["figures"]
-    arm = _baxter(out)
-    for result in (arm or {}).values():
-        figures += result.get("figures", [])
-    print(f"\n{len(figures)} figures and the tables (JSON) are under {out.resolve()}:")
-    for figure in figures:
-        print(f"  {figure}")
-    print(f"demo finished in {time.perf_counter() - start:.0f} s")
-    return 0
+    from sims.common import keep_meshcat_alive, print_json, start_meshcat
+    from sims.demo import STAGES, load_config, run_demo
+
+    config = load_config(args.config)
+    if args.stages:
+        unknown = [s for s in args.stages if s not in STAGES]
+        if unknown:
+            raise ValueError(f"--stages {unknown} unknown; valid: {', '.join(STAGES)}")
+        config.stages = list(args.stages)
+    if args.meshcat:
+        meshcat = start_meshcat()
+    else:
+        # Replays need a Meshcat to record into; without --meshcat nobody is told its URL.
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    result = run_demo(Path(args.out), config, quick=args.quick, meshcat=meshcat)
+    lines = [
+        f"{o.name:<18} {o.status:<14} {o.seconds:7.1f} s  {o.message}" for o in result.outcomes
+    ]
+    print("\n".join(lines), file=sys.stderr)
+    print(f"report: {result.report.resolve()}", file=sys.stderr)
+    print(f"demo finished in {result.seconds:.0f} s", file=sys.stderr)
+    if args.json:
+        print_json(
+            {
+                "report": result.report,
+                "seconds": result.seconds,
+                "stages": {
+                    o.name: {"status": o.status, "seconds": o.seconds} for o in result.outcomes
+                },
+            }
+        )
+    if args.meshcat:
+        keep_meshcat_alive(meshcat, hold=not args.no_hold)
+    if result.failed:
+        print(f"rdex demo: failed stages: {', '.join(result.failed)}", file=sys.stderr)
+    return result.exit_status
 
 
-def register(subparsers, name: str, help_text: str) -> None:
+def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
     from sims.common import add_output_args
 
     parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
-    add_output_args(parser, json_flag=False)
+    add_output_args(parser)
+    parser.add_argument(
+        "--config", type=Path, default=None, help="DemoConfig as YAML (see sims/configs/demo.yaml)"
+    )
+    parser.add_argument(
+        "--meshcat", action="store_true", help="live Meshcat; kept up until Ctrl-C at the end"
+    )
+    parser.add_argument(
+        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="shorter simulations and samples (for tests)"
+    )
+    parser.add_argument(
+        "--stages", nargs="+", default=None, help="run only these stages (default: all)"
+    )
     parser.set_defaults(run=_run)
+    return parser

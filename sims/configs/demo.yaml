@@ -1,0 +1,92 @@
+# rdex demo configuration (schema: sims.demo.DemoConfig, loaded with Drake's yaml_load_typed).
+# These values equal the demo's embedded defaults (tests/test_config.py checks it). A file given to
+# `rdex demo --config FILE.yaml` may set any subset of these fields; unknown keys are errors.
+stages: [synthesis, hand_model, hand_closed_loop, viability_joint, viability_arm,
+  kernels, arm_hand]
+single_joint:
+  q_min: -2.0
+  q_max: 2.0
+  v_max: 5.0
+  a_max: 10.0
+  dt: 0.1
+  w_ratio: 0.3333333333333333
+  steps: 100
+  q0: 0.0
+  v0: 0.0
+  seed: 0
+arm_joint:
+  duration: 4.0
+  dt: 0.05
+  kp: 1000.0
+  kd: 63.245553203367585
+  target_joint: 0
+  target_beyond_limit: 0.5
+  disturbance:
+    kind: sign
+    ratio: 0.3333333333333333
+    cap_to_admissible: true
+    seed: 0
+    injected_fraction: 1.0
+  multibody:
+    time_step: 0.001
+    max_step: 0.001
+    log_period: 0.001
+arm_cartesian:
+  duration: 4.0
+  dt: 0.01
+  kp: 10.0
+  kd: 6.324555320336759
+  postural_weight: 0.001
+  side: left
+  target_offset: [1.2, 0.6, 0.4]
+  disturbance:
+    kind: sign
+    ratio: 0.3333333333333333
+    cap_to_admissible: true
+    seed: 0
+    injected_fraction: 1.0
+  multibody:
+    time_step: 0.001
+    max_step: 0.001
+    log_period: 0.001
+hand_model:
+  lipschitz_samples: 2000
+  acceptance_samples: 20000
+  seed: 0
+  replay: true
+kernels:
+  lengths: [1.5, 2.0]
+  methods: all
+  gilbert_tan: true
+  double_pendulum: true
+arm_hand:
+  duration: 6.0
+  time_step: 0.001
+  log_period: 0.002
+  palm_offset: 0.07
+  arm:
+    dt: 0.01
+    kp: 10.0
+    kd: 6.324555320336759
+    postural_weight: 0.001
+    amplitude: [0.15, 0.15, 0.1]
+    period: 4.0
+    method: robust
+    disturbance:
+      kind: sign
+      ratio: 0.3333333333333333
+      cap_to_admissible: true
+      seed: 0
+      injected_fraction: 0.8
+    torque_period: 0.001
+  hand:
+    move: [0.04, 0.0, 0.19198621771937624]
+    start: 0.5
+    move_duration: 2.0
+    control_period: 0.001
+    kp: [2500.0, 2500.0, 2500.0]
+    kd: [100.0, 100.0, 100.0]
+    ki: [10000.0, 10000.0, 50000.0]
+    squeeze: 2.8284271247461903
+    tracking_tolerance: 0.005
+viability_replays: false

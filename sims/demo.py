@@ -1,0 +1,785 @@
+"""``rdex demo``: both methods end to end, one report.
+
+Stages, in order (each a function returning a report :class:`~sims.report.Section`):
+
+1. ``synthesis``: the scenario-LMI controllers of paper Sec. IV-A (issue 4's
+   ``synthesis.controllers.load_or_synthesize``, gains cached under ``out/``).
+2. ``hand_model``: the hand's geometry, linearization and Lipschitz constants against the paper,
+   its figure and a Meshcat replay of the grasps (``sims.hand_cli``).
+3. ``hand_closed_loop``: the paper's closed-loop simulations (issue 6's
+   ``sims.hand_closed_loop.run_all``).
+4. ``viability_joint``: the single joint of thesis Sec. 2.4.1 (``sims.viability_joint``).
+5. ``viability_arm``: Baxter in joint and Cartesian space on the ideal and the multibody plant
+   (``sims.viability_arm``).
+6. ``kernels``: viability kernels under torque limits, thesis chapter 3 (``sims.kernel_cli``).
+7. ``arm_hand``: Baxter carrying the hand (``sims.arm_hand``), with its Meshcat replay.
+
+A stage whose module has not landed yet is reported as *not available* (nothing is made up); a
+stage that raises is reported with its error in the report and makes the exit status non-zero.
+All parameters come from :class:`DemoConfig` (embedded defaults = ``sims/configs/demo.yaml``);
+``--config FILE.yaml`` overrides any subset of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.util
+import math
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sims.arm_hand import ArmHandParams
+from sims.common import output_dir, save_replay, write_json
+from sims.report import Comparison, Section, Table, write_report
+from sims.viability_arm import ArmCartesianParams, ArmJointParams
+from sims.viability_joint import JointStudyParams
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+DEFAULT_CONFIG_FILE = CONFIG_DIR / "demo.yaml"
+STAGES = (
+    "synthesis",
+    "hand_model",
+    "hand_closed_loop",
+    "viability_joint",
+    "viability_arm",
+    "kernels",
+    "arm_hand",
+)
+
+
+# ------------------------------------------------------------------------------------------------
+# Configuration
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class HandModelParams:
+    lipschitz_samples: int = 2000  # Xi samples for L_A, L_B (sims.hand_cli.hand_info)
+    acceptance_samples: int = 20000
+    seed: int = 0
+    replay: bool = True  # the grasps (IC1 -> IC2) as a Meshcat replay
+
+
+@dataclass
+class KernelParams:
+    lengths: list[float] = field(default_factory=lambda: [1.5, 2.0])  # m, printed and fitted
+    methods: str = "all"  # exact | bravo | certified | all
+    gilbert_tan: bool = True
+    double_pendulum: bool = True
+
+
+@dataclass
+class DemoConfig:
+    """Every parameter of ``rdex demo``; the defaults are the sources' settings."""
+
+    stages: list[str] = field(default_factory=lambda: list(STAGES))
+    single_joint: JointStudyParams = field(default_factory=JointStudyParams)
+    arm_joint: ArmJointParams = field(default_factory=ArmJointParams)
+    arm_cartesian: ArmCartesianParams = field(default_factory=ArmCartesianParams)
+    hand_model: HandModelParams = field(default_factory=HandModelParams)
+    kernels: KernelParams = field(default_factory=KernelParams)
+    arm_hand: ArmHandParams = field(default_factory=ArmHandParams)
+    # Replays of the Baxter viability runs (three methods x two tests, ~40 MB each): off by default.
+    viability_replays: bool = False
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.stages if s not in STAGES]
+        if unknown:
+            raise ValueError(f"stages {unknown} are unknown; valid: {', '.join(STAGES)}")
+
+
+def quick_config(config: DemoConfig) -> DemoConfig:
+    """Shorter simulations and smaller samples (``--quick``, for tests): same stages."""
+    c = dataclasses.replace(config)
+    c.single_joint = dataclasses.replace(config.single_joint, steps=20)
+    c.arm_joint = dataclasses.replace(config.arm_joint, duration=0.3)
+    c.arm_cartesian = dataclasses.replace(config.arm_cartesian, duration=0.2)
+    c.hand_model = dataclasses.replace(
+        config.hand_model, lipschitz_samples=100, acceptance_samples=1000
+    )
+    c.kernels = dataclasses.replace(
+        config.kernels, lengths=[1.5], methods="certified", gilbert_tan=False, double_pendulum=False
+    )
+    c.arm_hand = dataclasses.replace(config.arm_hand, duration=0.6)
+    return c
+
+
+def load_config(path: Path | None) -> DemoConfig:
+    from sims.config import load_typed
+
+    if path is None:
+        return DemoConfig()
+    return load_typed(Path(path), DemoConfig)
+
+
+# ------------------------------------------------------------------------------------------------
+# Stages
+# ------------------------------------------------------------------------------------------------
+
+
+class NotAvailable(Exception):
+    """A stage whose group has not landed its entry point yet."""
+
+
+@dataclass
+class StageContext:
+    out: Path
+    config: DemoConfig
+    quick: bool
+    meshcat: object  # Meshcat used to record replays (always), live when --meshcat
+
+
+def _require(module: str, attribute: str):
+    if importlib.util.find_spec(module) is None:
+        raise NotAvailable(f"{module} is not in the tree yet")
+    found = importlib.import_module(module)
+    if not hasattr(found, attribute):
+        raise NotAvailable(f"{module} has no {attribute}() yet")
+    return getattr(found, attribute)
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if value == 0.0:
+            return "0"
+        if not math.isfinite(value):
+            return str(value)
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _violation_table(title: str, rows: dict) -> Table:
+    return Table(
+        ["method", "max position violation [rad]", "max velocity violation [rad/s]", "steps"],
+        [
+            [
+                method,
+                _fmt(row["max_position_violation"], 3),
+                _fmt(row["max_velocity_violation"], 3),
+                f"{row['steps_in_violation']} / {row['steps']}",
+            ]
+            for method, row in rows.items()
+        ],
+        title,
+    )
+
+
+def _violation_row_sets(tables, prefix: str = ""):
+    """(title, {method: row}) for every level of ``tables`` whose values are violation rows (the
+    studies nest them by plant and/or disturbance)."""
+    if not isinstance(tables, dict) or not tables:
+        return
+    if all(isinstance(v, dict) and "max_position_violation" in v for v in tables.values()):
+        yield prefix or "all", tables
+        return
+    for key, value in tables.items():
+        yield from _violation_row_sets(value, f"{prefix}, {key}" if prefix else str(key))
+
+
+def stage_synthesis(ctx: StageContext) -> Section:
+    load_or_synthesize = _require("synthesis.controllers", "load_or_synthesize")
+    controllers = importlib.import_module("synthesis.controllers")
+    # Gains are cached as <out>/gains/<name>.json and reused while their spec hash matches.
+    rows, summary = [], {}
+    for name in controllers.CONTROLLERS:
+        t0 = time.perf_counter()
+        gains = load_or_synthesize(name, ctx.out)
+        meta = gains.metadata
+        summary[name] = {k: v for k, v in meta.items() if k not in ("support", "config")}
+        rows.append(
+            [
+                name,
+                _fmt(meta.get("N")),
+                _fmt(meta.get("N_required")),
+                _fmt(meta.get("support_count")),
+                _fmt(meta.get("epsilon_a_priori")),
+                _fmt(meta.get("epsilon_a_posteriori")),
+                _fmt(meta.get("gamma")),
+                _fmt(meta.get("solver")),
+                _fmt(meta.get("time_synthesis_s"), 3),
+                f"{time.perf_counter() - t0:.1f}",
+            ]
+        )
+    folder = output_dir(ctx.out, "synthesis")
+    write_json(folder / "demo_synthesis.json", summary)
+    section = Section(
+        "Scenario-LMI controllers (paper Sec. III, IV-A)",
+        "C^Delta (grid over Delta), C^Xi_feas (N from Theorem 1) and C^Xi_opt (the program (28) "
+        "with the N Theorem 2 asks for), solved exactly by constraint generation "
+        "(docs/synthesis.md). Gains are cached under gains/ and reused while the spec is "
+        "unchanged; 'this run' is the time including the cache look-up.",
+    )
+    section.tables.append(
+        Table(
+            [
+                "controller",
+                "N",
+                "N required",
+                "support",
+                "eps a priori",
+                "eps a posteriori",
+                "gamma",
+                "solver",
+                "synthesis [s]",
+                "this run [s]",
+            ],
+            rows,
+        )
+    )
+    section.comparisons += _sample_size_comparisons()
+    section.figures += sorted(folder.glob("*.png"))
+    return section
+
+
+def _sample_size_comparisons() -> list[Comparison]:
+    module = importlib.import_module("synthesis.scenario_bounds")
+    sample_size = getattr(module, "sample_size", None)
+    if sample_size is None:
+        return []
+    n = sample_size(0.5, 1e-3, 39)
+    comparisons = [
+        Comparison(
+            "sample size N, eq. (25), epsilon 0.5, beta 1e-3, d = 39",
+            _fmt(n),
+            "111",
+            "eq. (25) evaluated exactly gives 110; the paper prints 111 (a rounding up or an "
+            "off-by-one in its evaluation)"
+            if n == 110
+            else "",
+        ),
+    ]
+    optimality = getattr(module, "sample_size_optimality", None)
+    if optimality is not None:
+        n_opt = optimality(0.99, 0.99, 8.0188, 4, 39)
+        comparisons.append(
+            Comparison(
+                "Theorem 2 sample size, epsilon 0.99, beta 0.99, L = 8.0188, n_xi = 4, d = 39",
+                _fmt(n_opt),
+                "111714",
+                "no reading of Theorem 2 reproduces the paper's number exactly; this is the "
+                "nearest (L = L_xi2, beta = 0.99). C^Xi_opt above uses the full N, not the "
+                "paper's truncated 16607",
+            )
+        )
+    return comparisons
+
+
+def stage_hand_model(ctx: StageContext) -> Section:
+    from sims.hand_cli import build_hand_scene, grasp_path, hand_info, write_grasp_figure
+
+    p = ctx.config.hand_model
+    folder = output_dir(ctx.out, "hand")
+    info = hand_info(
+        lipschitz_samples=p.lipschitz_samples, acceptance_samples=p.acceptance_samples, seed=p.seed
+    )
+    write_json(folder / "hand_info.json", info)
+    section = Section(
+        "Planar two-finger hand: model, grasp map, object-level linearization (paper Sec. II)",
+        "Geometry solved so that IC1 and IC2 are grasps of the same hand with the same contact "
+        "points (models/README.md). Lipschitz constants of xi -> A, B over Xi by sampled Jacobian "
+        f"norms ({info['lipschitz']['paper']['samples']} samples, safety factor "
+        f"{info['lipschitz']['paper']['safety_factor']}), in the paper's units.",
+    )
+    paper = list(info["paper_L_xi"])
+    ours = list(info["lemma1_paper_units_mu1_theta30"]["L_1_L_2_L_3"])
+    for i, (mine, theirs) in enumerate(zip(ours, paper, strict=True)):
+        section.comparisons.append(
+            Comparison(
+                f"Lemma 1 constant L_{i + 1} (mu = 1, theta = 30 deg, paper units) vs L_xi{i + 1}",
+                _fmt(float(mine)),
+                _fmt(float(theirs)),
+                "cannot match: the paper gives neither its inertias, its mu nor the norm on xi; "
+                "its three values also contradict its own Lemma 1, which fixes "
+                "L_1 : L_2 : L_3 = 2 : 1 : 2.73 at theta = 30 deg (docs/hand.md)",
+            )
+        )
+    lip = info["lipschitz"]["paper"]
+    section.tables.append(
+        Table(
+            ["L_A", "L_A of A_tilde", "L_B", "samples"],
+            [[_fmt(lip["L_A"]), _fmt(lip["L_A_tilde"]), _fmt(lip["L_B"]), _fmt(lip["samples"])]],
+            "sampled Lipschitz constants of xi -> A, B over Xi (paper units)",
+        )
+    )
+    sets = info["sets"]
+    section.tables.append(
+        Table(
+            ["quantity", "value"],
+            [
+                [
+                    "Xi acceptance rate (poses whose q lies in the paper's box)",
+                    _fmt(sets["xi_acceptance_rate"]),
+                ],
+                ["Delta grid points (C^Delta)", _fmt(sets["delta_grid_points"])],
+                [
+                    "eigenvalues of A at the equilibrium",
+                    ", ".join(
+                        f"{re:.4g}{im:+.4g}j"
+                        for re, im in info["at_equilibrium"]["eig_A_real_imag"]
+                    ),
+                ],
+            ],
+        )
+    )
+    section.figures.append(write_grasp_figure(folder / "hand_grasps.png"))
+    if p.replay and ctx.meshcat is not None:
+        from models.hand import set_hand_state
+
+        meshcat = ctx.meshcat
+        meshcat.Delete()
+        diagram, plant, handles, visualizer = build_hand_scene(meshcat)
+        context = diagram.CreateDefaultContext()
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        visualizer.StartRecording()
+        for k, (pose, joints) in enumerate(zip(*grasp_path(), strict=True)):
+            context.SetTime(k / 30.0)
+            set_hand_state(plant, plant_context, handles, joints, pose)
+            diagram.ForcedPublish(context)
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+        section.links.append(
+            (
+                "Meshcat replay: the grasps from IC1 to IC2",
+                save_replay(meshcat, folder / "hand_show.html"),
+            )
+        )
+        visualizer.DeleteRecording()
+    return section
+
+
+def stage_hand_closed_loop(ctx: StageContext) -> Section:
+    run_all = _require("sims.hand_closed_loop", "run_all")
+    folder = output_dir(ctx.out, "hand_closed_loop")
+    result = run_all(folder)
+    write_json(folder / "demo_hand_closed_loop.json", result)
+    section = Section(
+        "Closed-loop in-hand manipulation (paper Sec. IV-D)",
+        "The paper reports that at IC2 C^Delta loses stability, C^Xi_opt tracks best, and the "
+        "contact forces stay in the cones. Our numbers below, from the simulation.",
+    )
+    rows = []
+    for key, entry in _iter_metric_rows(result):
+        rows.append([key, *(_fmt(entry.get(k)) for k in _CLOSED_LOOP_KEYS)])
+    if rows:
+        section.tables.append(Table(["run", *_CLOSED_LOOP_KEYS], rows))
+    section.figures += sorted(folder.rglob("*.png"))
+    section.links += [(f"replay {p.stem}", p) for p in sorted(folder.rglob("*.html"))]
+    return section
+
+
+_CLOSED_LOOP_KEYS = (
+    "rms_tracking_error_mm",
+    "settling_time_s",
+    "max_cone_violation",
+    "grasp_kept",
+)
+
+
+def _iter_metric_rows(result, prefix: str = ""):
+    """(name, dict) for every nested dict that holds at least one of the closed-loop metrics."""
+    if isinstance(result, dict):
+        if any(k in result for k in _CLOSED_LOOP_KEYS):
+            yield prefix or "run", result
+            return
+        for key, value in result.items():
+            yield from _iter_metric_rows(value, f"{prefix}/{key}" if prefix else str(key))
+
+
+def stage_viability_joint(ctx: StageContext) -> Section:
+    from sims.viability_joint import run_study
+    from synthesis.viability import JointLimits, discrete_time_condition
+
+    folder = output_dir(ctx.out, "viability_joint")
+    result = run_study(ctx.config.single_joint, out_dir=folder, progress=False)
+    write_json(folder / "single_joint.json", result)
+    section = Section(
+        "Robust viability: single joint (thesis Sec. 2.4.1, Figs. 2.1, 2.4-2.11)",
+        "One joint (q in [-2, 2] rad, v_max 5 rad/s, a_max 10 rad/s^2, dt 0.1 s) always asks for "
+        "the largest admissible acceleration toward q_max while a disturbance w_max = a_max / 3 "
+        "is added. The thesis shows the naive and the (non-robust) viability bounds violating the "
+        "limits under disturbance and the robust bounds keeping them.",
+    )
+    robust_steps = {}
+    for title, rows in _violation_row_sets(result["tables"]):
+        section.tables.append(_violation_table(title, rows))
+        if "robust" in rows:
+            robust_steps[title] = rows["robust"]["steps_in_violation"]
+    for title, steps in robust_steps.items():
+        section.comparisons.append(
+            Comparison(
+                f"robust bounds, {title}: steps in violation",
+                str(steps),
+                "0 (Figs. 2.6-2.11)",
+                "" if steps == 0 else "see docs/viability.md",
+            )
+        )
+    condition = discrete_time_condition(JointLimits(-0.1, 0.1, 10.0, 10.0), 0.1)
+    alpha_1 = float(np.ravel(condition.alpha_1)[0])
+    alpha_2 = float(np.ravel(condition.alpha_2)[0])
+    section.comparisons += [
+        Comparison("alpha_1 of example (2.29)", _fmt(alpha_1, 3), "0.382"),
+        Comparison("alpha_2 of example (2.29)", _fmt(alpha_2, 4), "2.618"),
+    ]
+    section.figures += [Path(f) for f in result.get("figures", [])]
+    section.links += [(f"replay {Path(r).stem}", Path(r)) for r in result.get("replays", [])]
+    return section
+
+
+def stage_viability_arm(ctx: StageContext) -> Section:
+    from sims.viability_arm import run_arm_cartesian, run_arm_joint
+
+    folder = output_dir(ctx.out, "viability_arm")
+    meshcat = ctx.meshcat if ctx.config.viability_replays else None
+    results = {
+        "arm_joint": run_arm_joint(
+            ctx.config.arm_joint, out_dir=folder, meshcat=meshcat, progress=False
+        ),
+        "arm_cartesian": run_arm_cartesian(
+            ctx.config.arm_cartesian, out_dir=folder, meshcat=meshcat, progress=False
+        ),
+    }
+    section = Section(
+        "Robust viability: Baxter in joint and Cartesian space (thesis Sec. 2.4.2)",
+        "Each test on the thesis' ideal acceleration-level plant (where the robust filter must "
+        "show zero violations) and on the full Baxter MultibodyPlant driven by inverse-dynamics "
+        "torques held over the control period, with the velocity-sign disturbance "
+        "(docs/baxter.md).",
+    )
+    for name, result in results.items():
+        write_json(folder / f"{name}.json", result)
+        for plant, entry in result["plants"].items():
+            section.tables.append(_violation_table(f"{name}, {plant} plant", entry["table"]))
+            for method, gap in entry.get("acceleration_gap", {}).items():
+                if method != "robust":
+                    continue
+                section.text += (
+                    f"\n\n{name}, multibody plant, robust: the real acceleration differs from "
+                    f"a + w by up to {gap['max_per_step']:.3g} rad/s^2 per step "
+                    f"({gap['max_per_step_joint']}); an admissible w_max covers it: "
+                    f"{'yes' if gap['covered_by_admissible_w_max'] else 'no'}."
+                )
+            for label, replay in entry.get("replays", {}).items():
+                section.links.append((f"replay {name} {label}", Path(replay)))
+        ideal = result["plants"].get("ideal", {}).get("table", {}).get("robust")
+        if ideal is not None:
+            section.comparisons.append(
+                Comparison(
+                    f"{name}, ideal plant, robust: steps in violation",
+                    str(ideal["steps_in_violation"]),
+                    "0 (Figs. 2.18-2.23, 2.26-2.32)",
+                    "" if ideal["steps_in_violation"] == 0 else "see docs/baxter.md",
+                )
+            )
+        section.figures += [Path(f) for f in result.get("figures", [])]
+        if result.get("w_max_capped_joints"):
+            section.text += (
+                f"\n\n{name}: w_max capped to the admissible ratio of (2.28) on "
+                f"{', '.join(result['w_max_capped_joints'])} (the thesis states the conditions "
+                "verified; at this dt they are not for these joints)."
+            )
+    return section
+
+
+def stage_kernels(ctx: StageContext) -> Section:
+    kernel_cli = importlib.import_module("sims.kernel_cli")
+    p = ctx.config.kernels
+    folder = output_dir(ctx.out, "kernels")
+    results = {
+        f"pendulum_l{length:g}": kernel_cli.pendulum_report(length, p.methods, None, folder)
+        for length in p.lengths
+    }
+    if p.gilbert_tan:
+        results["gilbert_tan"] = kernel_cli.gilbert_tan_report(folder)
+    if p.double_pendulum:
+        results["double_pendulum"] = kernel_cli.double_pendulum_report(folder)
+    write_json(folder / "kernels.json", results)
+    section = Section(
+        "Viability kernels under torque limits (thesis chapter 3)",
+        "The torque-limited pendulum of Sec. 3.3.3-3.4 (m = 1.5 kg, |tau| <= 15 N m, q in "
+        "[0, 0.5] rad, v in [0, 2] rad/s), at the printed length l = 1.5 m and at l = 2.0 m, the "
+        "length that reproduces the thesis' 'ground truth' 1.92 rad/s (docs/kernels.md).",
+    )
+    rows = []
+    for name, report in results.items():
+        if not name.startswith("pendulum"):
+            continue
+        length = report["length_m"]
+        exact = report["exact"]["v_max_viable_at_q0"]
+        section.comparisons.append(
+            Comparison(
+                f"largest viable velocity at q = 0, exact, l = {length:g} m",
+                _fmt(exact),
+                "1.92 rad/s",
+                (
+                    "at the printed l = 1.5 m the exact kernel reaches the velocity bound 2.0; the "
+                    "thesis' 1.92 corresponds to l = 2.0 m (exact 1.9238)"
+                    if abs(length - 1.5) < 1e-9
+                    else "the thesis' brute-force value is 1.92; the exact boundary (backward "
+                    "integration, checked against the energy closed form) gives this"
+                ),
+            )
+        )
+        for run in report.get("bravo", []):
+            fraction = run["threshold_fraction"]
+            if run.get("thesis_boxes") is not None:
+                section.comparisons.append(
+                    Comparison(
+                        f"extended Bravo box count, threshold 1/{round(1 / fraction)}, l = {length:g} m",
+                        str(run["boxes"]),
+                        str(run["thesis_boxes"]),
+                        "box counts depend on the bisection and merge order, which the thesis "
+                        "does not fully specify"
+                        if run["boxes"] != run["thesis_boxes"]
+                        else "",
+                    )
+                )
+            if run.get("thesis_v_at_q0") is not None:
+                section.comparisons.append(
+                    Comparison(
+                        f"extended Bravo v at q = 0, threshold 1/{round(1 / fraction)}, l = {length:g} m",
+                        _fmt(run["v_at_q0_approx"]),
+                        _fmt(run["thesis_v_at_q0"]),
+                        "the thesis measures against its brute-force 1.92, ours against the exact "
+                        "kernel of this length",
+                    )
+                )
+            rows.append(
+                [
+                    f"l = {length:g}, Bravo 1/{round(1 / fraction)}",
+                    str(run["boxes"]),
+                    _fmt(run["v_at_q0_approx"]),
+                    _fmt(run["gap_at_q0_percent"], 3),
+                    _fmt(run["seconds"], 3),
+                ]
+            )
+            if run.get("figure"):
+                section.figures.append(Path(run["figure"]))
+        certified = report.get("certified")
+        if certified:
+            rows.append(
+                [
+                    f"l = {length:g}, certified ({certified['cells']} cells)",
+                    str(certified["boxes"]),
+                    _fmt(certified["v_at_q0_approx"]),
+                    _fmt(certified["worst_gap_percent"], 3),
+                    _fmt(certified["seconds"], 3),
+                ]
+            )
+            if certified.get("figure"):
+                section.figures.append(Path(certified["figure"]))
+    section.tables.append(
+        Table(
+            ["method", "boxes", "v at q = 0 [rad/s]", "gap [%]", "time [s]"],
+            rows,
+            "inner approximations against the exact kernel (target of the certified set: "
+            "<= 0.1 % worst gap in <= 10 ms)",
+        )
+    )
+    for name in ("gilbert_tan", "double_pendulum"):
+        if name in results:
+            report = results[name]
+            flat = {k: v for k, v in report.items() if isinstance(v, int | float | str | bool)}
+            section.tables.append(
+                Table(["quantity", "value"], [[k, _fmt(v)] for k, v in flat.items()], name)
+            )
+            section.figures += [
+                Path(v)
+                for k, v in report.items()
+                if k.endswith("figure") and isinstance(v, str | Path)
+            ]
+    already = set(section.figures)
+    section.figures += [f for f in sorted(folder.glob("*.png")) if f not in already]
+    return section
+
+
+def stage_arm_hand(ctx: StageContext) -> Section:
+    from sims.arm_hand import run_arm_hand
+
+    folder = output_dir(ctx.out, "arm_hand")
+    meshcat = ctx.meshcat
+    if meshcat is not None:
+        meshcat.Delete()
+    result = run_arm_hand(ctx.config.arm_hand, folder, meshcat, progress=False)
+    write_json(folder / "arm_hand.json", result)
+    section = Section(
+        "Beyond both sources: Baxter carrying the two-finger hand",
+        "Baxter's left arm runs a closed wrist path under the task-space viability QP (2.56) "
+        "with the robust bounds and a velocity-sign disturbance; the hand, welded to the left "
+        "gripper, moves the object by the paper's 40 mm / 11 degrees with the object controller "
+        "(currently a documented stand-in PID through the grasp-map torque map of eq. (3); "
+        "ObjectStateFeedback of issue 6 replaces it when it lands). The same hand task with the "
+        "arm still measures what the object-level model's fixed-base assumption costs.",
+    )
+    rows = []
+    for name, entry in result["runs"].items():
+        a, h, palm = entry["arm"], entry["hand"], entry["palm"]
+        rows.append(
+            [
+                name,
+                _fmt(a["max_position_violation"], 3),
+                _fmt(a["max_velocity_violation"], 3),
+                _fmt(h["rms_position_error_mm"], 3),
+                _fmt(h["rms_rotation_error_deg"], 3),
+                _fmt(h["max_cone_ratio"], 3),
+                _fmt(h["grasp_kept"]),
+                _fmt(palm["max_in_plane_acceleration"], 3),
+            ]
+        )
+    section.tables.append(
+        Table(
+            [
+                "run",
+                "arm max pos. viol. [rad]",
+                "arm max vel. viol. [rad/s]",
+                "object RMS error [mm]",
+                "object RMS error [deg]",
+                "max |f_t| / (mu f_n)",
+                "grasp kept",
+                "palm in-plane accel. [m/s^2]",
+            ],
+            rows,
+        )
+    )
+    if "fixed_base_cost" in result:
+        cost = result["fixed_base_cost"]
+        section.text += (
+            f"\n\nThe moving base costs {cost['rms_position_error_increase_mm']:+.2f} mm and "
+            f"{cost['rms_rotation_error_increase_deg']:+.2f} deg of RMS tracking error and "
+            f"{cost['max_cone_ratio_increase']:+.2f} of friction-cone usage against the arm-still "
+            "run."
+        )
+    section.figures += [Path(f) for f in result["figures"]]
+    if result.get("replay"):
+        section.links.append(("Meshcat replay: Baxter carrying the hand", Path(result["replay"])))
+    return section
+
+
+STAGE_FUNCTIONS: dict[str, Callable[[StageContext], Section]] = {
+    "synthesis": stage_synthesis,
+    "hand_model": stage_hand_model,
+    "hand_closed_loop": stage_hand_closed_loop,
+    "viability_joint": stage_viability_joint,
+    "viability_arm": stage_viability_arm,
+    "kernels": stage_kernels,
+    "arm_hand": stage_arm_hand,
+}
+
+
+# ------------------------------------------------------------------------------------------------
+# Orchestration
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class StageOutcome:
+    name: str
+    status: str  # "ok" | "not available" | "failed"
+    seconds: float
+    message: str = ""
+
+
+@dataclass
+class DemoResult:
+    report: Path
+    outcomes: list[StageOutcome]
+    seconds: float
+
+    @property
+    def failed(self) -> list[str]:
+        return [o.name for o in self.outcomes if o.status == "failed"]
+
+    @property
+    def exit_status(self) -> int:
+        return 1 if self.failed else 0
+
+
+def run_demo(
+    out: Path,
+    config: DemoConfig | None = None,
+    *,
+    quick: bool = False,
+    meshcat=None,
+    progress: bool = True,
+) -> DemoResult:
+    """Runs every configured stage, writes ``out/report.html`` and ``out/demo.json``."""
+    from tqdm import tqdm
+
+    config = config or DemoConfig()
+    if quick:
+        config = quick_config(config)
+    out = output_dir(out)
+    ctx = StageContext(out=out, config=config, quick=quick, meshcat=meshcat)
+    sections: list[Section] = []
+    outcomes: list[StageOutcome] = []
+    start = time.perf_counter()
+    bar = tqdm(config.stages, desc="rdex demo", file=sys.stderr, disable=not progress)
+    for name in bar:
+        bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        try:
+            section = STAGE_FUNCTIONS[name](ctx)
+            outcome = StageOutcome(name, "ok", time.perf_counter() - t0)
+        except NotAvailable as why:
+            outcome = StageOutcome(name, "not available", time.perf_counter() - t0, str(why))
+            section = Section(
+                f"{name}: not available yet",
+                f"This stage's entry point is not in the tree yet ({why}); no numbers are shown "
+                "rather than made up.",
+            )
+        except Exception as err:  # a failing stage is reported, and fails the exit status
+            outcome = StageOutcome(
+                name, "failed", time.perf_counter() - t0, f"{type(err).__name__}: {err}"
+            )
+            section = Section(
+                f"{name}: FAILED",
+                f"The stage raised {type(err).__name__}: {err}\n\n"
+                + traceback.format_exc(limit=-3).replace(f"{Path.cwd()}/", "")[-3000:],
+            )
+            print(f"rdex demo: stage {name} failed: {err}", file=sys.stderr)
+        section.text = (section.text + f"\n\nstage time: {outcome.seconds:.1f} s").strip()
+        sections.append(section)
+        outcomes.append(outcome)
+    total = time.perf_counter() - start
+    summary = Section(
+        "Stages",
+        tables=[
+            Table(
+                ["stage", "status", "time [s]", "note"],
+                [[o.name, o.status, f"{o.seconds:.1f}", o.message] for o in outcomes],
+                f"total {total:.0f} s{' (--quick: shortened simulations)' if quick else ''}",
+            )
+        ],
+    )
+    report = write_report(
+        out / "report.html",
+        "robust-dexterity: scenario-LMI in-hand manipulation and robust viability",
+        [summary, *sections],
+        intro=(
+            "Every figure of every stage, with our numbers beside the sources' (the scenario-LMI "
+            "in-hand manipulation paper and the robust viability thesis) and a sentence for each "
+            "discrepancy. Replays are self-contained Meshcat HTML files (no network needed)."
+        ),
+    )
+    write_json(
+        out / "demo.json",
+        {
+            "quick": quick,
+            "seconds": total,
+            "stages": [dataclasses.asdict(o) for o in outcomes],
+            "report": report,
+        },
+    )
+    return DemoResult(report, outcomes, total)
