@@ -220,6 +220,31 @@ def test_bounds_are_tight(seed, dt):
     assert np.all(unsafe[active]), f"lb not tight at joints {np.flatnonzero(active & ~unsafe)}"
 
 
+@cases(100)
+@given(seed=st.integers(0, 2**32 - 1), dt=st.floats(0.005, 0.1))
+def test_bounds_are_exactly_the_one_step_safe_set(seed, dt):
+    """On a grid of commands over [-a_max, a_max]: a command survives both extreme disturbances
+    (hence every disturbance: all constraints are monotone in u + w) if and only if it lies in
+    [lb, ub]. So the safe set is an interval and the bounds are its ends, not just inside it."""
+    rng = np.random.default_rng(seed)
+    limits, w_max = random_joints(rng, 32, dt)
+    q, v = random_viable_states(rng, limits, w_max)
+    resolvable = np.minimum(limits.q_max - q, q - limits.q_min) > 1e-7
+    lb, ub = acceleration_bounds(q, v, limits, dt, w_max)
+    u = np.linspace(-1.0, 1.0, 201)[:, None] * limits.a_max
+    safe = step_is_safe(q, v, u + w_max, limits, dt, w_max, tol=0.0) & step_is_safe(
+        q, v, u - w_max, limits, dt, w_max, tol=0.0
+    )
+    margin = 1e-6 * (1.0 + np.abs(u))
+    inside = (u >= lb + margin) & (u <= ub - margin)
+    outside = (u < lb - margin) | (u > ub + margin)
+    inside &= resolvable
+    outside &= resolvable
+    assert inside.sum() > 100 and outside.sum() > 100
+    assert np.all(safe[inside]), "a command inside [lb, ub] is unsafe"
+    assert not np.any(safe[outside]), "a safe command outside [lb, ub]: the bounds are not tight"
+
+
 # ------------------------------------------------------------------------------------------------
 # Feasibility and the discrete-time condition
 # ------------------------------------------------------------------------------------------------
