@@ -1,0 +1,370 @@
+r"""Object-level state feedback of the planar two-finger hand (paper eqs. 3 and 15) as a Drake system.
+
+Every control period ``T_c`` (default 1 ms) the controller
+
+1. estimates the object state from the hand state alone (the paper's controller has no object
+   sensor): the pose from the fingertip centres through the nominal grasp closure (delta = 0:
+   the centres sit at x_o + R(theta) (+-(r0 + rho), 0), so theta is the direction from centre 2 to
+   centre 1 and the position their midpoint), the velocity as the exact time derivative of that
+   estimate (the least-squares solution of eq. (2), (G_w^T)^+ J_h q_dot, disagrees with it by up to
+   50 % in theta_dot away from theta = 0, because eq. (2) pins the material contact points while the
+   closure pins the fingertip centres). Our fingertips are discs that roll on the faces, which the
+   fixed-contact closure misreads as object rotation (11 deg of error over the paper's move), so by
+   default the estimate integrates the rolling from the first tick (``rolling_contacts``). An optional ``object_state`` input (a pose sensor) replaces
+   the estimate when ``ObjectControllerParams.use_object_sensor`` is set;
+2. forms x_tilde = [x_o - x_o_eq, x_o_dot] and u = e - L_c x_tilde (eq. 15) with the prefilter
+   e = L_p (r - x_o_eq) + L_d r_dot (L_c = [L_p L_d]; see below);
+3. picks the internal force lambda (see below) and applies (eq. 3)
+
+       tau = J_h(q, theta_hat)^T (G_hat^+ (u + w_ff) + N_G lambda),
+
+   with w_ff the estimated gravity wrench N(x_o_hat) of eq. (1) (zero when gravity is normal to
+   the hand plane, A.3), and holds tau until the next tick (state output port ``joint_torque``).
+
+Prefilter (no static error). With J_h exact and delta = 0, the wrench that (3) puts on the object is
+G_w J_h^{-T} J_h^T (G_hat^+ (u + w_ff) + N_G lambda) = diag(R(theta), 1) (u + w_ff), because
+G_hat G_hat^+ = I and G_hat N_G = 0. At rest the object-level dynamics (1) then read
+diag(R, 1)(u + w_ff) = N, so every equilibrium of the nominal closed loop has u = 0, i.e.
+L_p (x_o - x_o_eq) = L_p (r - x_o_eq): x_o = r whenever L_p is invertible. The DC gain from r to x_o is
+the identity for the nonlinear nominal loop, at every pose, not only for its linearization. (The
+design model of ``synthesis.hand_dynamics.linearize`` holds tau* fixed in joint space, which adds a
+stiffness the law (3) does not have; a prefilter inverted from that model would leave a static error
+on the law as implemented.) With delta != 0 the squeeze's moment (G(delta) N_G lambda = (0, 0, delta f_n)) and the biased
+pose estimate leave a static error, which the paper's controller accepts (no integral action).
+
+Internal force (A.5, the paper defers to its ref. [7]). The commanded contact forces are
+f = G_hat^+ u + N_G lambda; with delta = 0, N_G = (0, 1, 0, 1)/sqrt(2) adds lambda/sqrt(2) to both normal
+components and nothing to the tangential ones. ``internal_force="cone_qp"`` solves
+
+    min (lambda - lambda_nom)^2   s.t.  |t_i| <= mu_c n_i,  n_i >= f_min   (i = 1, 2)
+
+with mu_c = cone_margin * friction: every constraint is a lower bound on lambda, so the QP's solution
+is the largest of lambda_nom and the bounds (exact; checked against MathematicalProgram in the tests).
+``"fixed"`` keeps lambda = lambda_nom (a constant squeeze). lambda_nom gives normal components
+``normal_force`` (0.2 N by default, see ``ObjectControllerParams``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
+from synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
+from synthesis.hand_dynamics import (
+    _object_level,
+    fingertip_centres,
+    hand_jacobian,
+)
+
+INTERNAL_FORCE_STRATEGIES = ("cone_qp", "fixed")
+REFERENCE_SIZES = (3, 6)
+
+
+@dataclass(frozen=True)
+class ObjectControllerParams:
+    """Parameters of :class:`ObjectStateFeedback` (SI units)."""
+
+    # L_c of eq. (15), (3, 6): u (N, N, N m) per x_tilde (m, m, rad, m/s, m/s, rad/s).
+    gain: np.ndarray
+    control_period: float = 1e-3  # s, 1 kHz
+    x_o_eq: np.ndarray = field(default_factory=lambda: XO_EQ.copy())  # design equilibrium (IV-B)
+    # N per contact, nominal squeeze. Smaller than the design equilibrium's F_N_NOMINAL (1 N): any
+    # contact-location error e (delta, rolling) turns the squeeze into a moment f_n e, which the
+    # D-region-limited gains (|s| < 7) resist only weakly (see docs/closed_loop.md).
+    normal_force: float = 0.2
+    internal_force: str = "cone_qp"  # see the module docstring
+    friction: float = 0.8  # the controller's friction coefficient (A.5)
+    cone_margin: float = 0.7  # mu_c = cone_margin * friction: robustness to delta and estimates
+    min_normal_force: float = 0.05  # N, f_min of the cone QP
+    prefilter: bool = True  # e = L_p (r - x_o_eq) + L_d r_dot; False: e = 0 (regulation)
+    gravity_feedforward: bool = True  # w_ff = N(x_o_hat) (A.3: compensated by the control law)
+    use_object_sensor: bool = False  # True: an ``object_state`` input replaces the estimate
+    # True: the estimate accounts for the fingertip discs rolling on the faces (our sphere
+    # fingertips do; A.2's fixed contacts would not); False: the fixed-contact closure of G_hat.
+    rolling_contacts: bool = True
+    reference_size: int = 6  # 3: pose r; 6: [r; r_dot]
+    geometry: HandGeometry = field(default_factory=HandGeometry)
+
+    def __post_init__(self):
+        gain = np.array(self.gain, dtype=float)
+        if gain.shape != (3, 6) or not np.isfinite(gain).all():
+            raise ValueError(
+                f"gain L_c must be a finite (3, 6) matrix (u in N, N, N m per x_tilde in m, m, "
+                f"rad, m/s, m/s, rad/s), got shape {gain.shape}"
+            )
+        object.__setattr__(self, "gain", gain)
+        x_o_eq = np.array(self.x_o_eq, dtype=float)
+        if x_o_eq.shape != (3,) or not np.isfinite(x_o_eq).all():
+            raise ValueError(f"x_o_eq={self.x_o_eq!r} must be 3 finite numbers (m, m, rad)")
+        object.__setattr__(self, "x_o_eq", x_o_eq)
+        if not (math.isfinite(self.control_period) and self.control_period > 0):
+            raise ValueError(f"control_period={self.control_period!r} s must be positive")
+        if self.internal_force not in INTERNAL_FORCE_STRATEGIES:
+            raise ValueError(
+                f"internal_force={self.internal_force!r}; valid: {INTERNAL_FORCE_STRATEGIES}"
+            )
+        if self.reference_size not in REFERENCE_SIZES:
+            raise ValueError(f"reference_size={self.reference_size!r}; valid: {REFERENCE_SIZES}")
+        for name in ("normal_force", "friction", "min_normal_force"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"ObjectControllerParams.{name}={value!r} must be positive")
+        if not (0 < self.cone_margin <= 1):
+            raise ValueError(f"cone_margin={self.cone_margin!r} must lie in (0, 1]")
+
+    @property
+    def nominal_lambda(self) -> float:
+        """lambda of the nominal squeeze: N_G lambda has normal components ``normal_force``."""
+        return self.normal_force / float(N_G_HAT[1, 0])
+
+
+def _centre_jacobian(q, geometry: HandGeometry) -> np.ndarray:
+    """d(fingertip centres)/dq (4, 4): rows [c1x c1y c2x c2y], forward kinematics of
+    ``synthesis.hand_dynamics.fingertip_centres`` differentiated."""
+    jac = np.zeros((4, 4))
+    for i in range(2):
+        qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
+        l1, l2 = geometry.links[i]
+        sign = -1.0 if FINGER_MIRRORED[i] else 1.0
+        d_b = l2 * np.array([-sign * math.sin(qab), math.cos(qab)])
+        jac[2 * i : 2 * i + 2, 2 * i] = l1 * np.array([-sign * math.sin(qa), math.cos(qa)]) + d_b
+        jac[2 * i : 2 * i + 2, 2 * i + 1] = d_b
+    return jac
+
+
+def _distal_angle_changes(q, q_origin) -> tuple[float, float]:
+    """World rotation of each distal link since ``q_origin`` (finger 2 turns about -z)."""
+    signs = [-1.0 if m else 1.0 for m in FINGER_MIRRORED]
+    return (
+        signs[0] * (q[0] + q[1] - q_origin[0] - q_origin[1]),
+        signs[1] * (q[2] + q[3] - q_origin[2] - q_origin[3]),
+    )
+
+
+def estimate_object_state(
+    q, v, geometry: HandGeometry, rolling_origin=None, *, with_jacobian: bool = False
+):
+    """[x_o_hat, x_o_dot_hat] (6) from the hand state (and J_h at (q, theta_hat) when
+    ``with_jacobian``).
+
+    ``rolling_origin`` None: the nominal grasp closure of G_hat (contacts fixed at (+-r0, 0), A.2):
+    the pose is the midpoint of the fingertip centres and the direction from centre 2 to centre 1.
+    ``rolling_origin`` = (q_0, theta_0) of the first tick: the fingertip discs roll without slipping
+    on the faces, so contact i moves along its face by s_1 = rho (dphi_1 - dtheta),
+    s_2 = -rho (dphi_2 - dtheta) (dphi_i the distal link's rotation since q_0); the centres then sit
+    at x_o + R(theta) (+-(r0 + rho), s_i), and theta solves
+    theta + atan(D / (2 (r0 + rho))) = atan2(c_1 - c_2), D = s_1 - s_2 (Newton, contraction
+    rho / (r0 + rho)). Velocities are the exact time derivatives of either estimate."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    centres = fingertip_centres(q, geometry)
+    d = centres[0] - centres[1]
+    alpha = math.atan2(d[1], d[0])
+    rates = _centre_jacobian(q, geometry) @ v
+    d_dot = rates[0:2] - rates[2:4]
+    alpha_dot = (d[0] * d_dot[1] - d[1] * d_dot[0]) / (d @ d)
+    midpoint, midpoint_dot = 0.5 * (centres[0] + centres[1]), 0.5 * (rates[0:2] + rates[2:4])
+    if rolling_origin is None:
+        state = np.array([*midpoint, alpha, *midpoint_dot, alpha_dot])
+    else:
+        q_origin, theta_origin = np.asarray(rolling_origin[0]), float(rolling_origin[1])
+        rho, half = geometry.fingertip_radius, geometry.r0 + geometry.fingertip_radius
+        dphi1, dphi2 = _distal_angle_changes(q, q_origin)
+        signs = [-1.0 if m else 1.0 for m in FINGER_MIRRORED]
+        phi1_dot, phi2_dot = signs[0] * (v[0] + v[1]), signs[1] * (v[2] + v[3])
+        theta = alpha
+        for _ in range(8):
+            spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta_origin)
+            k = 2.0 * half / (4.0 * half**2 + spread**2)
+            step = (theta + math.atan2(spread, 2.0 * half) - alpha) / (1.0 - 2.0 * rho * k)
+            theta -= step
+            if abs(step) < 1e-13:
+                break
+        spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta_origin)
+        k = 2.0 * half / (4.0 * half**2 + spread**2)
+        theta_dot = (alpha_dot - k * rho * (phi1_dot + phi2_dot)) / (1.0 - 2.0 * rho * k)
+        shift, shift_dot = rho * (dphi1 - dphi2), rho * (phi1_dot - phi2_dot)  # s_1 + s_2
+        c, s = math.cos(theta), math.sin(theta)
+        position = midpoint - 0.5 * shift * np.array([-s, c])
+        velocity = (
+            midpoint_dot
+            - 0.5 * shift_dot * np.array([-s, c])
+            + 0.5 * shift * theta_dot * np.array([c, s])
+        )
+        state = np.array([*position, theta, *velocity, theta_dot])
+    if not with_jacobian:
+        return state
+    return state, hand_jacobian(q, state[:3], geometry)
+
+
+def contact_shifts(q, theta: float, rolling_origin, geometry: HandGeometry) -> np.ndarray:
+    """(s_1, s_2): how far each contact has rolled along its face (object-frame y, m) since the
+    rolling origin (q_0, theta_0); see :func:`estimate_object_state`."""
+    dphi1, dphi2 = _distal_angle_changes(np.asarray(q), np.asarray(rolling_origin[0]))
+    dtheta = theta - float(rolling_origin[1])
+    rho = geometry.fingertip_radius
+    return np.array([rho * (dphi1 - dtheta), -rho * (dphi2 - dtheta)])
+
+
+def estimated_grasp_map(shifts, r0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G_hat, G_hat^+, N_G) with contact 1 at (r0, s_1) and contact 2 at (-r0, s_2): eq. (30)'s
+    G(0) whose moment row picks up the rolled contact offsets, [r0, s_1, r0, -s_2] (contact 2 at
+    y = -delta gives G(delta)'s moment entry delta). N_G = (t, 1, t, 1) normalized,
+    t = -(s_1 - s_2) / (2 r0): equal normal forces and the tangential pair that cancels their moment."""
+    s1, s2 = float(shifts[0]), float(shifts[1])
+    g = G_HAT.copy()
+    g[2] = [r0, s1, r0, -s2]
+    t = -(s1 - s2) / (2.0 * r0)
+    null = np.array([t, 1.0, t, 1.0]) / math.sqrt(2.0 * (1.0 + t * t))
+    return g, np.linalg.pinv(g), null
+
+
+def internal_force(f_motion: np.ndarray, params: ObjectControllerParams, null=None) -> float:
+    """lambda of the chosen strategy for commanded motion forces f_motion = G_hat^+ u (4:
+    [t1, n1, t2, n2] as the columns of G, eq. 30) and the squeeze direction ``null`` (N_G).
+
+    ``cone_qp``: min (lambda - lambda_nom)^2 s.t. |t_i + a lambda| <= mu_c (n_i + b lambda) and
+    n_i + b lambda >= f_min, with (a, b) the squeeze's tangential and normal share at contact i.
+    Each constraint is a half-line in lambda, so the QP's solution is lambda_nom clipped to the
+    intersection; an empty intersection (the squeeze itself leaves the cone, |a| > mu_c b) raises
+    RuntimeError naming the contact."""
+    null = N_G_HAT[:, 0] if null is None else np.asarray(null)
+    lam_nom = params.normal_force / float(null[1])
+    if params.internal_force == "fixed":
+        return lam_nom
+    mu_c = params.cone_margin * params.friction
+    lower, upper = -math.inf, math.inf
+    for i in range(2):
+        t, n = f_motion[2 * i], f_motion[2 * i + 1]
+        a, b = null[2 * i], null[2 * i + 1]
+        # coefficient * lambda <= rhs, for t + a lam <= mu_c (n + b lam), -(t + a lam) <= ...,
+        # and f_min <= n + b lam.
+        for coefficient, rhs in (
+            (a - mu_c * b, mu_c * n - t),
+            (-a - mu_c * b, mu_c * n + t),
+            (-b, n - params.min_normal_force),
+        ):
+            if coefficient < 0:
+                lower = max(lower, rhs / coefficient)
+            elif coefficient > 0:
+                upper = min(upper, rhs / coefficient)
+            elif rhs < 0:
+                upper = -math.inf
+        if lower > upper:
+            raise RuntimeError(
+                f"internal-force QP infeasible at contact {i + 1}: no squeeze keeps the commanded "
+                f"force (t, n) = ({t:.4g}, {n:.4g}) N inside the cone mu_c = {mu_c:.3g}"
+            )
+    return min(max(lam_nom, lower), upper)
+
+
+def control_law(
+    q, v, reference, params: ObjectControllerParams, object_state=None, rolling_origin=None
+):
+    """One tick: (tau (4), x_hat (6), f_command (4), lambda). ``reference`` has 3 or 6 entries;
+    ``rolling_origin`` = (q_0, theta_0) selects the rolling-contact estimate and grasp map (see
+    :func:`estimate_object_state`, :func:`estimated_grasp_map`), None the fixed contacts of G(0)."""
+    geometry = params.geometry
+    if object_state is None:
+        x_hat, j_h = estimate_object_state(q, v, geometry, rolling_origin, with_jacobian=True)
+    else:
+        x_hat = np.asarray(object_state, dtype=float)
+        j_h = hand_jacobian(q, x_hat[:3], geometry)
+    if rolling_origin is None:
+        g_pinv, null = G_HAT_PINV, N_G_HAT[:, 0]
+    else:
+        shifts = contact_shifts(q, x_hat[2], rolling_origin, geometry)
+        _, g_pinv, null = estimated_grasp_map(shifts, geometry.r0)
+    x_tilde = np.concatenate([x_hat[:3] - params.x_o_eq, x_hat[3:]])
+    e = np.zeros(3)
+    if params.prefilter:
+        ref = np.asarray(reference, dtype=float)
+        e = params.gain[:, :3] @ (ref[:3] - params.x_o_eq)
+        if ref.size == 6:
+            e = e + params.gain[:, 3:] @ ref[3:]
+    u = e - params.gain @ x_tilde
+    w_ff = np.zeros(3)
+    if params.gravity_feedforward and geometry.gravity_in_plane != 0.0:
+        # N(x_o_hat) of eq. (1), rotated into the object-level input frame (u acts as diag(R,1) u).
+        n_world = _object_level(x_hat[:3], np.zeros(3), 0.0, geometry)[2]
+        c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
+        w_ff = np.array([c * n_world[0] + s * n_world[1], -s * n_world[0] + c * n_world[1]])
+        w_ff = np.append(w_ff, n_world[2])
+    f_motion = g_pinv @ (u + w_ff)
+    lam = internal_force(f_motion, params, null)
+    f_command = f_motion + lam * null
+    tau = j_h.T @ f_command
+    return tau, x_hat, f_command, lam
+
+
+class ObjectStateFeedback(LeafSystem):
+    """Discrete object-level state feedback (see the module docstring).
+
+    Input ports: ``hand_state`` (q, v: 8), ``reference`` (3 or 6, ``params.reference_size``), and
+    ``object_state`` (6, only with ``params.use_object_sensor``). Output ports (all held for the
+    control period): ``joint_torque`` (4), ``object_estimate`` (6), ``contact_force_command`` (4),
+    ``internal_force`` (1).
+    """
+
+    def __init__(self, params: ObjectControllerParams):
+        super().__init__()
+        self.params = params
+        self._hand_state = self.DeclareVectorInputPort("hand_state", 8)
+        self._reference = self.DeclareVectorInputPort("reference", params.reference_size)
+        self._object_state = None
+        if params.use_object_sensor:
+            self._object_state = self.DeclareVectorInputPort("object_state", 6)
+        self._groups = (
+            self.DeclareDiscreteState(4),
+            self.DeclareDiscreteState(6),
+            self.DeclareDiscreteState(4),
+            self.DeclareDiscreteState(1),
+        )
+        for name, group in zip(
+            ("joint_torque", "object_estimate", "contact_force_command", "internal_force"),
+            self._groups,
+            strict=True,
+        ):
+            self.DeclareStateOutputPort(name, group)
+        # (q_0, theta_0) of the first tick: the origin of the rolling-contact estimate.
+        self._origin = self.DeclareDiscreteState(5)
+        self.DeclarePeriodicDiscreteUpdateEvent(params.control_period, 0.0, self._update)
+        # The first command must exist before the first tick is held.
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+
+    def _initialize(self, context, discrete_state):
+        hand = self._hand_state.Eval(context)
+        theta_0 = estimate_object_state(hand[:4], hand[4:], self.params.geometry)[2]
+        discrete_state.get_mutable_vector(self._origin).SetFromVector([*hand[:4], theta_0])
+        self._write(context, discrete_state, (hand[:4], theta_0))
+
+    def _update(self, context, discrete_state):
+        origin = context.get_discrete_state(self._origin).value()
+        self._write(context, discrete_state, (origin[:4], origin[4]))
+
+    def _write(self, context, discrete_state, origin):
+        hand = self._hand_state.Eval(context)
+        object_state = None if self._object_state is None else self._object_state.Eval(context)
+        tau, x_hat, f_command, lam = control_law(
+            hand[:4],
+            hand[4:],
+            self._reference.Eval(context),
+            self.params,
+            object_state,
+            origin if self.params.rolling_contacts else None,
+        )
+        for group, value in zip(self._groups, (tau, x_hat, f_command, [lam]), strict=True):
+            discrete_state.get_mutable_vector(group).SetFromVector(value)
+
+
+__all__ = [
+    "ObjectControllerParams",
+    "ObjectStateFeedback",
+    "control_law",
+    "estimate_object_state",
+    "internal_force",
+]
