@@ -22,6 +22,7 @@ from sims.common import (
     start_meshcat,
     write_json,
 )
+from sims.hand_closed_loop_cli import CLOSED_LOOP_SUBCOMMANDS
 
 
 def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000, seed: int = 0):
@@ -315,6 +316,8 @@ def _add_show(subparsers, help_text):
 SUBCOMMANDS = {
     "info": (_add_info, "geometry, G, J_h, M, the linearization, sets and Lipschitz constants"),
     "show": (_add_show, "the hand and object at IC1/IC2: figure, Meshcat view and replay HTML"),
+    # Closed loop (issue 6): sim, figures, montecarlo.
+    **CLOSED_LOOP_SUBCOMMANDS,
 }
 
 
