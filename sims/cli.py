@@ -18,6 +18,7 @@ COMMAND_GROUPS: dict[str, tuple[str, str]] = {
     "hand": ("sims.hand_cli", "planar two-finger hand: model info, Meshcat view, closed-loop sims"),
     "arm-hand": ("sims.arm_hand_cli", "Baxter carrying the two-finger hand: both guarantees at once"),
     "kernel": ("sims.kernel_cli", "viability kernels under torque limits: pendulum and double pendulum"),
+    "synth": ("sims.synth_cli", "scenario LMI synthesis of the object-level controllers"),
 }
 
 

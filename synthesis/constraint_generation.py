@@ -112,6 +112,39 @@ class _Screen:
         return self.v_ref + growth - dg[rid][:, None]
 
 
+def _removal_bound(
+    screen: _Screen,
+    sol: LMISolution,
+    v_opt: np.ndarray,
+    relaxed: LMISolution,
+    removed: int,
+    tol: float,
+) -> float | None:
+    """An upper bound on the optimum without scenario ``removed``, or None.
+
+    ``relaxed`` is optimal without ``removed`` on the working set only. On the segment
+    z_t = (1 - t) z* + t z' every violation is convex in t, so z_t is feasible for all scenarios but
+    ``removed`` while (1 - t) v_j(z*) + t v_j(z') <= tol for every j; the largest such t gives
+    gamma_t = gamma* + t (gamma' - gamma*). v_j(z') is taken exactly only where the Weyl bound from z*
+    does not already clear it.
+    """
+    bounds = screen.upper_bounds(relaxed)  # the last reference is z*, exact on all N
+    suspect = np.flatnonzero(bounds.max(axis=1) > tol)
+    suspect = suspect[suspect != removed]
+    if suspect.size > 0.25 * screen.A.shape[0]:
+        return None
+    t = 1.0
+    if suspect.size:
+        v_new = screen.exact(suspect, relaxed)
+        v_old = np.minimum(v_opt[suspect], tol)
+        over = v_new > tol
+        if over.any():
+            t = float(np.min((tol - v_old[over]) / (v_new[over] - v_old[over])))
+    if t <= 0:
+        return None
+    return sol.gamma + t * (relaxed.gamma - sol.gamma)
+
+
 def _pick(viol: np.ndarray, idx: np.ndarray, tol: float, k: int) -> np.ndarray:
     """Up to k violated scenarios: the worst of each region LMI first, then the worst overall."""
     worst = viol.max(axis=1)
@@ -193,7 +226,7 @@ def _generate(
 def solve_constraint_generation(
     A: np.ndarray,
     B: np.ndarray,
-    spec: ProgramSpec = ProgramSpec(),
+    spec: ProgramSpec | None = None,
     *,
     solver: str = "clarabel",
     tol: float = 1e-7,
@@ -214,6 +247,7 @@ def solve_constraint_generation(
     ``support_rtol * |gamma*|``. Raises RegionInfeasibleError when gamma* >= 0.
     """
     t_start = time.perf_counter()
+    spec = ProgramSpec() if spec is None else spec
     A, B = check_batch(A, B)
     N = A.shape[0]
     scale = max(1.0, spec.mu)
@@ -273,18 +307,10 @@ def solve_constraint_generation(
 
     support, support_gammas = [], []
     if find_support:
-        v_saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
         w = np.array(working)
         active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
         threshold = sol.gamma - support_rtol * abs(sol.gamma)
         for i in active.tolist():
-            screen.v_ref, screen.ref_id, screen.refs = (
-                v_saved[0].copy(),
-                v_saved[1].copy(),
-                list(v_saved[2]),
-            )
-            pool = everyone.copy()
-            pool[i] = False
             reduced = [j for j in working if j != i]
             relaxed = solve_region_program(
                 A[reduced], B[reduced], spec, solver=solver, require_region=False
@@ -292,14 +318,27 @@ def solve_constraint_generation(
             solve_time += relaxed.solve_time
             if relaxed.gamma >= threshold:
                 continue  # even the relaxation keeps the optimum: not of support
-            without, _, more_time, _ = _generate(
-                screen, pool, reduced, require_region=False, history=None, progress=None, **common
-            )
-            solve_time += more_time
-            if without.gamma < threshold:
+            bound = _removal_bound(screen, sol, v_final, relaxed, i, tol_abs)
+            if bound is None or bound >= threshold:
+                # The cheap certificate is inconclusive: solve the program without i exactly.
+                saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
+                pool = everyone.copy()
+                pool[i] = False
+                without, _, more_time, _ = _generate(
+                    screen,
+                    pool,
+                    reduced,
+                    require_region=False,
+                    history=None,
+                    progress=None,
+                    **common,
+                )
+                screen.v_ref, screen.ref_id, screen.refs = saved
+                solve_time += more_time
+                bound = without.gamma
+            if bound < threshold:
                 support.append(i)
-                support_gammas.append(without.gamma)
-        screen.v_ref, screen.ref_id, screen.refs = v_saved
+                support_gammas.append(bound)
     return ConstraintGenerationResult(
         solution=sol,
         working_set=np.array(sorted(working), dtype=np.int64),

@@ -82,7 +82,7 @@ class ProgramSpec:
     """What is solved besides the scenarios: the region, the normalisation bound mu of (27) and the
     constraint margin of Theorem 2 / (28) (0 for the plain program (16))."""
 
-    region: DRegion = DRegion()
+    region: DRegion = dataclasses.field(default_factory=DRegion)
     mu: float = 1.0  # (27): 0 <= P <= mu I, ||Y|| <= mu; the paper leaves mu free
     margin: float = 0.0  # (28): f + margin <= 0 on every scenario LMI
 
@@ -295,7 +295,7 @@ def make_solver(name: str):
 def solve_region_program(
     A: np.ndarray,
     B: np.ndarray,
-    spec: ProgramSpec = ProgramSpec(),
+    spec: ProgramSpec | None = None,
     *,
     solver: str = "clarabel",
     regions: Sequence[str] = REGION_LMIS,
@@ -309,6 +309,7 @@ def solve_region_program(
     """
     from pydrake.solvers import MathematicalProgram
 
+    spec = ProgramSpec() if spec is None else spec
     A, B = check_batch(A, B)
     N, n, m = A.shape[0], A.shape[1], B.shape[2]
     prog = MathematicalProgram()
@@ -407,8 +408,8 @@ def closed_loop_poles(
 
 
 def pole_region_margins(poles: np.ndarray, region: DRegion) -> np.ndarray:
-    """(..., 3) signed margins (> 0 inside) of each pole to the decay, disk and sector boundaries;
-    the sector margin is the distance sin(theta) |s| ... expressed as -Re s sin(th) - |Im s| cos(th)."""
+    """(..., 3) signed margins (> 0 strictly inside) of each pole to the decay half-plane, the disk
+    and the sector; the sector's is -Re s sin(theta) - |Im s| cos(theta), the distance to its edge."""
     s, c = math.sin(region.theta), math.cos(region.theta)
     re, im = poles.real, np.abs(poles.imag)
     return np.stack([-region.alpha - re, region.r - np.abs(poles), -re * s - im * c], axis=-1)
@@ -462,7 +463,3 @@ def verify_solution(
         "gamma": gamma,
         "n_scenarios": int(A.shape[0]),
     }
-
-
-def with_spec(solution: LMISolution, **changes) -> LMISolution:
-    return dataclasses.replace(solution, **changes)

@@ -1,0 +1,379 @@
+"""The three object-level controllers of Sec. IV-A, their gain files and their validation.
+
+* ``delta``: C^Delta, program (16) on the 46-point grid of Delta at the design equilibrium.
+* ``feas``: C^Xi_feas, program (16) on N i.i.d. samples of Xi, N from Theorem 1 / eq. (25).
+* ``opt``: C^Xi_opt, the constrained program (28) (mu-bounds, Theorem 2's margin) on the N of eq. (29).
+
+Every program is solved exactly over all its scenarios by constraint generation and verified
+independently of the solver. Gains and metadata go to ``<out>/gains/<name>.json`` and are reused while
+the spec hash (configuration + a fingerprint of the hand model) is unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from synthesis.constraint_generation import solve_constraint_generation
+from synthesis.dregion import (
+    REGION_LMIS,
+    DRegion,
+    ProgramSpec,
+    closed_loop_poles,
+    lmi_max_eigenvalues,
+    n_decision,
+    pole_region_margins,
+    verify_solution,
+)
+from synthesis.scenario_bounds import (
+    clopper_pearson_upper,
+    margin,
+    optimality_level,
+    sample_size,
+    wait_and_judge_epsilon,
+)
+
+CONTROLLERS = ("delta", "feas", "opt")
+GAIN_FORMAT = 1
+N_STATE, N_INPUT = 6, 3
+PAPER_LIPSCHITZ = 8.0188  # Sec. IV-C: L_xi2, the largest of the three printed constants
+VALIDATION_SEED = 20_241_212  # independent of every synthesis seed used here
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Everything a controller depends on besides the hand model (defaults: paper Sec. IV-C)."""
+
+    region: DRegion = field(default_factory=DRegion)
+    mu: float = 1.0  # (27) normalisation bound; the paper leaves it free
+    epsilon: float = 0.5  # Theorem 1 level for C^Xi_feas (Sec. IV-C)
+    beta: float = 1e-3  # Theorem 1 confidence parameter for C^Xi_feas (Sec. IV-C)
+    epsilon_opt: float = 0.99  # Theorem 2 precision for C^Xi_opt (Sec. IV-C)
+    # Sec. IV-C prints "confidence beta = 0.999"; 0.99 is the reading that comes nearest to its
+    # N = 111714 (see docs/synthesis.md).
+    beta_opt: float = 0.99
+    lipschitz_opt: float = PAPER_LIPSCHITZ  # L_xi of Theorem 2
+    n_xi_opt: int = 4  # sampled parameters of C^Xi_opt (Sec. IV-C)
+    samples: int | None = None  # overrides N of feas/opt (a truncated run, recorded as such)
+    seed: int = 0
+    solver: str = "clarabel"
+    # Solve in balanced state coordinates x = T x_hat (T diagonal, powers of 2): the hand's SI model
+    # mixes metres and radians so badly that (27) in raw coordinates leaves gamma* ~ -1e-6.
+    balance: bool = True
+
+    def __post_init__(self) -> None:
+        ProgramSpec(self.region, self.mu)  # validates mu
+        if self.samples is not None and (
+            isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1
+        ):
+            raise ValueError(f"samples must be a positive integer or None, got {self.samples!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class ControllerGains:
+    """L_c of u = e - L_c x (15), the LMI solution it came from and how it was obtained."""
+
+    name: str
+    gain: np.ndarray  # (3, 6), in the model's own coordinates
+    P: np.ndarray  # LMI solution in the balanced coordinates x_hat = x / state_scaling
+    Y: np.ndarray
+    gamma: float
+    metadata: dict = field(default_factory=dict)
+    state_scaling: np.ndarray = field(default_factory=lambda: np.ones(N_STATE))
+
+    def balanced(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The batch in the coordinates P, Y and gamma refer to: T^-1 A T and T^-1 B."""
+        t = self.state_scaling
+        return A * t[None, None, :] / t[None, :, None], B / t[None, :, None]
+
+    @property
+    def spec_hash(self) -> str:
+        return self.metadata["spec_hash"]
+
+
+def _check_name(name: str) -> str:
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    return name
+
+
+def model_fingerprint() -> str:
+    """Hash of the hand model's linearisations on the Delta grid and a few fixed Xi samples: a gain
+    file made for another model no longer matches."""
+    from synthesis.scenarios import delta_grid, sample_scenarios
+
+    grid = delta_grid()
+    probe = sample_scenarios("xi", 8, seed=987_654)
+    digest = hashlib.sha256()
+    for array in (grid.A, grid.B, probe.A, probe.B):
+        digest.update(np.round(array, 9).tobytes())
+    return digest.hexdigest()[:16]
+
+
+def spec_hash(name: str, config: SynthesisConfig, fingerprint: str) -> str:
+    payload = json.dumps(
+        {
+            "controller": name,
+            "config": config.as_dict(),
+            "model": fingerprint,
+            "format": GAIN_FORMAT,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def required_samples(name: str, config: SynthesisConfig) -> dict:
+    """N and the guarantee parameters of each controller, before any truncation by ``samples``."""
+    d = n_decision(N_STATE, N_INPUT)
+    if name == "delta":
+        from synthesis.scenarios import DELTA_GRID_SIZE
+
+        return {"N": DELTA_GRID_SIZE, "n_decision": d, "margin": 0.0, "epsilon_a_priori": None}
+    if name == "feas":
+        return {
+            "N": sample_size(config.epsilon, config.beta, d),
+            "n_decision": d,
+            "margin": 0.0,
+            "epsilon_a_priori": config.epsilon,
+            "beta": config.beta,
+        }
+    level = optimality_level(config.epsilon_opt, config.lipschitz_opt, config.n_xi_opt)
+    return {
+        "N": sample_size(level, config.beta_opt, d),
+        "n_decision": d,
+        "margin": margin(config.epsilon_opt, config.lipschitz_opt, config.n_xi_opt),
+        "epsilon_a_priori": level,  # Theorem 2 evaluates N(., beta) at (eps / L)^n_xi
+        "epsilon_optimality": config.epsilon_opt,
+        "beta": config.beta_opt,
+        "lipschitz": config.lipschitz_opt,
+        "n_xi": config.n_xi_opt,
+    }
+
+
+def balancing_scaling(A: np.ndarray) -> np.ndarray:
+    """Diagonal T (powers of 2, so exact) balancing the mean of A (LAPACK gebal, no permutation)."""
+    from scipy.linalg import matrix_balance
+
+    _, T = matrix_balance(np.abs(A).mean(axis=0), permute=False, separate=True)
+    return np.asarray(T[0], dtype=float)
+
+
+def scenarios_for(name: str, config: SynthesisConfig, n: int, *, progress: bool = False):
+    from synthesis.scenarios import delta_grid, sample_scenarios
+
+    if name == "delta":
+        return delta_grid(n)
+    return sample_scenarios("xi", n, seed=config.seed, progress=progress)
+
+
+def synthesize(
+    name: str,
+    config: SynthesisConfig = SynthesisConfig(),
+    *,
+    fingerprint: str | None = None,
+    progress: Callable[[dict], None] | None = None,
+    sampling_progress: bool = False,
+) -> ControllerGains:
+    """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata."""
+    _check_name(name)
+    fingerprint = model_fingerprint() if fingerprint is None else fingerprint
+    need = required_samples(name, config)
+    n = need["N"] if (name == "delta" or config.samples is None) else config.samples
+    t0 = time.perf_counter()
+    batch = scenarios_for(name, config, n, progress=sampling_progress)
+    sampling_time = time.perf_counter() - t0
+    spec = ProgramSpec(config.region, config.mu, need["margin"])
+    scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
+    shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
+    A_hat, B_hat = shell.balanced(batch.A, batch.B)
+    result = solve_constraint_generation(
+        A_hat, B_hat, spec, solver=config.solver, seed=config.seed, progress=progress
+    )
+    check = verify_solution(A_hat, B_hat, result.solution, spec)
+    k = int(result.support.size)
+    beta = need.get("beta")
+    metadata = {
+        "format": GAIN_FORMAT,
+        "controller": name,
+        "spec_hash": spec_hash(name, config, fingerprint),
+        "model_fingerprint": fingerprint,
+        "config": config.as_dict(),
+        "seed": None if name == "delta" else config.seed,
+        "N": int(n),
+        "N_required": int(need["N"]),
+        "truncated": bool(n < need["N"]),
+        "n_decision": need["n_decision"],
+        "margin": need["margin"],
+        "support_count": k,
+        "support": result.support.tolist(),
+        "epsilon_a_priori": need["epsilon_a_priori"],
+        "epsilon_a_posteriori": (
+            None if (name == "delta" or beta is None) else wait_and_judge_epsilon(n, k, beta)
+        ),
+        "beta": beta,
+        "requirements": need,
+        "solver": config.solver,
+        "gamma": result.solution.gamma,
+        "certificate": result.certificate,
+        "max_lmi_eigenvalues": result.max_lmi_eigenvalues,
+        "verification": check,
+        "rounds": result.rounds,
+        "working_set": int(result.working_set.size),
+        "time_sampling_s": sampling_time,
+        "time_synthesis_s": result.total_time,
+        "time_solver_s": result.solve_time,
+        "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+    sol = result.solution
+    gain = sol.gain / scaling[None, :]  # u = -L_hat x_hat = -(L_hat T^-1) x
+    # Same poles in both coordinates; checked here on the model's own batch as well.
+    poles = closed_loop_poles(batch.A, batch.B, gain)
+    if (pole_region_margins(poles, config.region) <= 0).any():
+        raise RuntimeError(f"{name}: the unscaled closed loop leaves the D-region (numerics?)")
+    return ControllerGains(name, gain, sol.P, sol.Y, sol.gamma, metadata, scaling)
+
+
+def gains_path(out_dir: Path | str, name: str) -> Path:
+    return Path(out_dir, "gains", f"{_check_name(name)}.json")
+
+
+def save_gains(gains: ControllerGains, out_dir: Path | str) -> Path:
+    from sims.common import write_json  # plain JSON plumbing only
+
+    payload = {
+        "name": gains.name,
+        "gain": gains.gain,
+        "P": gains.P,
+        "Y": gains.Y,
+        "gamma": gains.gamma,
+        "state_scaling": gains.state_scaling,
+        "metadata": gains.metadata,
+    }
+    return write_json(gains_path(out_dir, gains.name), payload)
+
+
+def load_gains(path: Path | str, expected_hash: str | None = None) -> ControllerGains:
+    """Reads a gain file; raises ValueError when it is malformed or (if ``expected_hash`` is given)
+    was made for another spec or model."""
+    path = Path(path)
+    try:
+        payload = json.loads(path.read_text())
+        meta = payload["metadata"]
+        gains = ControllerGains(
+            name=payload["name"],
+            gain=np.array(payload["gain"], dtype=float),
+            P=np.array(payload["P"], dtype=float),
+            Y=np.array(payload["Y"], dtype=float),
+            gamma=float(payload["gamma"]),
+            metadata=meta,
+            state_scaling=np.array(payload["state_scaling"], dtype=float),
+        )
+    except (OSError, KeyError, TypeError, json.JSONDecodeError) as err:
+        raise ValueError(f"gain file {path} is not a valid gain file: {err}") from err
+    if gains.gain.shape != (N_INPUT, N_STATE) or not np.isfinite(gains.gain).all():
+        raise ValueError(f"gain file {path}: gain has shape {gains.gain.shape}, expected (3, 6)")
+    if expected_hash is not None and meta.get("spec_hash") != expected_hash:
+        raise ValueError(
+            f"gain file {path} was made for spec {meta.get('spec_hash')} (model "
+            f"{meta.get('model_fingerprint')}), but the current spec is {expected_hash}: "
+            "re-run `rdex synth` (or load_or_synthesize) to regenerate it"
+        )
+    return gains
+
+
+def load_or_synthesize(
+    controller_name: str,
+    out_dir: Path | str = "out",
+    config: SynthesisConfig = SynthesisConfig(),
+    *,
+    force: bool = False,
+    progress: Callable[[dict], None] | None = None,
+) -> ControllerGains:
+    """The gains of one controller: from ``<out_dir>/gains/<name>.json`` when its spec hash matches
+    the current configuration and hand model, otherwise synthesized and saved there."""
+    _check_name(controller_name)
+    fingerprint = model_fingerprint()
+    expected = spec_hash(controller_name, config, fingerprint)
+    path = gains_path(out_dir, controller_name)
+    if path.exists() and not force:
+        try:
+            return load_gains(path, expected)
+        except ValueError:
+            pass  # stale or foreign: regenerate below
+    gains = synthesize(controller_name, config, fingerprint=fingerprint, progress=progress)
+    save_gains(gains, out_dir)
+    return gains
+
+
+# ---- validation on fresh samples -----------------------------------------------------------------
+
+
+def validate_gains(
+    gains: ControllerGains,
+    A: np.ndarray,
+    B: np.ndarray,
+    region: DRegion,
+    *,
+    confidence: float = 0.99,
+) -> dict:
+    """Empirical frequencies over the batch with which the controller violates its LMIs
+    (lambda_max(M) > gamma, as in (24)) and leaves the D-region, with Clopper-Pearson upper bounds."""
+    n = A.shape[0]
+    A_hat, B_hat = gains.balanced(A, B)
+    lam = lmi_max_eigenvalues(A_hat, B_hat, gains.P, gains.Y, region)
+    lmi_fail = (lam > gains.gamma).any(axis=1)
+    poles = closed_loop_poles(A, B, gains.gain)
+    margins = pole_region_margins(poles, region)  # (n, 6, 3)
+    region_fail = (margins <= 0).any(axis=(1, 2))
+    k_lmi, k_region = int(lmi_fail.sum()), int(region_fail.sum())
+    meta = gains.metadata
+    return {
+        "controller": gains.name,
+        "samples": n,
+        "lmi_violation_rate": k_lmi / n,
+        "lmi_violation_upper": clopper_pearson_upper(k_lmi, n, confidence),
+        "lmi_violations_by_region": {
+            name: int((lam[:, j] > gains.gamma).sum()) for j, name in enumerate(REGION_LMIS)
+        },
+        "region_exit_rate": k_region / n,
+        "region_exit_upper": clopper_pearson_upper(k_region, n, confidence),
+        "confidence": confidence,
+        "epsilon_a_priori": meta.get("epsilon_a_priori"),
+        "epsilon_a_posteriori": meta.get("epsilon_a_posteriori"),
+        "max_pole_real": float(poles.real.max()),
+        "max_pole_modulus": float(np.abs(poles).max()),
+        "poles": poles,
+    }
+
+
+def validation_batch(n: int, seed: int = VALIDATION_SEED, *, progress: bool = False):
+    from synthesis.scenarios import sample_scenarios
+
+    return sample_scenarios("xi", n, seed=seed, progress=progress)
+
+
+def region_outline(region: DRegion, n: int = 200) -> np.ndarray:
+    """Boundary of the D-region (complex points, counter-clockwise) for plots."""
+    t = math.tan(region.theta)
+    # Segment on Re s = -alpha, sector edge up to the disk, arc of the disk, sector edge back.
+    angles = np.linspace(math.pi - region.theta, math.pi + region.theta, n)
+    arc = region.r * np.exp(1j * angles)
+    arc = arc[arc.real <= -region.alpha]
+    top = -region.alpha + 1j * region.alpha * t
+    bottom = np.conj(top)
+    return np.concatenate([[bottom, top], arc, [bottom]])
