@@ -292,51 +292,56 @@ def pendulum_report(
 
 
 def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) -> dict:
-    """Chapter 2's kernel with the eq. (3.12) authority, invariant under the torque-aware filter
-    (discrete time, symmetric accelerations), simulated from its boundary at q = q_min."""
+    """Chapter 2's kernel with interval-certified authority, invariant under the torque-aware
+    filter (discrete time), simulated from its boundary at ``q = q_min``: with chapter 2's
+    symmetric authority (eq. 3.12) and with the asymmetric one (braking up and down differ)."""
     from functools import partial
 
     from models.pendulums import add_simple_pendulum
     from sims.kernel_sim import simulate_torque_limited
-    from synthesis.viability import max_viable_velocity
 
-    certified = K.certify_invariant_set(
-        dynamics,
-        params.q_min,
-        params.q_max,
-        params.v_max,
-        DOUBLE_PENDULUM_DT,
-        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-    )
-    v_edge = float(
-        min(max_viable_velocity(params.q_min, certified.limits, certified.w_max)[0], params.v_max)
-    )
-    run = simulate_torque_limited(
-        partial(
-            add_simple_pendulum,
-            mass=params.mass,
-            length=params.length,
-            torque_limit=params.torque_limit,
-        ),
-        certified,
-        [params.q_min],
-        [v_edge * (1.0 - 1e-9)],
-        duration,
-        disturbance_kind="sign",
+    add_model = partial(
+        add_simple_pendulum,
+        mass=params.mass,
+        length=params.length,
+        torque_limit=params.torque_limit,
     )
     exact_v = float(exact.v_upper[0])
-    return {
-        "dt_s": certified.dt,
-        "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-        "a_max": float(certified.limits.a_max[0]),
-        "w_max": float(certified.w_max[0]),
-        "discrete_time_condition": certified.condition_satisfied,
-        "v_at_q0": v_edge,
-        "gap_at_q0_percent": 100.0 * (exact_v - v_edge) / exact_v,
-        "simulation_max_limit_violation": run.max_limit_violation,
-        "simulation_left_set": run.left_certified_set,
-        "simulation_saturation_acted": run.saturation_acted,
-    }
+    report = {}
+    for name, asymmetric in (("symmetric", False), ("asymmetric", True)):
+        certified = K.certify_invariant_set(
+            dynamics,
+            params.q_min,
+            params.q_max,
+            params.v_max,
+            DOUBLE_PENDULUM_DT,
+            DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+            asymmetric=asymmetric,
+        )
+        _, high = certified.velocity_range(np.array([params.q_min]))
+        v_edge = float(high[0])
+        run = simulate_torque_limited(
+            add_model,
+            certified,
+            [params.q_min],
+            [v_edge * (1.0 - 1e-9)],
+            duration,
+            disturbance_kind="sign",
+        )
+        report[name] = {
+            "dt_s": certified.dt,
+            "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+            "accel_down": float(certified.accel_down[0]),
+            "accel_up": float(certified.accel_up[0]),
+            "w_max": float(certified.w_max[0]),
+            "discrete_time_condition": certified.condition_satisfied,
+            "v_at_q0": v_edge,
+            "gap_at_q0_percent": 100.0 * (exact_v - v_edge) / exact_v,
+            "simulation_max_limit_violation": run.max_limit_violation,
+            "simulation_left_set": run.left_certified_set,
+            "simulation_saturation_acted": run.saturation_acted,
+        }
+    return report
 
 
 def double_pendulum_dynamics():

@@ -20,7 +20,6 @@ See docs/kernels.md for the formulas, the thesis' numbers beside ours, and what 
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import math
 import time
@@ -38,7 +37,15 @@ from synthesis.intervals import (
     inverse_mass_bound,
     mp_interval,
 )
-from synthesis.viability import JointLimits, discrete_time_condition, is_viable
+from synthesis.viability import (
+    KERNEL_TOLERANCE,
+    JointLimits,
+    acceleration_bounds,
+    discrete_time_condition,
+    is_viable,
+    max_viable_velocity,
+    upper_bound_terms,
+)
 
 GRAVITY = 9.81
 THESIS_LENGTH = 1.5  # Sec. 3.4 as printed
@@ -281,13 +288,6 @@ def _largest_box(qa, qb, va, vb, target_v, decel, printed_curve=False):
     # the curve at q* is where the box's top-right corner must brake from: round down
     v_star = math.nextafter(curve(q_star), -math.inf)
     return q_star, v_star
-
-
-def _braking_decel(dynamics, qa, qb, va, vb) -> float:
-    low, _ = inner_acceleration_bounds_1dof(
-        dynamics, Interval([[qa]], [[qb]]), Interval([[va]], [[vb]])
-    )
-    return -float(low[0])
 
 
 def _extended_target(boxes_by_left_edge, qa, qb, va, dynamics, chain_limit):
@@ -644,11 +644,16 @@ def _max_speed_lp(q0, horizon, q_lim, v_lim, a_lim, dt) -> float:
 
 @dataclass
 class CertifiedInvariantSet:
-    """Chapter 2's robust kernel with ``limits.a_max`` certified by intervals (eq. 3.12) over the
-    state box and ``w_max`` bounding the effective acceleration disturbance (torque disturbance
-    plus the drift of ``M`` and ``h`` while a torque is held for ``dt``)."""
+    """Chapter 2's robust kernel with authorities certified by intervals (eq. 3.12) over the state
+    box and ``w_max`` bounding the effective acceleration disturbance (torque disturbance plus
+    the drift of ``M`` and ``h`` while a torque is held for ``dt``).
 
-    limits: JointLimits
+    Symmetric (chapter 2 as is): ``limits.a_max`` both ways. Asymmetric: commands in
+    ``[-accel_down, accel_up]`` per joint; the upper kernel boundary brakes with ``accel_down``,
+    the lower one with ``accel_up`` (gravity makes them differ, e.g. the pendulum of Sec. 3.4).
+    """
+
+    limits: JointLimits  # a_max = min(accel_down, accel_up): the symmetric authority
     w_max: np.ndarray
     dt: float
     torque_disturbance: np.ndarray
@@ -657,10 +662,89 @@ class CertifiedInvariantSet:
     num_cells: int
     condition_satisfied: bool
     seconds: float
+    accel_down: np.ndarray | None = None  # certified negative authority (brakes upward motion)
+    accel_up: np.ndarray | None = None  # certified positive authority (brakes downward motion)
 
-    def contains(self, q, v) -> np.ndarray:
+    def __post_init__(self) -> None:
+        if self.accel_down is None:
+            self.accel_down = self.limits.a_max.copy()
+        if self.accel_up is None:
+            self.accel_up = self.limits.a_max.copy()
+
+    @property
+    def asymmetric(self) -> bool:
+        return not (
+            np.array_equal(self.accel_down, self.limits.a_max)
+            and np.array_equal(self.accel_up, self.limits.a_max)
+        )
+
+    def side_limits(self) -> tuple[JointLimits, JointLimits]:
+        """Limits whose ``a_max`` is the braking authority towards ``q_max`` and towards
+        ``q_min``."""
+        lim = self.limits
+        return (
+            JointLimits(lim.q_min, lim.q_max, lim.v_max, self.accel_down),
+            JointLimits(lim.q_min, lim.q_max, lim.v_max, self.accel_up),
+        )
+
+    def velocity_range(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's ``[v_low(q), v_high(q)]`` per joint (``q`` of shape ``(..., n)``)."""
+        towards_max, towards_min = self.side_limits()
+        q = np.asarray(q, dtype=float)
+        high = np.minimum(max_viable_velocity(q, towards_max, self.w_max), self.limits.v_max)
+        low = -np.minimum(
+            max_viable_velocity(-q, towards_min.mirrored(), self.w_max), self.limits.v_max
+        )
+        return low, high
+
+    def contains(self, q, v, tol: float = 0.0) -> np.ndarray:
         """Membership per state (``q``, ``v`` of shape ``(..., n)``): all joints viable."""
-        return np.all(is_viable(q, v, self.limits, self.w_max), axis=-1)
+        if not self.asymmetric:
+            return np.all(is_viable(q, v, self.limits, self.w_max, tol=tol), axis=-1)
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        lim = self.limits
+        inside = (q >= lim.q_min - tol) & (q <= lim.q_max + tol)
+        low, high = self.velocity_range(np.clip(q, lim.q_min, lim.q_max))
+        return np.all(inside & (v <= high + tol) & (v >= low - tol), axis=-1)
+
+
+def torque_aware_bounds(certified: CertifiedInvariantSet, q, v) -> tuple[np.ndarray, np.ndarray]:
+    """Command bounds ``(lb, ub)`` of the torque-aware filter at ``(q, v)``.
+
+    Symmetric: chapter 2's :func:`synthesis.viability.acceleration_bounds` (robust). Asymmetric:
+    the same chapter-2 inequalities (``upper_bound_terms``, mirrored for the lower side), the
+    upper side with braking ``accel_down`` and the lower side with ``accel_up``, the commands
+    clipped to ``[-accel_down, accel_up]``; outside the set, Alg. 4's brake with the authority of
+    the direction of travel.
+    """
+    c = certified
+    if not c.asymmetric:
+        return acceleration_bounds(q, v, c.limits, c.dt, c.w_max, "robust", check_condition=False)
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    towards_max, towards_min = c.side_limits()
+    up = upper_bound_terms(q, v, towards_max, c.dt, c.w_max)
+    down = upper_bound_terms(-q, -v, towards_min.mirrored(), c.dt, c.w_max)
+    ub = np.minimum(np.minimum(up.position, up.velocity), np.minimum(up.viability, c.accel_up))
+    lb = np.maximum(
+        np.maximum(-down.position, -down.velocity), np.maximum(-down.viability, -c.accel_down)
+    )
+    ub = np.clip(ub, -c.accel_down, c.accel_up)
+    lb = np.clip(lb, -c.accel_down, c.accel_up)
+    crossed = lb > ub
+    middle = 0.5 * (lb + ub)
+    lb = np.where(crossed, middle, lb)
+    ub = np.where(crossed, middle, ub)
+    outside = ~np.asarray(c.contains(q, v, tol=KERNEL_TOLERANCE))[..., None]
+    if np.any(outside):
+        lim = c.limits
+        moving_up = (q > lim.q_max) | ((q >= lim.q_min) & (v > 0.0))
+        moving_down = (q < lim.q_min) | ((q <= lim.q_max) & (v < 0.0))
+        brake = np.where(moving_up, -c.accel_down, np.where(moving_down, c.accel_up, 0.0))
+        lb = np.where(outside, brake, lb)
+        ub = np.where(outside, brake, ub)
+    return lb, ub
 
 
 def _cell_boxes(q_min, q_max, v_max, cells_per_dim: int) -> tuple[Interval, Interval]:
@@ -676,15 +760,6 @@ def _cell_boxes(q_min, q_max, v_max, cells_per_dim: int) -> tuple[Interval, Inte
     return Interval(q_lo, q_hi), Interval(v_lo, v_hi)
 
 
-def _lambda_min_lower(mass: Interval) -> np.ndarray:
-    """Lower bound of the smallest eigenvalue of every matrix in an interval matrix (Weyl: the
-    midpoint's eigenvalue minus the radius' Frobenius norm), per box."""
-    mid = np.moveaxis(mass.mid, (0, 1), (-2, -1))
-    radius = np.moveaxis(0.5 * mass.width, (0, 1), (-2, -1))
-    smallest = np.linalg.eigvalsh(mid)[..., 0]
-    return smallest - np.linalg.norm(radius, axis=(-2, -1)) - 1e-12 * np.abs(smallest)
-
-
 def certify_invariant_set(
     dynamics: PlantIntervalDynamics,
     q_min,
@@ -696,6 +771,7 @@ def certify_invariant_set(
     direction=None,
     cells_per_dim: int = 6,
     mass_cells_per_dim: int = 40,
+    asymmetric: bool = False,
 ) -> CertifiedInvariantSet:
     """A certified control-invariant inner set and the filter it is invariant under.
 
@@ -752,8 +828,20 @@ def certify_invariant_set(
             "hold the plant against gravity and Coriolis forces everywhere; shrink the box"
         )
     a_max = alpha * direction
+    accel_down = accel_up = a_max
+    if asymmetric:
+        accel_down, accel_up = _asymmetric_authority(dynamics, mass, q_box, v_box)
+        a_max = np.minimum(accel_down, accel_up)
     w_max = _effective_disturbance_bound(
-        dynamics, mass_cells, q_box, v_box, inverse_bound, a_max, v_max, d_max, dt
+        dynamics,
+        mass_cells,
+        q_box,
+        v_box,
+        inverse_bound,
+        np.maximum(accel_down, accel_up),
+        v_max,
+        d_max,
+        dt,
     )
     if np.any(w_max >= a_max):
         raise ValueError(
@@ -761,7 +849,10 @@ def certify_invariant_set(
             f"({dt}) or the torque disturbance ({d_max})"
         )
     limits = JointLimits(q_min, q_max, v_max, a_max)
-    condition = discrete_time_condition(limits, dt, w_max)
+    satisfied = all(
+        np.all(discrete_time_condition(JointLimits(q_min, q_max, v_max, a), dt, w_max).satisfied)
+        for a in (accel_down, accel_up)
+    )
     return CertifiedInvariantSet(
         limits=limits,
         w_max=w_max,
@@ -770,9 +861,46 @@ def certify_invariant_set(
         alpha=alpha,
         direction=direction,
         num_cells=int(q_box.shape[1]),
-        condition_satisfied=bool(np.all(condition.satisfied)),
+        condition_satisfied=bool(satisfied),
         seconds=time.perf_counter() - start,
+        accel_down=np.array(accel_down, dtype=float),
+        accel_up=np.array(accel_up, dtype=float),
     )
+
+
+def _asymmetric_authority(dynamics, mass: Interval, q_box: Interval, v_box: Interval):
+    """Per joint ``(accel_down, accel_up)`` such that every command in
+    ``prod_j [-accel_down_j, accel_up_j]`` needs torques within the limits at every state cell.
+
+    Shape: ``beta_i = min (h_lo_i - tau_min_i) / M_hi_ii``, ``phi_i = min (tau_max_i - h_hi_i) /
+    M_hi_ii`` (one joint alone); then the largest ``s`` with, on every cell and joint,
+    ``s P_i + h_hi_i <= tau_max_i`` and ``h_lo_i - s N_i >= tau_min_i``, where ``P_i``
+    (``N_i``) is the largest (most negative) ``sum_j M_ij u_j`` over the interval ``M`` and the box
+    ``u_j in [-beta_j, phi_j]``, a linear function of ``s``.
+    """
+    m_lo = mass.lo.min(axis=-1)
+    m_hi = mass.hi.max(axis=-1)
+    h = dynamics.bias_enclosure(q_box, v_box)
+    tau_min = dynamics.effort_lower[:, None]
+    tau_max = dynamics.effort_upper[:, None]
+    diag = np.diag(m_hi)[:, None]
+    beta = np.min((h.lo - tau_min) / diag, axis=1)
+    phi = np.min((tau_max - h.hi) / diag, axis=1)
+    if np.any(beta <= 0.0) or np.any(phi <= 0.0):
+        raise ValueError(
+            "the torque limits cannot hold the plant against gravity on the whole state box "
+            f"(per-joint authorities down {beta}, up {phi}); shrink the box"
+        )
+    corners_up = np.stack([m_lo * phi, m_hi * phi, -m_lo * beta, -m_hi * beta])
+    corners_down = np.stack([m_lo * beta, m_hi * beta, -m_lo * phi, -m_hi * phi])
+    push_up = corners_up.max(axis=0).sum(axis=1)  # P_i per unit s
+    push_down = corners_down.max(axis=0).sum(axis=1)  # N_i per unit s
+    scale = min(
+        float(np.min((tau_max - h.hi) / push_up[:, None])),
+        float(np.min((h.lo - tau_min) / push_down[:, None])),
+    )
+    scale = float(np.nextafter(scale, -np.inf))
+    return np.nextafter(scale * beta, -np.inf), np.nextafter(scale * phi, -np.inf)
 
 
 def _position_cells(q_min, q_max, cells_per_dim: int) -> Interval:
@@ -887,7 +1015,3 @@ def brute_force_viable(
         hold = np.all(np.abs(dynamics.bias(q, np.zeros_like(q))) <= tau_max, axis=0)
         viable |= ok & stopped & hold
     return q0, v0, viable
-
-
-def as_dict(obj) -> dict:
-    return dataclasses.asdict(obj)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from synthesis.kernels import CertifiedInvariantSet
-from synthesis.viability import acceleration_bounds, check_discrete_time_condition
+from synthesis.kernels import CertifiedInvariantSet, torque_aware_bounds
+from synthesis.viability import check_discrete_time_condition
 
 
 class TorqueViabilityFilter(LeafSystem):
@@ -45,7 +45,8 @@ class TorqueViabilityFilter(LeafSystem):
             raise ValueError(
                 f"the certified set has {certified.limits.n_joints} joints, the plant {n}"
             )
-        check_discrete_time_condition(certified.limits, certified.dt, certified.w_max)
+        for side in certified.side_limits():
+            check_discrete_time_condition(side, certified.dt, certified.w_max)
         self._certified = certified
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
@@ -78,7 +79,7 @@ class TorqueViabilityFilter(LeafSystem):
             )
         n, c = self._n, self._certified
         q, v = x[:n], x[n:]
-        lb, ub = acceleration_bounds(q, v, c.limits, c.dt, c.w_max, "robust", check_condition=False)
+        lb, ub = torque_aware_bounds(c, q, v)
         command = np.minimum(np.maximum(desired, lb), ub)
         self._plant.SetPositionsAndVelocities(self._plant_context, x)
         mass = self._plant.CalcMassMatrix(self._plant_context)

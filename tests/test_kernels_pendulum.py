@@ -251,17 +251,50 @@ def test_cli_rejects_bad_threshold(capsys):
 
 @pytest.mark.parametrize("params", [PRINTED, FITTED], ids=["l=1.5", "l=2.0"])
 def test_pendulum_invariant_set_under_the_torque_aware_filter(params):
-    """Chapter 2's kernel with the eq. (3.12) authority, simulated in Drake from its boundary with
-    a reckless command, saturated torques and a worst-sign torque disturbance: kept, and the
-    saturation never acts. It is far more conservative than the certified kernel (symmetric
-    accelerations: near q_max gravity leaves little torque to accelerate upward)."""
+    """Chapter 2's kernel with interval-certified authority, simulated in Drake from its boundary
+    with a reckless command, saturated torques and a worst-sign torque disturbance: kept, and the
+    saturation never acts. Symmetric authority (eq. 3.12) is very conservative (near q_max
+    gravity leaves little torque to accelerate upward); the asymmetric one is not."""
     from sims.kernel_cli import pendulum_invariant_report
 
     exact = K.exact_kernel_boundary(params)
     report = pendulum_invariant_report(params, K.pendulum_dynamics(params), exact, duration=1.5)
-    assert report["discrete_time_condition"]
-    assert report["simulation_max_limit_violation"] == 0.0
-    assert not report["simulation_left_set"]
-    assert not report["simulation_saturation_acted"]
-    expected_gap = {K.THESIS_LENGTH: 43.4, K.FITTED_LENGTH: 81.2}[params.length]  # measured
-    assert report["gap_at_q0_percent"] == pytest.approx(expected_gap, abs=2.0)
+    measured = {  # gap at q = 0 in percent, symmetric / asymmetric
+        K.THESIS_LENGTH: {"symmetric": 43.4, "asymmetric": 0.0},
+        K.FITTED_LENGTH: {"symmetric": 81.2, "asymmetric": 18.1},
+    }[params.length]
+    for name, entry in report.items():
+        assert entry["discrete_time_condition"]
+        assert entry["simulation_max_limit_violation"] == 0.0
+        assert not entry["simulation_left_set"]
+        assert not entry["simulation_saturation_acted"]
+        assert entry["gap_at_q0_percent"] == pytest.approx(measured[name], abs=1.0)
+
+
+@pytest.mark.parametrize("params", [PRINTED, FITTED], ids=["l=1.5", "l=2.0"])
+def test_asymmetric_bounds_never_conflict_on_the_set(params):
+    """On a 201 x 401 grid of the state box, at every state of the asymmetric set the filter's
+    bounds are consistent (lb <= ub), and the brake of each side is within the certified torques."""
+    certified = K.certify_invariant_set(
+        K.pendulum_dynamics(params),
+        params.q_min,
+        params.q_max,
+        params.v_max,
+        1e-3,
+        0.05,
+        asymmetric=True,
+    )
+    assert certified.asymmetric and certified.condition_satisfied
+    grid_q, grid_v = np.meshgrid(
+        np.linspace(params.q_min, params.q_max, 201), np.linspace(-2.0, 2.0, 401), indexing="ij"
+    )
+    q, v = grid_q.reshape(-1, 1), grid_v.reshape(-1, 1)
+    inside = certified.contains(q, v)
+    assert inside.sum() > 10_000
+    lb, ub = K.torque_aware_bounds(certified, q[inside], v[inside])
+    assert np.all(lb <= ub)
+    assert np.all(lb >= -certified.accel_down) and np.all(ub <= certified.accel_up)
+    # torque check: (tau_min - h)/M <= lb and ub <= (tau_max - h)/M at every grid state
+    g = params.gravity_torque * np.sin(q[inside])
+    assert np.all(lb >= (-params.torque_limit - g) / params.inertia - 1e-12)
+    assert np.all(ub <= (params.torque_limit - g) / params.inertia + 1e-12)
