@@ -1,0 +1,110 @@
+"""The closed-loop contact simulation: builds, simulates, tracks the paper's move at IC1 with no
+static error and with the contact forces inside the cones; gain files are checked."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sims.hand_closed_loop import (
+    ClosedLoopConfig,
+    build_closed_loop,
+    controller_params,
+    load_gain_file,
+    nominal_gain,
+    run_closed_loop,
+)
+
+
+@pytest.fixture(scope="module")
+def ic1_run():
+    config = ClosedLoopConfig(ic=1, delta=0.0, duration=8.0)
+    return run_closed_loop(config, controller_params(nominal_gain()))
+
+
+def test_diagram_has_the_named_parts():
+    diagram, handles = build_closed_loop(ClosedLoopConfig(), controller_params(nominal_gain()))
+    names = {system.get_name() for system in diagram.GetSystems()}
+    assert {"controller", "reference", "contact_monitor", "hand_state", "actuation"} <= names
+    assert handles.plant.time_step() == pytest.approx(1e-3)
+    assert handles.plant.get_discrete_contact_solver().name == "kSap"
+
+
+def test_ic1_reaches_the_reference_without_static_error_inside_the_cones(ic1_run):
+    m = ic1_run.metrics
+    assert m["completed"] and m["grasp_kept"]
+    assert m["simulated_time_s"] == pytest.approx(8.0, abs=2e-3)
+    # The reference moved 40 mm and 11 deg; the object ends on it.
+    final_reference = ic1_run.reference[-1, :3]
+    np.testing.assert_allclose(
+        final_reference - ic1_run.reference[0, :3], [-0.040, 0.0, -math.radians(11)], atol=1e-9
+    )
+    assert m["final_position_error_mm"] < 0.5
+    assert m["final_angle_error_deg"] < 1.0
+    # Contact forces inside the friction cones all the time, both contacts loaded, no slip.
+    assert m["max_cone_ratio"] < 1.0
+    assert m["max_cone_violation_N"] == 0.0
+    assert m["min_normal_force_N"] > 0.05
+    assert max(m["slip_mm"]) < 0.5
+
+
+def test_rolling_estimate_follows_the_true_object(ic1_run):
+    error = ic1_run.estimate[:, :3] - ic1_run.object_pose
+    assert np.abs(error[:, :2]).max() < 3e-4  # m
+    assert np.abs(error[:, 2]).max() < math.radians(0.5)
+
+
+def test_contact_2_shift_is_physical():
+    """With delta != 0 the fingers start on the true object: q0 = IK(x_o0, delta) != q_eq."""
+    config = ClosedLoopConfig(ic=1, delta=0.004)
+    from models.hand import Q_EQ
+
+    assert np.abs(config.q0 - Q_EQ).max() > 1e-3
+    np.testing.assert_allclose(ClosedLoopConfig(ic=1).q0, Q_EQ, atol=2e-4)
+
+
+def test_bad_configurations_are_refused():
+    with pytest.raises(ValueError, match="ic=3"):
+        ClosedLoopConfig(ic=3)
+    with pytest.raises(ValueError, match="outside Delta"):
+        ClosedLoopConfig(delta=0.01)
+    with pytest.raises(ValueError, match="duration"):
+        ClosedLoopConfig(duration=-1.0)
+
+
+def test_gain_file_for_another_model_is_refused(tmp_path):
+    from synthesis.controllers import ControllerGains, gains_path, save_gains
+
+    gains = ControllerGains(
+        "opt",
+        nominal_gain(),
+        np.eye(6),
+        np.zeros((3, 6)),
+        -1.0,
+        metadata={"spec_hash": "0123456789abcdef", "model_fingerprint": "another-hand"},
+    )
+    save_gains(gains, tmp_path)
+    with pytest.raises(ValueError, match="made for spec 0123456789abcdef"):
+        load_gain_file(gains_path(tmp_path, "opt"), "opt")
+    path = tmp_path / "broken.json"
+    payload = json.loads(gains_path(tmp_path, "opt").read_text())
+    payload["gain"] = np.zeros((3, 5)).tolist()
+    path.write_text(json.dumps(payload))
+    with pytest.raises(ValueError, match=r"expected \(3, 6\)"):
+        load_gain_file(path, "opt")
+
+
+def test_cli_sim_prints_metrics_and_saves_a_replay(tmp_path, capsys):
+    from sims.cli import main
+
+    argv = ["hand", "sim", "--controller", "nominal", "--duration", "0.3", "--out", str(tmp_path)]
+    assert main([*argv, "--json", "--meshcat", "--no-hold"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["metrics"]["completed"] is True
+    assert payload["metrics"]["grasp_kept"] is True
+    replay = tmp_path / "hand" / "sim_ic1_nominal_delta0mm.html"
+    assert replay.exists() and replay.stat().st_size > 10_000
+    assert (tmp_path / "hand" / "sim_ic1_nominal_delta0mm_tracking.png").exists()
