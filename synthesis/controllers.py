@@ -139,6 +139,7 @@ def spec_hash(name: str, config: SynthesisConfig, fingerprint: str) -> str:
 
 def required_samples(name: str, config: SynthesisConfig) -> dict:
     """N and the guarantee parameters of each controller, before any truncation by ``samples``."""
+    _check_name(name)
     d = n_decision(N_STATE, N_INPUT)
     if name == "delta":
         from synthesis.scenarios import DELTA_GRID_SIZE
@@ -330,12 +331,16 @@ def validate_gains(
     region: DRegion,
     *,
     confidence: float = 0.99,
+    tol: float = 1e-7,
 ) -> dict:
     """Empirical frequencies over the batch with which the controller violates its LMIs
-    (lambda_max(M) > gamma, as in (24)) and leaves the D-region, with Clopper-Pearson upper bounds."""
+    (lambda_max(M) > gamma + tol, as in (24)) and leaves the D-region, with Clopper-Pearson upper
+    bounds."""
     n = A.shape[0]
     A_hat, B_hat = gains.balanced(A, B)
     lam = lmi_max_eigenvalues(A_hat, B_hat, gains.P, gains.Y, region)
+    # The synthesis accepts eigenvalues up to tol above gamma (active scenarios sit there).
+    lam = lam - tol
     lmi_fail = (lam > gains.gamma).any(axis=1)
     poles = closed_loop_poles(A, B, gains.gain)
     margins = pole_region_margins(poles, region)  # (n, 6, 3)

@@ -1,5 +1,6 @@
 """Sample sizes (25), (29), the wait-and-judge epsilon and Clopper-Pearson bounds."""
 
+import itertools
 import math
 
 import mpmath
@@ -102,7 +103,7 @@ def test_wait_and_judge_matches_the_polynomial(N, k, beta):
 
 def test_wait_and_judge_monotone_and_tighter_with_few_support_scenarios():
     values = [wait_and_judge_epsilon(10_000, k, 1e-6) for k in range(0, 41, 5)]
-    assert all(a < b for a, b in zip(values, values[1:], strict=False))
+    assert all(a < b for a, b in itertools.pairwise(values))
     # Few support scenarios: far below the a priori level the same N guarantees for d = 40.
     n = sample_size(0.05, 1e-6, 40)
     assert wait_and_judge_epsilon(n, 3, 1e-6) < 0.5 * 0.05
