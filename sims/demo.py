@@ -340,6 +340,8 @@ def stage_hand_model(ctx: StageContext) -> Section:
 
         meshcat = ctx.meshcat
         meshcat.Delete()
+        # The hand lies in the world x-y plane: Meshcat's default camera sees it edge-on.
+        meshcat.SetCameraPose(camera_in_world=[0.0, -0.12, 0.3], target_in_world=[-0.02, 0.03, 0.0])
         diagram, plant, handles, visualizer = build_hand_scene(meshcat)
         context = diagram.CreateDefaultContext()
         plant_context = plant.GetMyMutableContextFromRoot(context)
