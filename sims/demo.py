@@ -362,42 +362,90 @@ def stage_hand_model(ctx: StageContext) -> Section:
     return section
 
 
-def stage_hand_closed_loop(ctx: StageContext) -> Section:
-    run_all = _require("sims.hand_closed_loop", "run_all")
-    folder = output_dir(ctx.out, "hand_closed_loop")
-    result = run_all(folder)
-    write_json(folder / "demo_hand_closed_loop.json", result)
-    section = Section(
-        "Closed-loop in-hand manipulation (paper Sec. IV-D)",
-        "The paper reports that at IC2 C^Delta loses stability, C^Xi_opt tracks best, and the "
-        "contact forces stay in the cones. Our numbers below, from the simulation.",
-    )
-    rows = []
-    for key, entry in _iter_metric_rows(result):
-        rows.append([key, *(_fmt(entry.get(k)) for k in _CLOSED_LOOP_KEYS)])
-    if rows:
-        section.tables.append(Table(["run", *_CLOSED_LOOP_KEYS], rows))
-    section.figures += sorted(folder.rglob("*.png"))
-    section.links += [(f"replay {p.stem}", p) for p in sorted(folder.rglob("*.html"))]
-    return section
-
-
 _CLOSED_LOOP_KEYS = (
-    "rms_tracking_error_mm",
-    "settling_time_s",
-    "max_cone_violation",
+    "rms_position_error_mm",
+    "rms_angle_error_deg",
+    "settling_time_after_move_s",
+    "max_cone_ratio",
     "grasp_kept",
 )
 
 
-def _iter_metric_rows(result, prefix: str = ""):
-    """(name, dict) for every nested dict that holds at least one of the closed-loop metrics."""
-    if isinstance(result, dict):
-        if any(k in result for k in _CLOSED_LOOP_KEYS):
-            yield prefix or "run", result
-            return
-        for key, value in result.items():
-            yield from _iter_metric_rows(value, f"{prefix}/{key}" if prefix else str(key))
+def stage_hand_closed_loop(ctx: StageContext) -> Section:
+    run_all = _require("sims.hand_closed_loop", "run_all")
+    # run_all reads the gains the synthesis stage cached under <out>/gains and writes <out>/hand.
+    result = run_all(ctx.out)
+    folder = output_dir(ctx.out, "hand")
+    write_json(folder / "demo_hand_closed_loop.json", result)
+    section = Section(
+        "Closed-loop in-hand manipulation (paper Sec. IV-D, Figs. 2-6)",
+        "The paper reports that at IC2 C^Delta loses stability, C^Xi_opt tracks best, and the "
+        "contact forces stay in the friction cones. Our simulation's numbers follow.",
+    )
+    metrics = result.get("metrics", {})
+    rows, ic2 = [], {}
+    for name, by_ic in metrics.items():
+        for ic in ("ic1", "ic2"):
+            entry = by_ic.get(ic)
+            if not isinstance(entry, dict):
+                continue
+            rows.append([name, ic, *(_fmt(entry.get(k)) for k in _CLOSED_LOOP_KEYS)])
+            if ic == "ic2":
+                ic2[name] = entry
+    if rows:
+        section.tables.append(Table(["controller", "initial condition", *_CLOSED_LOOP_KEYS], rows))
+    if "delta" in ic2:
+        e = ic2["delta"]
+        section.comparisons.append(
+            Comparison(
+                "C^Delta at IC2",
+                f"grasp kept: {_fmt(e.get('grasp_kept'))}, "
+                f"RMS {_fmt(e.get('rms_position_error_mm'))} mm",
+                "loses stability",
+                ""
+                if not e.get("grasp_kept")
+                else "our plant (geometry, inertias and contact model chosen where the paper "
+                "gives none) keeps C^Delta stable at IC2",
+            )
+        )
+    finite = {
+        n: e["rms_position_error_mm"]
+        for n, e in ic2.items()
+        if isinstance(e.get("rms_position_error_mm"), float)
+        and math.isfinite(e["rms_position_error_mm"])
+    }
+    if finite:
+        best = min(finite, key=finite.get)
+        section.comparisons.append(
+            Comparison(
+                "best tracking at IC2 (lowest RMS position error)",
+                best,
+                "opt (C^Xi_opt)",
+                "" if best == "opt" else "see the tracking figures of this section",
+            )
+        )
+    ratios = [
+        e.get("max_cone_ratio")
+        for by_ic in metrics.values()
+        for e in by_ic.values()
+        if isinstance(e, dict) and isinstance(e.get("max_cone_ratio"), float)
+    ]
+    if ratios:
+        section.comparisons.append(
+            Comparison(
+                "largest |f_t| / (mu f_n) over all runs (<= 1: inside the cones)",
+                _fmt(max(ratios)),
+                "inside the cones",
+                "" if max(ratios) <= 1.0 else "some contact slid: see the cone figures",
+            )
+        )
+    if result.get("skipped_controllers"):
+        section.text += "\n\nControllers without gains (synthesis failed): " + "; ".join(
+            f"{k}: {v}" for k, v in result["skipped_controllers"].items()
+        )
+    section.figures += [Path(f) for f in result.get("figures", {}).values()]
+    section.links += [(f"replay {p.stem}", p) for p in sorted(folder.glob("closed_loop*.html"))]
+    return section
 
 
 def stage_viability_joint(ctx: StageContext) -> Section:
