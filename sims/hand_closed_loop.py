@@ -23,6 +23,7 @@ ramp from the initial pose, output with its derivative ([r; r_dot], 6).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -540,7 +541,7 @@ def stroboscopic_figure(result: ClosedLoopResult, path, title: str, n_frames: in
     mu = geometry.friction
     fig, ax = plt.subplots(figsize=(7, 6))
     frames = np.linspace(0, len(result.times) - 1, n_frames).astype(int)
-    force_scale = 20.0 / max(1e-9, float(result.contact[:, :, 0].max()))  # mm per N
+    force_scale = 10.0 / max(1e-9, float(result.contact[:, :, 0].max()))  # mm per N
     from models.hand import OUTWARD_NORMALS
     from synthesis.hand_dynamics import fingertip_centres
 
@@ -605,40 +606,74 @@ def trajectory_poles(result: ClosedLoopResult, gain, stride: float = 0.1) -> np.
     return np.array(poles).reshape(-1, 6)
 
 
-def poles_figure(pole_sets: dict, path, title: str, region=None):
-    """Closed-loop poles along the trajectory with the D-region shaded (paper Figs. 5, 6)."""
+def implemented_loop_poles(result: ClosedLoopResult, params, stride: float = 0.1) -> np.ndarray:
+    """Poles of the closed loop as implemented, law (3) + (15) re-evaluating J_h, G_hat^+ and the
+    squeeze at every state, on the reduced object-level model of ``synthesis.hand_dynamics`` (fixed
+    contacts, true delta), linearized by central differences at the poses of the run (at rest, the
+    reference at that pose)."""
+    from synthesis.hand_dynamics import object_acceleration, object_level_terms
+    from systems.object_controller import control_law
+
+    delta = result.config.delta
+    fixed = dataclasses.replace(params, rolling_contacts=False)
+
+    def flow(x, reference):
+        terms = object_level_terms(x[:3], x[3:], delta, result.config.geometry)
+        tau = control_law(terms.q, terms.q_dot, reference, fixed)[0]
+        return np.concatenate(
+            [x[3:], object_acceleration(x[:3], x[3:], tau, delta, result.config.geometry)]
+        )
+
+    step = max(1, round(stride / max(1e-9, result.config.log_period)))
+    poles, h = [], 1e-6
+    for k in range(0, len(result.times), step):
+        x = np.concatenate([result.object_pose[k], np.zeros(3)])
+        try:
+            jac = np.column_stack(
+                [(flow(x + h * e, x) - flow(x - h * e, x)) / (2 * h) for e in np.eye(6)]
+            )
+        except ValueError:  # no grasp at this pose in the reduced model
+            continue
+        poles.append(np.linalg.eigvals(jac))
+    return np.array(poles).reshape(-1, 6)
+
+
+def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: dict | None = None):
+    """Closed-loop poles along the trajectory with the D-region shaded (paper Figs. 5, 6): the
+    design model's (tau held, as the paper) and, when given, the implemented law's."""
     from synthesis.dregion import DRegion
 
     plt = _plt()
     region = DRegion() if region is None else region
-    fig, ax = plt.subplots(figsize=(7, 5))
-    # D-region: Re < -alpha, |s| < r, |Im| < -Re tan(theta).
+    panels = [("design model (tau held): A(xi) - B(xi) L_c", pole_sets)]
+    if implemented:
+        panels.append(("law (3) as implemented, reduced model", implemented))
+    fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 5), squeeze=False)
     angles = np.linspace(-region.theta, region.theta, 100)
     arc = -region.r * np.exp(1j * angles)
+    corner = region.alpha * math.tan(region.theta)
     boundary = np.concatenate(
-        [
-            [complex(-region.alpha, region.alpha * math.tan(region.theta))],
-            arc[::-1],
-            [complex(-region.alpha, -region.alpha * math.tan(region.theta))],
-        ]
+        [[complex(-region.alpha, corner)], arc[::-1], [complex(-region.alpha, -corner)]]
     )
-    ax.fill(boundary.real, boundary.imag, color="0.85", label="D-region")
-    for name, poles in pole_sets.items():
-        if poles.size:
-            ax.plot(
-                poles.real.ravel(),
-                poles.imag.ravel(),
-                ".",
-                ms=3,
-                color=COLORS[name],
-                label=LABELS[name],
-            )
-    ax.axvline(0, color="k", lw=0.5)
-    ax.set_xlabel("Re s (1/s)")
-    ax.set_ylabel("Im s (1/s)")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, (subtitle, sets) in zip(axes[0], panels, strict=True):
+        ax.fill(boundary.real, boundary.imag, color="0.85", label="D-region")
+        for name, poles in sets.items():
+            if poles.size:
+                ax.plot(
+                    poles.real.ravel(),
+                    poles.imag.ravel(),
+                    ".",
+                    ms=3,
+                    color=COLORS[name],
+                    label=LABELS[name],
+                )
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel("Re s (1/s)")
+        ax.set_ylabel("Im s (1/s)")
+        ax.set_title(subtitle, fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -646,7 +681,7 @@ def poles_figure(pole_sets: dict, path, title: str, region=None):
 
 
 def run_figures(
-    out_dir="out", *, duration: float = 6.0, controllers=CONTROLLERS, progress=True
+    out_dir="out", *, duration: float = 6.0, controllers=GAIN_SOURCES, progress=True
 ) -> dict:
     """Figs. 2-6 for every controller whose gain is available, plus the metrics table."""
     from pathlib import Path
@@ -684,15 +719,25 @@ def run_figures(
                 f"IC{ic}: object pose against the reference (paper Fig. {fig_no})",
             )
             pole_sets = {name: trajectory_poles(r, gains[name]) for name, r in results[ic].items()}
+            implemented = {
+                name: implemented_loop_poles(r, controller_params(gains[name]))
+                for name, r in results[ic].items()
+            }
             figures[f"fig{fig_no + 3}"] = poles_figure(
                 pole_sets,
                 out / f"closed_loop_poles_ic{ic}.png",
                 f"IC{ic}: closed-loop poles along the trajectory (paper Fig. {fig_no + 3})",
+                implemented=implemented,
             )
-            for name, poles in pole_sets.items():
-                metrics.setdefault(name, {})[f"ic{ic}_max_pole_real"] = (
-                    float(poles.real.max()) if poles.size else None
-                )
+            for name in pole_sets:
+                entry = metrics.setdefault(name, {})
+                for label, poles in (
+                    ("design", pole_sets[name]),
+                    ("implemented", implemented[name]),
+                ):
+                    entry[f"ic{ic}_{label}_max_pole_real"] = (
+                        float(poles.real.max()) if poles.size else None
+                    )
         for name, r in results[ic].items():
             metrics.setdefault(name, {})[f"ic{ic}"] = r.metrics
     strobe = "opt" if "opt" in results[2] else next(iter(results[2]), None)

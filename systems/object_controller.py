@@ -288,14 +288,14 @@ def control_law(
         if ref.size == 6:
             e = e + params.gain[:, 3:] @ ref[3:]
     u = e - params.gain @ x_tilde
-    w_ff = np.zeros(3)
+    # u is a world-frame wrench on the object (x_tilde is in world coordinates): the contact
+    # components of G are object-fixed, so rotate it into the object frame, G_w = diag(R, 1) G.
+    wrench = u.copy()
     if params.gravity_feedforward and geometry.gravity_in_plane != 0.0:
-        # N(x_o_hat) of eq. (1), rotated into the object-level input frame (u acts as diag(R,1) u).
-        n_world = _object_level(x_hat[:3], np.zeros(3), 0.0, geometry)[2]
-        c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
-        w_ff = np.array([c * n_world[0] + s * n_world[1], -s * n_world[0] + c * n_world[1]])
-        w_ff = np.append(w_ff, n_world[2])
-    f_motion = g_pinv @ (u + w_ff)
+        wrench += _object_level(x_hat[:3], np.zeros(3), 0.0, geometry)[2]  # N(x_o_hat), eq. (1)
+    c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
+    body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
+    f_motion = g_pinv @ body
     lam = internal_force(f_motion, params, null)
     f_command = f_motion + lam * null
     tau = j_h.T @ f_command

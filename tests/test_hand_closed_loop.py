@@ -42,8 +42,8 @@ def test_ic1_reaches_the_reference_without_static_error_inside_the_cones(ic1_run
     np.testing.assert_allclose(
         final_reference - ic1_run.reference[0, :3], [-0.040, 0.0, -math.radians(11)], atol=1e-9
     )
-    assert m["final_position_error_mm"] < 0.5
-    assert m["final_angle_error_deg"] < 1.0
+    assert m["final_position_error_mm"] < 0.2
+    assert m["final_angle_error_deg"] < 0.2
     # Contact forces inside the friction cones all the time, both contacts loaded, no slip.
     assert m["max_cone_ratio"] < 1.0
     assert m["max_cone_violation_N"] == 0.0

@@ -73,7 +73,9 @@ def test_output_equals_the_formula_on_fixed_inputs(rolling):
     e = GAIN[:, :3] @ (reference[:3] - XO_EQ) + GAIN[:, 3:] @ reference[3:]
     u = e - GAIN @ x_tilde  # eq. (15) with the prefilter
     lam = 0.5 / N_G_HAT[1, 0]
-    f = G_HAT_PINV @ u + lam * N_G_HAT[:, 0]
+    c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
+    u_body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])  # u is a world wrench
+    f = G_HAT_PINV @ u_body + lam * N_G_HAT[:, 0]
     tau = hand_jacobian(q, x_hat[:3]).T @ f  # eq. (3)
     np.testing.assert_allclose(out["contact_force_command"], f, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out["joint_torque"], tau, rtol=1e-10, atol=1e-12)
