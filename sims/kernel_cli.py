@@ -32,6 +32,16 @@ METHODS = ("exact", "bravo", "certified", "all")
 DOUBLE_PENDULUM_BOX = {"q_min": -0.6, "q_max": 0.6, "v_max": 2.0}  # as in double_pendulum.sdf
 DOUBLE_PENDULUM_DT = 1e-3  # s, filter period
 DOUBLE_PENDULUM_TORQUE_DISTURBANCE = 0.05  # N m per joint
+# the authorities of the invariant sets (synthesis.kernels.certify_invariant_set)
+PENDULUM_AUTHORITIES = {
+    "symmetric": {},  # chapter 2 as is, eq. (3.12)
+    "asymmetric": {"asymmetric": True},
+    "position_dependent": {"position_cells": 50},
+}
+DOUBLE_PENDULUM_AUTHORITIES = {
+    "symmetric": {},
+    "position_dependent": {"position_cells": 8, "cells_per_dim": 4},
+}
 BRUTE_FORCE_POINTS = 9  # per state dimension: 9^4 = 6561 grid states (0.15 rad, 0.5 rad/s apart)
 
 
@@ -146,17 +156,15 @@ def _plot_double_pendulum(certified, grid_q, grid_v, brute, run, path: Path) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from synthesis.viability import max_viable_velocity
-
     lim = certified.limits
     fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0))
     for j, ax in enumerate(axes[:2]):
-        q = np.linspace(lim.q_min[j], lim.q_max[j], 300)
-        up = np.minimum(max_viable_velocity(q, lim.select(j), certified.w_max[j]), lim.v_max[j])
-        down = -np.minimum(
-            max_viable_velocity(-q, lim.select(j).mirrored(), certified.w_max[j]), lim.v_max[j]
+        q = np.zeros((300, lim.n_joints))
+        q[:, j] = np.linspace(lim.q_min[j], lim.q_max[j], 300)
+        down, up = certified.velocity_range(q)
+        ax.fill_between(
+            q[:, j], down[:, j], up[:, j], color="tab:green", alpha=0.4, label="certified"
         )
-        ax.fill_between(q, down, up, color="tab:green", alpha=0.4, label="certified (per joint)")
         others = [i for i in range(2) if i != j]
         at_rest = np.all(np.abs(grid_q[:, others]) < 1e-9, axis=1) & np.all(
             np.abs(grid_v[:, others]) < 1e-9, axis=1
@@ -308,7 +316,7 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
     )
     exact_v = float(exact.v_upper[0])
     report = {}
-    for name, asymmetric in (("symmetric", False), ("asymmetric", True)):
+    for name, options in PENDULUM_AUTHORITIES.items():
         certified = K.certify_invariant_set(
             dynamics,
             params.q_min,
@@ -316,7 +324,7 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
             params.v_max,
             DOUBLE_PENDULUM_DT,
             DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-            asymmetric=asymmetric,
+            **options,
         )
         _, high = certified.velocity_range(np.array([params.q_min]))
         v_edge = float(high[0])
@@ -331,12 +339,29 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
         report[name] = {
             "dt_s": certified.dt,
             "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-            "accel_down": float(certified.accel_down[0]),
-            "accel_up": float(certified.accel_up[0]),
+            "accel_down_range": [
+                float(
+                    np.min(certified.down_cells)
+                    if certified.down_cells
+                    else certified.accel_down[0]
+                ),
+                float(certified.accel_down[0]),
+            ],
+            "accel_up_range": [
+                float(np.min(certified.up_cells) if certified.up_cells else certified.accel_up[0]),
+                float(certified.accel_up[0]),
+            ],
             "w_max": float(certified.w_max[0]),
             "discrete_time_condition": certified.condition_satisfied,
             "v_at_q0": v_edge,
             "gap_at_q0_percent": 100.0 * (exact_v - v_edge) / exact_v,
+            "worst_gap_percent": float(
+                100.0
+                * np.max(
+                    (exact.v_upper[:-1] - certified.velocity_range(exact.q[:-1, None])[1][:, 0])
+                    / exact.v_upper[:-1]
+                )
+            ),
             "simulation_max_limit_violation": run.max_limit_violation,
             "simulation_left_set": run.left_certified_set,
             "simulation_saturation_acted": run.saturation_acted,
@@ -358,16 +383,13 @@ def double_pendulum_dynamics():
 
 def sample_certified_states(certified, count: int, rng) -> tuple[np.ndarray, np.ndarray]:
     """States in the certified set, most of them on its boundary (the hardest to keep)."""
-    from synthesis.viability import max_viable_velocity
-
     lim = certified.limits
     n = lim.n_joints
     q = rng.uniform(lim.q_min, lim.q_max, (count, n))
-    up = np.minimum(max_viable_velocity(q, lim, certified.w_max), lim.v_max)
-    down = -np.minimum(max_viable_velocity(-q, lim.mirrored(), certified.w_max), lim.v_max)
+    low, high = certified.velocity_range(q)
     side = rng.choice([0.0, 1.0], (count, n))
     depth = np.where(rng.uniform(size=(count, 1)) < 0.7, 1.0 - 1e-9, rng.uniform(size=(count, n)))
-    v = np.where(side > 0.5, up, down) * depth
+    v = np.where(side > 0.5, high, low) * depth
     return q, v
 
 
@@ -379,21 +401,29 @@ def double_pendulum_report(
 
     dynamics = double_pendulum_dynamics()
     box = DOUBLE_PENDULUM_BOX
-    certified = K.certify_invariant_set(
-        dynamics,
-        box["q_min"],
-        box["q_max"],
-        box["v_max"],
-        DOUBLE_PENDULUM_DT,
-        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-    )
+    sets = {
+        name: K.certify_invariant_set(
+            dynamics,
+            box["q_min"],
+            box["q_max"],
+            box["v_max"],
+            DOUBLE_PENDULUM_DT,
+            DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+            **options,
+        )
+        for name, options in DOUBLE_PENDULUM_AUTHORITIES.items()
+    }
+    certified = sets["position_dependent"]  # the least conservative; simulated below
     start = time.perf_counter()
     grid_q, grid_v, brute = K.brute_force_viable(
         dynamics, box["q_min"], box["q_max"], box["v_max"], points_per_dim=BRUTE_FORCE_POINTS
     )
     brute_seconds = time.perf_counter() - start
-    inside = certified.contains(grid_q, grid_v)
-    union = inside | brute
+    members = {name: c.contains(grid_q, grid_v) for name, c in sets.items()}
+    union = brute.copy()
+    for inside in members.values():
+        union |= inside  # every certified state is viable (the filter keeps it)
+    inside = members["position_dependent"]
     rng = np.random.default_rng(3)
     q0s, v0s = sample_certified_states(certified, num_sims, rng)
     runs = []
@@ -415,12 +445,20 @@ def double_pendulum_report(
         "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
         "effort_limits_Nm": dynamics.effort_upper,
         "certified": {
-            "alpha": certified.alpha,
-            "a_max": certified.limits.a_max,
-            "w_max": certified.w_max,
-            "cells": certified.num_cells,
-            "discrete_time_condition": certified.condition_satisfied,
-            "seconds": certified.seconds,
+            name: {
+                # per joint, the smallest and largest certified authority over the cells
+                "accel_down_min": np.min(c.down_cells, axis=1) if c.down_cells else c.accel_down,
+                "accel_down_max": c.accel_down,
+                "accel_up_min": np.min(c.up_cells, axis=1) if c.up_cells else c.accel_up,
+                "accel_up_max": c.accel_up,
+                "w_max": c.w_max,
+                "cells": c.num_cells,
+                "discrete_time_condition": c.condition_satisfied,
+                "seconds": c.seconds,
+                "grid_states_inside": int(members[name].sum()),
+                "share_of_viable_percent": float(100.0 * members[name].sum() / union.sum()),
+            }
+            for name, c in sets.items()
         },
         "brute_force": {
             "grid_points_per_dim": BRUTE_FORCE_POINTS,
@@ -443,16 +481,10 @@ def double_pendulum_report(
             ),
         },
     }
-    # CLI summary keys, as for the pendulum (velocity at q = 0 of joint 1, others at rest)
-    from synthesis.viability import max_viable_velocity
-
+    # CLI summary keys, as for the pendulum (velocity at q = 0 of joint 1, others at rest;
+    # the "exact" value is the brute-force grid's, an inner estimate)
     at_zero = np.all(np.abs(grid_q) < 1e-9, axis=1) & (np.abs(grid_v[:, 1]) < 1e-9)
-    report["v_max_viable_at_q0_approx"] = float(
-        min(
-            max_viable_velocity(0.0, certified.limits.select(0), certified.w_max[0])[0],
-            box["v_max"],
-        )
-    )
+    report["v_max_viable_at_q0_approx"] = float(certified.velocity_range(np.zeros(2))[1][0])
     viable_speeds = grid_v[at_zero & brute & (grid_v[:, 0] >= 0), 0]
     report["v_max_viable_at_q0_exact"] = float(viable_speeds.max()) if viable_speeds.size else 0.0
     report["worst_gap_percent"] = 100.0 - report["certified_share_of_viable_percent"]

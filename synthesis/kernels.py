@@ -43,7 +43,6 @@ from synthesis.viability import (
     acceleration_bounds,
     discrete_time_condition,
     is_viable,
-    max_viable_velocity,
     upper_bound_terms,
 )
 
@@ -644,16 +643,20 @@ def _max_speed_lp(q0, horizon, q_lim, v_lim, a_lim, dt) -> float:
 
 @dataclass
 class CertifiedInvariantSet:
-    """Chapter 2's robust kernel with authorities certified by intervals (eq. 3.12) over the state
-    box and ``w_max`` bounding the effective acceleration disturbance (torque disturbance plus
-    the drift of ``M`` and ``h`` while a torque is held for ``dt``).
+    """Chapter 2's robust kernel with authorities certified by intervals over the state box and
+    ``w_max`` bounding the effective acceleration disturbance (torque disturbance plus the drift
+    of ``M`` and ``h`` while a torque is held for ``dt``).
 
-    Symmetric (chapter 2 as is): ``limits.a_max`` both ways. Asymmetric: commands in
-    ``[-accel_down, accel_up]`` per joint; the upper kernel boundary brakes with ``accel_down``,
-    the lower one with ``accel_up`` (gravity makes them differ, e.g. the pendulum of Sec. 3.4).
+    * Symmetric (chapter 2 as is, eq. 3.12): commands in ``[-a_max, a_max]``.
+    * Asymmetric: commands in ``[-accel_down, accel_up]`` per joint; the upper kernel boundary
+      brakes with ``accel_down``, the lower one with ``accel_up`` (gravity makes them differ).
+    * Position dependent (``authority_edges`` set): per joint and position cell, ``down_cells``
+      is the authority certified on that cell *and every cell above it* (a suffix minimum, so it
+      never decreases towards ``q_max``), ``up_cells`` the same towards ``q_min``; at ``q`` the
+      kernel uses the values of ``q``'s cell (see :func:`certify_invariant_set`).
     """
 
-    limits: JointLimits  # a_max = min(accel_down, accel_up): the symmetric authority
+    limits: JointLimits  # a_max: the smallest authority anywhere (the symmetric fallback)
     w_max: np.ndarray
     dt: float
     torque_disturbance: np.ndarray
@@ -662,8 +665,11 @@ class CertifiedInvariantSet:
     num_cells: int
     condition_satisfied: bool
     seconds: float
-    accel_down: np.ndarray | None = None  # certified negative authority (brakes upward motion)
-    accel_up: np.ndarray | None = None  # certified positive authority (brakes downward motion)
+    accel_down: np.ndarray | None = None  # negative authority (brakes upward motion)
+    accel_up: np.ndarray | None = None  # positive authority (brakes downward motion)
+    authority_edges: list[np.ndarray] | None = None
+    down_cells: list[np.ndarray] | None = None
+    up_cells: list[np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if self.accel_down is None:
@@ -673,29 +679,39 @@ class CertifiedInvariantSet:
 
     @property
     def asymmetric(self) -> bool:
-        return not (
+        """True unless this is chapter 2's symmetric, constant authority."""
+        return self.authority_edges is not None or not (
             np.array_equal(self.accel_down, self.limits.a_max)
             and np.array_equal(self.accel_up, self.limits.a_max)
         )
 
-    def side_limits(self) -> tuple[JointLimits, JointLimits]:
-        """Limits whose ``a_max`` is the braking authority towards ``q_max`` and towards
-        ``q_min``."""
-        lim = self.limits
-        return (
-            JointLimits(lim.q_min, lim.q_max, lim.v_max, self.accel_down),
-            JointLimits(lim.q_min, lim.q_max, lim.v_max, self.accel_up),
-        )
+    def authority(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """``(down, up)`` braking authorities at positions ``q`` (shape ``(..., n)``)."""
+        q = np.asarray(q, dtype=float)
+        if self.authority_edges is None:
+            shape = np.broadcast_shapes(q.shape, self.accel_down.shape)
+            return (
+                np.broadcast_to(self.accel_down, shape).copy(),
+                np.broadcast_to(self.accel_up, shape).copy(),
+            )
+        down = np.empty(np.broadcast_shapes(q.shape, (self.limits.n_joints,)))
+        up = np.empty_like(down)
+        q = np.broadcast_to(q, down.shape)
+        for i, edges in enumerate(self.authority_edges):
+            cell = np.clip(np.searchsorted(edges, q[..., i], side="right") - 1, 0, edges.size - 2)
+            down[..., i] = self.down_cells[i][cell]
+            up[..., i] = self.up_cells[i][cell]
+        return down, up
 
     def velocity_range(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's ``[v_low(q), v_high(q)]`` per joint (``q`` of shape ``(..., n)``)."""
-        towards_max, towards_min = self.side_limits()
-        q = np.asarray(q, dtype=float)
-        high = np.minimum(max_viable_velocity(q, towards_max, self.w_max), self.limits.v_max)
-        low = -np.minimum(
-            max_viable_velocity(-q, towards_min.mirrored(), self.w_max), self.limits.v_max
-        )
-        return low, high
+        """The set's ``[v_low(q), v_high(q)]`` per joint (``q`` of shape ``(..., n)``): chapter 2's
+        (2.5) with the authority at ``q``, capped by ``v_max``."""
+        lim = self.limits
+        q = np.clip(np.asarray(q, dtype=float), lim.q_min, lim.q_max)
+        down, up = self.authority(q)
+        high = np.sqrt(2.0 * np.maximum(down - self.w_max, 0.0) * (lim.q_max - q))
+        low = -np.sqrt(2.0 * np.maximum(up - self.w_max, 0.0) * (q - lim.q_min))
+        return np.maximum(low, -lim.v_max), np.minimum(high, lim.v_max)
 
     def contains(self, q, v, tol: float = 0.0) -> np.ndarray:
         """Membership per state (``q``, ``v`` of shape ``(..., n)``): all joints viable."""
@@ -705,17 +721,18 @@ class CertifiedInvariantSet:
         v = np.asarray(v, dtype=float)
         lim = self.limits
         inside = (q >= lim.q_min - tol) & (q <= lim.q_max + tol)
-        low, high = self.velocity_range(np.clip(q, lim.q_min, lim.q_max))
+        low, high = self.velocity_range(q)
         return np.all(inside & (v <= high + tol) & (v >= low - tol), axis=-1)
 
 
 def torque_aware_bounds(certified: CertifiedInvariantSet, q, v) -> tuple[np.ndarray, np.ndarray]:
-    """Command bounds ``(lb, ub)`` of the torque-aware filter at ``(q, v)``.
+    """Command bounds ``(lb, ub)`` of the torque-aware filter at ``(q, v)`` (shape ``(n,)`` or
+    ``(N, n)``).
 
-    Symmetric: chapter 2's :func:`synthesis.viability.acceleration_bounds` (robust). Asymmetric:
-    the same chapter-2 inequalities (``upper_bound_terms``, mirrored for the lower side), the
-    upper side with braking ``accel_down`` and the lower side with ``accel_up``, the commands
-    clipped to ``[-accel_down, accel_up]``; outside the set, Alg. 4's brake with the authority of
+    Symmetric: chapter 2's :func:`synthesis.viability.acceleration_bounds` (robust). Otherwise
+    the same chapter-2 inequalities (``upper_bound_terms``, mirrored for the lower side) with
+    the authorities at ``q``: the upper side brakes with ``down``, the lower side with ``up``,
+    commands clipped to ``[-down, up]``; outside the set, Alg. 4's brake with the authority of
     the direction of travel.
     """
     c = certified
@@ -723,25 +740,43 @@ def torque_aware_bounds(certified: CertifiedInvariantSet, q, v) -> tuple[np.ndar
         return acceleration_bounds(q, v, c.limits, c.dt, c.w_max, "robust", check_condition=False)
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    towards_max, towards_min = c.side_limits()
-    up = upper_bound_terms(q, v, towards_max, c.dt, c.w_max)
-    down = upper_bound_terms(-q, -v, towards_min.mirrored(), c.dt, c.w_max)
-    ub = np.minimum(np.minimum(up.position, up.velocity), np.minimum(up.viability, c.accel_up))
+    if q.ndim == 2:
+        # states sharing authorities share one vectorized evaluation
+        down, up = c.authority(np.clip(q, c.limits.q_min, c.limits.q_max))
+        keys, groups = np.unique(np.concatenate([down, up], axis=1), axis=0, return_inverse=True)
+        lb = np.empty_like(q)
+        ub = np.empty_like(q)
+        for g in range(len(keys)):
+            rows = groups.ravel() == g
+            lb[rows], ub[rows] = _bounds_with_authority(
+                c, q[rows], v[rows], down[rows][0], up[rows][0]
+            )
+        return lb, ub
+    down, up = c.authority(np.clip(q, c.limits.q_min, c.limits.q_max))
+    return _bounds_with_authority(c, q, v, down, up)
+
+
+def _bounds_with_authority(c: CertifiedInvariantSet, q, v, down, up):
+    lim = c.limits
+    towards_max = JointLimits(lim.q_min, lim.q_max, lim.v_max, down)
+    towards_min = JointLimits(lim.q_min, lim.q_max, lim.v_max, up)
+    upper = upper_bound_terms(q, v, towards_max, c.dt, c.w_max)
+    lower = upper_bound_terms(-q, -v, towards_min.mirrored(), c.dt, c.w_max)
+    ub = np.minimum(np.minimum(upper.position, upper.velocity), np.minimum(upper.viability, up))
     lb = np.maximum(
-        np.maximum(-down.position, -down.velocity), np.maximum(-down.viability, -c.accel_down)
+        np.maximum(-lower.position, -lower.velocity), np.maximum(-lower.viability, -down)
     )
-    ub = np.clip(ub, -c.accel_down, c.accel_up)
-    lb = np.clip(lb, -c.accel_down, c.accel_up)
+    ub = np.clip(ub, -down, up)
+    lb = np.clip(lb, -down, up)
     crossed = lb > ub
     middle = 0.5 * (lb + ub)
     lb = np.where(crossed, middle, lb)
     ub = np.where(crossed, middle, ub)
     outside = ~np.asarray(c.contains(q, v, tol=KERNEL_TOLERANCE))[..., None]
     if np.any(outside):
-        lim = c.limits
         moving_up = (q > lim.q_max) | ((q >= lim.q_min) & (v > 0.0))
         moving_down = (q < lim.q_min) | ((q <= lim.q_max) & (v < 0.0))
-        brake = np.where(moving_up, -c.accel_down, np.where(moving_down, c.accel_up, 0.0))
+        brake = np.where(moving_up, -down, np.where(moving_down, up, 0.0))
         lb = np.where(outside, brake, lb)
         ub = np.where(outside, brake, ub)
     return lb, ub
@@ -772,25 +807,38 @@ def certify_invariant_set(
     cells_per_dim: int = 6,
     mass_cells_per_dim: int = 40,
     asymmetric: bool = False,
+    position_cells: int | None = None,
 ) -> CertifiedInvariantSet:
     """A certified control-invariant inner set and the filter it is invariant under.
 
-    1. Eq. (3.12) on ``cells_per_dim^(2n)`` cells covering the state box
-       ``X = [q_min, q_max] x [-v_max, v_max]`` (``|M_ij|`` bounded on the finer
-       ``mass_cells_per_dim^n`` position cells, since ``M`` depends on ``q`` only): ``alpha``
-       such that every acceleration in ``[-alpha a, alpha a]`` needs torques within the effort
-       limits at every state of ``X``; ``a_max = alpha a`` (``a`` defaults to
-       ``tau_max / max M_ii``, scaled to ``max a = 1``, balancing the joints).
-    2. The torque-aware filter commands ``tau = M(q_k) u + h(q_k, v_k)`` with ``u`` from chapter
-       2's robust bounds (so ``|u| <= a_max`` and the torque is within limits: saturation never
-       acts), held for ``dt``. The realized acceleration is ``u + w(t)`` with ``w = M(q)^-1
-       [(M(q_k) - M(q)) u + h(q_k, v_k) - h(q, v) + d]``; ``w_max`` bounds it with interval
-       enclosures of ``dM/dq``, ``dh/dq``, ``dh/dv`` (symbolic derivatives of the same Drake
-       expressions), the motion within one step, and a lower bound of ``lambda_min(M)``.
-    3. Chapter 2: under its discrete-time condition the robust kernel of
-       ``JointLimits(q_min, q_max, v_max, a_max)`` with ``w_max`` is invariant under the robust
+    1. **Authority.** Symmetric (default): eq. (3.12) on ``cells_per_dim^(2n)`` cells covering
+       the state box ``X = [q_min, q_max] x [-v_max, v_max]`` (``|M_ij|`` bounded on the finer
+       ``mass_cells_per_dim^n`` position cells, since ``M`` depends on ``q`` only) gives
+       ``alpha`` such that every acceleration in ``[-alpha a, alpha a]`` needs torques within the
+       effort limits at every state of ``X``; ``a_max = alpha a`` (``a`` defaults to
+       ``tau_max / max M_ii``, scaled to ``max a = 1``). ``asymmetric``: the box
+       ``prod_j [-accel_down_j, accel_up_j]`` instead (:func:`_authority_scales`).
+       ``position_cells``: the asymmetric box certified per state cell (``position_cells`` per
+       joint position, ``cells_per_dim`` per velocity); per joint and position cell the smallest
+       value over the other coordinates, then the suffix minimum towards ``q_max`` (``down``)
+       and the prefix minimum towards ``q_min`` (``up``).
+    2. **The filter** commands ``tau = M(q_k) u + h(q_k, v_k)`` with ``u`` within chapter 2's
+       robust bounds, which lie inside the certified authority at ``q_k``, so the torque is
+       within limits and the saturation downstream never acts; the torque is held for ``dt``.
+    3. **Disturbance.** The realized acceleration is ``u + w(t)``, ``w = M(q)^-1 [(M(q_k) -
+       M(q)) u + h(q_k, v_k) - h(q, v) + d]``; ``w_max`` bounds it with interval enclosures of
+       ``dM/dq``, ``dh/dq``, ``dh/dv`` (symbolic derivatives of the same Drake expressions), the
+       motion within one step, and an elementwise bound of ``|M^-1|``.
+    4. **Invariance.** Chapter 2: under its discrete-time condition the robust kernel of
+       ``JointLimits(q_min, q_max, v_max, a)`` with ``w_max`` is invariant under the robust
        filter for every disturbance within ``w_max`` (constant or not over the step: every
-       constraint is monotone in the realized acceleration).
+       constraint is monotone in the realized acceleration). With position-dependent authority
+       the filter uses the authority at ``q_k``; the next state lies in chapter 2's kernel for
+       it, hence in the set, because the upper boundary's authority never decreases towards
+       ``q_max`` (moving up), and a step that moves down but ends with ``v > 0`` has
+       ``v <= dt (a + w)``, which the boundary admits farther than ``eps = (dt (a + w))^2 /
+       (2 (a_min - w))`` from ``q_max``; closer, the state stays in the last cell, which is
+       checked to be wider than ``eps`` plus one step's motion (mirrored for the lower side).
     """
     start = time.perf_counter()
     n = dynamics.num_dofs
@@ -800,10 +848,10 @@ def certify_invariant_set(
     d_max = np.broadcast_to(np.asarray(torque_disturbance, dtype=float), (n,)).copy()
     if np.any(d_max < 0.0):
         raise ValueError(f"torque_disturbance must be >= 0; got {torque_disturbance}")
-    if cells_per_dim < 1 or mass_cells_per_dim < 1:
+    if min(cells_per_dim, mass_cells_per_dim, position_cells or 1) < 1:
         raise ValueError(
-            f"cells_per_dim = {cells_per_dim} and mass_cells_per_dim = {mass_cells_per_dim} "
-            "must be >= 1"
+            f"cells_per_dim = {cells_per_dim}, mass_cells_per_dim = {mass_cells_per_dim} and "
+            f"position_cells = {position_cells} must be >= 1"
         )
     mass_cells = _position_cells(q_min, q_max, mass_cells_per_dim)
     mass = dynamics.mass_matrix_enclosure(mass_cells)
@@ -829,30 +877,49 @@ def certify_invariant_set(
         )
     a_max = alpha * direction
     accel_down = accel_up = a_max
-    if asymmetric:
-        accel_down, accel_up = _asymmetric_authority(dynamics, mass, q_box, v_box)
+    edges = down_cells = up_cells = None
+    num_cells = int(q_box.shape[1])
+    if position_cells is not None:
+        q_box, v_box, cell_index = _state_cells(q_min, q_max, v_max, position_cells, cells_per_dim)
+        beta, phi, scale = _authority_scales(dynamics, mass, q_box, v_box)
+        scale_down, scale_up = _directional_scales(dynamics, mass, q_box, v_box, beta, phi, scale)
+        edges = [np.linspace(q_min[i], q_max[i], position_cells + 1) for i in range(n)]
+        down_cells, up_cells = [], []
+        for i in range(n):
+            cells = [cell_index[i] == c for c in range(position_cells)]
+            down = np.nextafter(np.array([scale_down[m].min() for m in cells]) * beta[i], -np.inf)
+            up = np.nextafter(np.array([scale_up[m].min() for m in cells]) * phi[i], -np.inf)
+            down_cells.append(np.minimum.accumulate(down[::-1])[::-1])  # suffix minimum
+            up_cells.append(np.minimum.accumulate(up))  # prefix minimum
+        accel_down = np.array([d.max() for d in down_cells])
+        accel_up = np.array([u.max() for u in up_cells])
+        a_max = np.minimum(
+            np.array([d.min() for d in down_cells]), np.array([u.min() for u in up_cells])
+        )
+        num_cells = int(q_box.shape[1])
+    elif asymmetric:
+        beta, phi, scale = _authority_scales(dynamics, mass, q_box, v_box)
+        s = float(np.nextafter(scale.min(), -np.inf))
+        accel_down = np.nextafter(s * beta, -np.inf)
+        accel_up = np.nextafter(s * phi, -np.inf)
         a_max = np.minimum(accel_down, accel_up)
+    largest = np.maximum(accel_down, accel_up)
     w_max = _effective_disturbance_bound(
-        dynamics,
-        mass_cells,
-        q_box,
-        v_box,
-        inverse_bound,
-        np.maximum(accel_down, accel_up),
-        v_max,
-        d_max,
-        dt,
+        dynamics, mass_cells, q_box, v_box, inverse_bound, largest, v_max, d_max, dt
     )
     if np.any(w_max >= a_max):
         raise ValueError(
-            f"the effective disturbance bound {w_max} reaches a_max = {a_max}: reduce dt "
+            f"the effective disturbance bound {w_max} reaches the authority {a_max}: reduce dt "
             f"({dt}) or the torque disturbance ({d_max})"
         )
     limits = JointLimits(q_min, q_max, v_max, a_max)
+    # chapter 2's condition holds on an interval of authorities: check the extreme ones
     satisfied = all(
         np.all(discrete_time_condition(JointLimits(q_min, q_max, v_max, a), dt, w_max).satisfied)
-        for a in (accel_down, accel_up)
+        for a in (a_max, largest)
     )
+    if edges is not None:
+        _check_end_cells(edges, a_max, largest, w_max, v_max, dt)
     return CertifiedInvariantSet(
         limits=limits,
         w_max=w_max,
@@ -860,23 +927,100 @@ def certify_invariant_set(
         torque_disturbance=d_max,
         alpha=alpha,
         direction=direction,
-        num_cells=int(q_box.shape[1]),
+        num_cells=num_cells,
         condition_satisfied=bool(satisfied),
         seconds=time.perf_counter() - start,
         accel_down=np.array(accel_down, dtype=float),
         accel_up=np.array(accel_up, dtype=float),
+        authority_edges=edges,
+        down_cells=down_cells,
+        up_cells=up_cells,
     )
 
 
-def _asymmetric_authority(dynamics, mass: Interval, q_box: Interval, v_box: Interval):
-    """Per joint ``(accel_down, accel_up)`` such that every command in
-    ``prod_j [-accel_down_j, accel_up_j]`` needs torques within the limits at every state cell.
+def _check_end_cells(edges, a_min, a_largest, w_max, v_max, dt) -> None:
+    """Step 4 of :func:`certify_invariant_set`: the first and last position cells must be wider
+    than ``eps`` plus one step's motion."""
+    reach = a_largest + w_max
+    eps = (dt * reach) ** 2 / (2.0 * (a_min - w_max))
+    motion = dt * v_max + 0.5 * dt**2 * reach
+    for i, e in enumerate(edges):
+        needed = eps[i] + motion[i]
+        if min(e[1] - e[0], e[-1] - e[-2]) <= needed:
+            raise ValueError(
+                f"joint {i}: position cells of width {e[1] - e[0]:.3g} rad are too narrow for "
+                f"the position-dependent certificate (need > {needed:.3g} rad): use fewer "
+                "position_cells or a shorter dt"
+            )
+
+
+def _state_cells(q_min, q_max, v_max, q_cells: int, v_cells: int):
+    """State cells with ``q_cells`` per joint position and ``v_cells`` per velocity, and each
+    cell's position index per joint (shape ``(n, cells)``)."""
+    n = q_min.size
+    q_edges = [np.linspace(q_min[i], q_max[i], q_cells + 1) for i in range(n)]
+    v_edges = [np.linspace(-v_max[i], v_max[i], v_cells + 1) for i in range(n)]
+    axes = [np.arange(q_cells)] * n + [np.arange(v_cells)] * n
+    idx = [g.ravel() for g in np.meshgrid(*axes, indexing="ij")]
+    q_lo = np.stack([q_edges[i][idx[i]] for i in range(n)])
+    q_hi = np.stack([q_edges[i][idx[i] + 1] for i in range(n)])
+    v_lo = np.stack([v_edges[i][idx[n + i]] for i in range(n)])
+    v_hi = np.stack([v_edges[i][idx[n + i] + 1] for i in range(n)])
+    return Interval(q_lo, q_hi), Interval(v_lo, v_hi), np.stack(idx[:n])
+
+
+def _box_feasible(m_lo, m_hi, h: Interval, tau_min, tau_max, down, up) -> np.ndarray:
+    """Per cell: do all commands in ``prod_j [-down_j, up_j]`` (shape ``(n, cells)``) need
+    torques within the limits for every ``M`` in ``[m_lo, m_hi]`` and ``h`` in the enclosure?"""
+    lo, hi = m_lo[:, :, None], m_hi[:, :, None]
+    d, u = down[None, :, :], up[None, :, :]
+    corners = np.stack([lo * u, hi * u, -lo * d, -hi * d])  # [corner, row i, col j, cell]
+    highest = corners.max(axis=0).sum(axis=1)
+    lowest = corners.min(axis=0).sum(axis=1)
+    return np.all((highest + h.hi <= tau_max) & (lowest + h.lo >= tau_min), axis=0)
+
+
+def _directional_scales(dynamics, mass, q_box, v_box, beta, phi, scale, iterations: int = 40):
+    """Per cell, ``(s_down, s_up) >= scale``: the box ``prod_j [-s_down beta_j, s_up phi_j]``
+    stays torque-feasible on the cell. Coordinate ascent by bisection (``s_down`` first, since
+    it brakes the approach to ``q_max``; then ``s_up``); every accepted value is feasible."""
+    m_lo = mass.lo.min(axis=-1)
+    m_hi = mass.hi.max(axis=-1)
+    h = dynamics.bias_enclosure(q_box, v_box)
+    tau_min = dynamics.effort_lower[:, None]
+    tau_max = dynamics.effort_upper[:, None]
+    # the closed-form scale sits on the constraint; back off so rounding keeps it feasible
+    s_down = scale * (1.0 - 1e-9)
+    s_up = s_down.copy()
+
+    def feasible(sd, su):
+        return _box_feasible(m_lo, m_hi, h, tau_min, tau_max, sd * beta[:, None], su * phi[:, None])
+
+    for which in ("down", "up"):
+        low = (s_down if which == "down" else s_up).copy()
+        high = low * 1e3 + 1.0
+        for _ in range(iterations):
+            mid = 0.5 * (low + high)
+            ok = feasible(mid, s_up) if which == "down" else feasible(s_down, mid)
+            low = np.where(ok, mid, low)
+            high = np.where(ok, high, mid)
+        if which == "down":
+            s_down = low
+        else:
+            s_up = low
+    if not np.all(feasible(s_down, s_up)):
+        raise RuntimeError("directional authority scales lost feasibility: an interval bug")
+    return s_down, s_up
+
+
+def _authority_scales(dynamics, mass: Interval, q_box: Interval, v_box: Interval):
+    """``(beta, phi, scale)``: every command in ``prod_j [-s beta_j, s phi_j]`` needs torques
+    within the limits at every state of cell ``c`` when ``s <= scale[c]``.
 
     Shape: ``beta_i = min (h_lo_i - tau_min_i) / M_hi_ii``, ``phi_i = min (tau_max_i - h_hi_i) /
-    M_hi_ii`` (one joint alone); then the largest ``s`` with, on every cell and joint,
-    ``s P_i + h_hi_i <= tau_max_i`` and ``h_lo_i - s N_i >= tau_min_i``, where ``P_i``
-    (``N_i``) is the largest (most negative) ``sum_j M_ij u_j`` over the interval ``M`` and the box
-    ``u_j in [-beta_j, phi_j]``, a linear function of ``s``.
+    M_hi_ii`` over all cells (one joint alone). On a cell, ``s P_i + h_hi_i <= tau_max_i`` and
+    ``h_lo_i - s N_i >= tau_min_i`` with ``P_i`` (``N_i``) the largest (most negative)
+    ``sum_j M_ij u_j`` over the interval ``M`` and the box ``u_j in [-beta_j, phi_j]``.
     """
     m_lo = mass.lo.min(axis=-1)
     m_hi = mass.hi.max(axis=-1)
@@ -893,14 +1037,12 @@ def _asymmetric_authority(dynamics, mass: Interval, q_box: Interval, v_box: Inte
         )
     corners_up = np.stack([m_lo * phi, m_hi * phi, -m_lo * beta, -m_hi * beta])
     corners_down = np.stack([m_lo * beta, m_hi * beta, -m_lo * phi, -m_hi * phi])
-    push_up = corners_up.max(axis=0).sum(axis=1)  # P_i per unit s
-    push_down = corners_down.max(axis=0).sum(axis=1)  # N_i per unit s
-    scale = min(
-        float(np.min((tau_max - h.hi) / push_up[:, None])),
-        float(np.min((h.lo - tau_min) / push_down[:, None])),
+    push_up = corners_up.max(axis=0).sum(axis=1)[:, None]  # P_i per unit s
+    push_down = corners_down.max(axis=0).sum(axis=1)[:, None]  # N_i per unit s
+    scale = np.minimum(
+        ((tau_max - h.hi) / push_up).min(axis=0), ((h.lo - tau_min) / push_down).min(axis=0)
     )
-    scale = float(np.nextafter(scale, -np.inf))
-    return np.nextafter(scale * beta, -np.inf), np.nextafter(scale * phi, -np.inf)
+    return beta, phi, np.nextafter(scale, -np.inf)
 
 
 def _position_cells(q_min, q_max, cells_per_dim: int) -> Interval:

@@ -45,8 +45,14 @@ class TorqueViabilityFilter(LeafSystem):
             raise ValueError(
                 f"the certified set has {certified.limits.n_joints} joints, the plant {n}"
             )
-        for side in certified.side_limits():
-            check_discrete_time_condition(side, certified.dt, certified.w_max)
+        if certified.asymmetric:
+            if not certified.condition_satisfied:
+                raise ValueError(
+                    "the certified set's discrete-time condition (thesis 2.28) fails: no "
+                    "invariance guarantee; shorten dt or reduce the disturbance"
+                )
+        else:
+            check_discrete_time_condition(certified.limits, certified.dt, certified.w_max)
         self._certified = certified
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()

@@ -185,6 +185,65 @@ def test_conservatism_against_coarse_brute_force(dynamics, certified):
     assert not np.any(brute[leaving]) and not np.any(inside[leaving])
 
 
+@pytest.fixture(scope="module")
+def position_dependent(dynamics):
+    box = DOUBLE_PENDULUM_BOX
+    return K.certify_invariant_set(
+        dynamics,
+        box["q_min"],
+        box["q_max"],
+        box["v_max"],
+        DOUBLE_PENDULUM_DT,
+        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+        position_cells=8,
+        cells_per_dim=4,
+    )
+
+
+def test_position_dependent_authority_is_monotone_and_larger(certified, position_dependent):
+    c = position_dependent
+    assert c.asymmetric and c.condition_satisfied
+    for down, up in zip(c.down_cells, c.up_cells, strict=True):
+        assert np.all(np.diff(down) >= 0.0)  # never decreases towards q_max
+        assert np.all(np.diff(up) <= 0.0)  # never decreases towards q_min
+    assert np.all(c.accel_down > certified.limits.a_max)
+
+
+def test_position_dependent_bounds_never_conflict_on_the_set(position_dependent):
+    """On a 9^4 grid, at every state of the set the filter's bounds are consistent and within
+    the authority of the state's cell."""
+    box = DOUBLE_PENDULUM_BOX
+    axes = [np.linspace(box["q_min"], box["q_max"], 9)] * 2 + [
+        np.linspace(-box["v_max"], box["v_max"], 9)
+    ] * 2
+    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    q, v = grid[:, :2], grid[:, 2:]
+    inside = position_dependent.contains(q, v)
+    assert inside.sum() > 3000
+    lb, ub = K.torque_aware_bounds(position_dependent, q[inside], v[inside])
+    down, up = position_dependent.authority(q[inside])
+    assert np.all(lb <= ub)
+    assert np.all(lb >= -down) and np.all(ub <= up)
+
+
+def test_position_dependent_set_is_kept_under_saturated_torques(position_dependent):
+    rng = np.random.default_rng(17)
+    q0s, v0s = sample_certified_states(position_dependent, 3, rng)
+    for k, kind in enumerate(("sign", "max", "random")):
+        run = simulate_torque_limited(
+            add_double_pendulum,
+            position_dependent,
+            q0s[k],
+            v0s[k],
+            1.5,
+            seed=k,
+            disturbance_kind=kind,
+        )
+        assert run.max_limit_violation == 0.0
+        assert not run.left_certified_set
+        assert not run.saturation_acted
+
+
 def test_cli_double_pendulum_json(tmp_path, capsys):
     from sims.cli import main
 
@@ -192,7 +251,9 @@ def test_cli_double_pendulum_json(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["simulations"]["max_limit_violation"] == 0.0
     assert report["simulations"]["saturation_acted"] is False
-    assert 0.0 < report["worst_gap_percent"] < 50.0
+    assert 0.0 < report["worst_gap_percent"] < 15.0  # position dependent: 94.9 % measured
+    shares = {k: v["share_of_viable_percent"] for k, v in report["certified"].items()}
+    assert shares["position_dependent"] > shares["symmetric"] + 10.0
     for key in ("v_max_viable_at_q0_exact", "v_max_viable_at_q0_approx", "box_count", "seconds"):
         assert key in report
     assert (tmp_path / "kernel_double_pendulum.png").is_file()

@@ -259,20 +259,31 @@ def test_pendulum_invariant_set_under_the_torque_aware_filter(params):
 
     exact = K.exact_kernel_boundary(params)
     report = pendulum_invariant_report(params, K.pendulum_dynamics(params), exact, duration=1.5)
-    measured = {  # gap at q = 0 in percent, symmetric / asymmetric
-        K.THESIS_LENGTH: {"symmetric": 43.4, "asymmetric": 0.0},
-        K.FITTED_LENGTH: {"symmetric": 81.2, "asymmetric": 18.1},
+    measured = {  # (gap at q = 0, worst gap over q) in percent, as measured here
+        K.THESIS_LENGTH: {
+            "symmetric": (43.4, 58.9),
+            "asymmetric": (0.0, 23.7),
+            "position_dependent": (0.0, 7.8),
+        },
+        K.FITTED_LENGTH: {
+            "symmetric": (81.2, 83.6),
+            "asymmetric": (18.1, 28.5),
+            "position_dependent": (18.1, 18.3),
+        },
     }[params.length]
+    assert set(report) == set(measured)
     for name, entry in report.items():
         assert entry["discrete_time_condition"]
         assert entry["simulation_max_limit_violation"] == 0.0
         assert not entry["simulation_left_set"]
         assert not entry["simulation_saturation_acted"]
-        assert entry["gap_at_q0_percent"] == pytest.approx(measured[name], abs=1.0)
+        assert entry["gap_at_q0_percent"] == pytest.approx(measured[name][0], abs=1.0)
+        assert entry["worst_gap_percent"] == pytest.approx(measured[name][1], abs=1.0)
 
 
+@pytest.mark.parametrize("position_cells", [None, 50], ids=["asymmetric", "position-dependent"])
 @pytest.mark.parametrize("params", [PRINTED, FITTED], ids=["l=1.5", "l=2.0"])
-def test_asymmetric_bounds_never_conflict_on_the_set(params):
+def test_asymmetric_bounds_never_conflict_on_the_set(params, position_cells):
     """On a 201 x 401 grid of the state box, at every state of the asymmetric set the filter's
     bounds are consistent (lb <= ub), and the brake of each side is within the certified torques."""
     certified = K.certify_invariant_set(
@@ -283,6 +294,7 @@ def test_asymmetric_bounds_never_conflict_on_the_set(params):
         1e-3,
         0.05,
         asymmetric=True,
+        position_cells=position_cells,
     )
     assert certified.asymmetric and certified.condition_satisfied
     grid_q, grid_v = np.meshgrid(
