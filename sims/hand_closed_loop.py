@@ -247,6 +247,7 @@ CONTACT_LOST_FORCE = 1e-3  # N: below this normal force a contact counts as open
 CONTACT_LOST_TIME = 0.02  # s: a contact open longer than this loses the grasp
 SLIP_TOLERANCE = 0.002  # m of accumulated sliding per contact
 RMS_TOLERANCE = 0.005  # m, RMS position tracking error
+RMS_ANGLE_TOLERANCE = math.radians(5.0)  # rad, RMS angle tracking error
 SETTLE_POSITION = 0.001  # m, settling band on the position error
 SETTLE_ANGLE = math.radians(1.0)  # rad, settling band on the angle error
 DIVERGED_DISTANCE = 0.05  # m from the reference: the object has left the hand
@@ -402,8 +403,12 @@ def compute_metrics(result: ClosedLoopResult, params, *, completed=True, failure
         if len(t) and result.wall_time
         else 0.0,
     }
+    rms_angle = float(np.sqrt(np.mean(ang_err**2))) if len(t) else math.inf
     metrics["success"] = bool(
-        grasp_kept and max(slip) <= SLIP_TOLERANCE and rms_position <= RMS_TOLERANCE
+        grasp_kept
+        and max(slip) <= SLIP_TOLERANCE
+        and rms_position <= RMS_TOLERANCE
+        and rms_angle <= RMS_ANGLE_TOLERANCE
     )
     return metrics
 

@@ -4,8 +4,8 @@ Run k draws, from ``SeedSequence(seed, spawn_key=(k,))``, delta uniform on Delta
 initial object pose with y uniform on the paper's [36.5, 66.5] mm, x = -17.5 mm + U(-5, 5) mm and
 theta U(-3, 3) deg (zero velocities; the fingers grasp the true object, IK(x_o0, delta)). Every
 controller runs every case. A run succeeds when the grasp is kept (no contact unloaded for more than
-20 ms), each contact slides less than ``SLIP_TOLERANCE`` (2 mm) and the RMS position tracking error
-stays below ``RMS_TOLERANCE`` (5 mm) (see ``sims.hand_closed_loop``).
+20 ms), each contact slides less than ``SLIP_TOLERANCE`` (2 mm) and the RMS tracking errors stay
+below ``RMS_TOLERANCE`` (5 mm) and ``RMS_ANGLE_TOLERANCE`` (5 deg) (see ``sims.hand_closed_loop``).
 
 The simulations are independent and bound by the Python interpreter, so they run on a process pool
 sized to the machine (``concurrent.futures.ProcessPoolExecutor``), or on a Dask distributed cluster

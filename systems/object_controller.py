@@ -1,47 +1,50 @@
 r"""Object-level state feedback of the planar two-finger hand (paper eqs. 3 and 15) as a Drake system.
 
-Every control period ``T_c`` (default 1 ms) the controller
+Every control period T_c (default 1 ms, 1 kHz) the controller
 
 1. estimates the object state from the hand state alone (the paper's controller has no object
-   sensor): the pose from the fingertip centres through the nominal grasp closure (delta = 0:
-   the centres sit at x_o + R(theta) (+-(r0 + rho), 0), so theta is the direction from centre 2 to
-   centre 1 and the position their midpoint), the velocity as the exact time derivative of that
-   estimate (the least-squares solution of eq. (2), (G_w^T)^+ J_h q_dot, disagrees with it by up to
-   50 % in theta_dot away from theta = 0, because eq. (2) pins the material contact points while the
-   closure pins the fingertip centres). Our fingertips are discs that roll on the faces, which the
-   fixed-contact closure misreads as object rotation (11 deg of error over the paper's move), so by
-   default the estimate integrates the rolling from the first tick (``rolling_contacts``). An optional ``object_state`` input (a pose sensor) replaces
-   the estimate when ``ObjectControllerParams.use_object_sensor`` is set;
-2. forms x_tilde = [x_o - x_o_eq, x_o_dot] and u = e - L_c x_tilde (eq. 15) with the prefilter
-   e = L_p (r - x_o_eq) + L_d r_dot (L_c = [L_p L_d]; see below);
-3. picks the internal force lambda (see below) and applies (eq. 3)
+   sensor; an optional ``object_state`` input, a pose sensor, replaces the estimate when
+   ``ObjectControllerParams.use_object_sensor`` is set). With the fixed contacts of A.2 the fingertip
+   centres sit at x_o + R(theta) (+-(r0 + rho), 0), so the pose is their midpoint and the direction
+   from centre 2 to centre 1. Our fingertips are discs that roll on the faces, which that closure
+   misreads as object rotation (about 11 deg of error over the paper's move), so by default
+   (``rolling_contacts``) the estimate integrates the rolling from the first tick: contact i moves
+   along its face by s_1 = rho (dphi_1 - dtheta), s_2 = -rho (dphi_2 - dtheta) (dphi_i the distal
+   link's rotation), see :func:`estimate_object_state`. Rates are the exact time derivatives of the
+   estimate (eq. (2) solved by least squares disagrees with it by up to 50 % in theta_dot away from
+   theta = 0: it pins the material contact points while the closure pins the fingertip centres);
+2. forms x_tilde = [x_o - x_o_eq, x_o_dot] and u = e - L_c x_tilde (eq. 15), u a world-frame wrench,
+   with the prefilter e = L_p (r - x_o_eq) + L_d r_dot (L_c = [L_p L_d]; see below);
+3. applies eq. (3) with the controller's grasp map G_hat: G(0) of eq. (30) whose contacts are moved by
+   the rolling it computed (:func:`estimated_grasp_map`; exactly G(0) with ``rolling_contacts`` off).
+   The uncertainty delta stays unknown to it:
 
-       tau = J_h(q, theta_hat)^T (G_hat^+ (u + w_ff) + N_G lambda),
+       tau = J_h(q, theta_hat)^T (G_hat^+ diag(R(theta_hat), 1)^T (u + w_ff) + N_G lambda),
 
-   with w_ff the estimated gravity wrench N(x_o_hat) of eq. (1) (zero when gravity is normal to
-   the hand plane, A.3), and holds tau until the next tick (state output port ``joint_torque``).
+   with w_ff the estimated gravity wrench N(x_o_hat) of eq. (1) (zero when gravity is normal to the
+   hand plane, A.3), and holds tau until the next tick (state output port ``joint_torque``).
 
-Prefilter (no static error). With J_h exact and delta = 0, the wrench that (3) puts on the object is
-G_w J_h^{-T} J_h^T (G_hat^+ (u + w_ff) + N_G lambda) = diag(R(theta), 1) (u + w_ff), because
-G_hat G_hat^+ = I and G_hat N_G = 0. At rest the object-level dynamics (1) then read
-diag(R, 1)(u + w_ff) = N, so every equilibrium of the nominal closed loop has u = 0, i.e.
-L_p (x_o - x_o_eq) = L_p (r - x_o_eq): x_o = r whenever L_p is invertible. The DC gain from r to x_o is
-the identity for the nonlinear nominal loop, at every pose, not only for its linearization. (The
-design model of ``synthesis.hand_dynamics.linearize`` holds tau* fixed in joint space, which adds a
-stiffness the law (3) does not have; a prefilter inverted from that model would leave a static error
-on the law as implemented.) With delta != 0 the squeeze's moment (G(delta) N_G lambda = (0, 0, delta f_n)) and the biased
-pose estimate leave a static error, which the paper's controller accepts (no integral action).
+Prefilter (no static error). With J_h exact and delta = 0 the wrench that (3) puts on the object is
+G_w J_h^{-T} J_h^T (...) = u + w_ff, because G_hat G_hat^+ = I and G_hat N_G = 0. At rest eq. (1)
+then reads u + w_ff = N, so every equilibrium of the nominal closed loop has u = 0, i.e.
+L_p (x_o - x_o_eq) = L_p (r - x_o_eq): x_o = r whenever L_p is invertible. The DC gain from r to
+x_o is the identity for the nonlinear nominal loop at every pose, not only for its linearization.
+(The design model of ``synthesis.hand_dynamics.linearize`` holds tau* fixed in joint space, which
+adds a squeeze stiffness the law (3) does not have; a prefilter inverted from that model would leave
+a static error on the law as implemented.) With delta != 0 the squeeze's moment
+(G(delta) N_G lambda = (0, 0, delta f_n)) and the biased pose estimate leave a static error, which
+the paper's controller accepts (no integral action).
 
-Internal force (A.5, the paper defers to its ref. [7]). The commanded contact forces are
-f = G_hat^+ u + N_G lambda; with delta = 0, N_G = (0, 1, 0, 1)/sqrt(2) adds lambda/sqrt(2) to both normal
-components and nothing to the tangential ones. ``internal_force="cone_qp"`` solves
+Internal force (A.5; the paper defers to its ref. [7]). The commanded contact forces are
+f = f_motion + N_G lambda, N_G = (t, 1, t, 1)/|.| (equal normal forces, t the tangential pair that
+cancels their moment). ``internal_force="cone_qp"`` solves
 
-    min (lambda - lambda_nom)^2   s.t.  |t_i| <= mu_c n_i,  n_i >= f_min   (i = 1, 2)
+    min (lambda - lambda_nom)^2   s.t.  |t_i + a_i lambda| <= mu_c (n_i + b_i lambda),
+                                        n_i + b_i lambda >= f_min          (i = 1, 2)
 
-with mu_c = cone_margin * friction: every constraint is a lower bound on lambda, so the QP's solution
-is the largest of lambda_nom and the bounds (exact; checked against MathematicalProgram in the tests).
-``"fixed"`` keeps lambda = lambda_nom (a constant squeeze). lambda_nom gives normal components
-``normal_force`` (0.2 N by default, see ``ObjectControllerParams``).
+with mu_c = cone_margin * friction; every constraint is a half-line in lambda, so the solution is
+lambda_nom clipped to their intersection (exact; checked against MathematicalProgram in the tests).
+``"fixed"`` keeps lambda = lambda_nom. lambda_nom gives normal components ``normal_force``.
 """
 
 from __future__ import annotations
