@@ -10,9 +10,10 @@ Everything here is design-time math over numpy; the plant enters only through
 * :func:`certified_pendulum_kernel`: beyond the thesis, a certified, control-invariant inner
   approximation with a gap of a few hundredths of a percent, in about a millisecond.
 * :func:`gilbert_tan_kernel`: the LP-based maximal admissible set of Sec. 3.2.1 (linear joint).
-* :func:`certify_invariant_set`: any plant: interval acceleration bounds (eq. 3.12) as
-  chapter 2's ``a_max`` plus an interval bound on the effective disturbance make chapter 2's
-  robust kernel invariant under the robust filter *with torques inside their limits*.
+* :func:`certify_invariant_set`: any plant: interval acceleration bounds (eq. 3.12; or
+  direction-specific and position-dependent ones) as chapter 2's authority, plus an interval
+  bound on the effective disturbance, make chapter 2's robust kernel invariant under the
+  torque-aware filter (:func:`torque_aware_bounds`) *with torques inside their limits*.
 * :func:`brute_force_viable`: a coarse grid, brute-force estimate of a plant's kernel.
 
 See docs/kernels.md for the formulas, the thesis' numbers beside ours, and what is certified.
