@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from fractions import Fraction
 from pathlib import Path
@@ -369,7 +370,9 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
     return report
 
 
+@functools.lru_cache(maxsize=1)
 def double_pendulum_dynamics():
+    """The double pendulum's interval dynamics (symbolic expressions compiled once, cached)."""
     from pydrake.multibody.plant import MultibodyPlant
 
     from models.pendulums import add_double_pendulum

@@ -21,6 +21,7 @@ See docs/kernels.md for the formulas, the thesis' numbers beside ours, and what 
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 import time
@@ -112,8 +113,10 @@ class PendulumParameters:
         return self.mass * self.gravity * self.length
 
 
+@functools.lru_cache(maxsize=8)
 def pendulum_dynamics(params: PendulumParameters) -> PlantIntervalDynamics:
-    """The pendulum as a Drake ``MultibodyPlant`` and its interval dynamics."""
+    """The pendulum as a Drake ``MultibodyPlant`` and its interval dynamics (compiled once per
+    parameter set and cached)."""
     from pydrake.multibody.plant import MultibodyPlant
 
     from models.pendulums import add_simple_pendulum
