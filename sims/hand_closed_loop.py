@@ -752,11 +752,30 @@ def run_figures(
             out / "closed_loop_strobe_ic2.png",
             f"IC2, {LABELS[strobe]}: stroboscopic view (paper Fig. 4)",
         )
-    summary = {"figures": figures, "metrics": metrics, "skipped_controllers": skipped}
+    summary = {
+        "figures": figures,
+        "metrics": metrics,
+        "skipped_controllers": skipped,
+        "strobe_controller": strobe,
+    }
     write_json(out / "closed_loop_metrics.json", summary)
     return summary
 
 
-def run_all(out_dir="out") -> dict:
-    """Everything of this section for the demo: the figures and metrics (Monte Carlo excluded)."""
-    return run_figures(out_dir)
+def run_all(out_dir="out", *, replay: bool = True) -> dict:
+    """Everything of this section for the demo: Figs. 2-6 and the metrics per controller and IC
+    (Monte Carlo excluded: ``rdex hand montecarlo``), plus a Meshcat replay of the Fig. 4 run."""
+    from pathlib import Path
+
+    from sims.common import output_dir, save_replay, start_meshcat
+
+    summary = run_figures(out_dir)
+    if replay and summary.get("strobe_controller"):
+        name = summary["strobe_controller"]
+        meshcat = start_meshcat()
+        run_closed_loop(
+            ClosedLoopConfig(ic=2), controller_params(controller_gain(name, out_dir)[0]), meshcat
+        )
+        path = output_dir(Path(out_dir), "hand") / f"closed_loop_ic2_{name}.html"
+        summary["replay"] = save_replay(meshcat, path)
+    return summary

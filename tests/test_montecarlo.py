@@ -38,3 +38,16 @@ def test_dask_local_cluster_equals_process_pool():
     assert [r["index"] for r in local["rows"]] == [0, 1]
     assert all(r["completed"] for r in local["rows"])
     assert np.isfinite([r["rms_position_error_mm"] for r in local["rows"]]).all()
+
+
+def test_cli_montecarlo_json(tmp_path, capsys):
+    import json
+
+    from sims.cli import main
+
+    argv = ["hand", "montecarlo", "--runs", "1", "--controllers", "nominal", "--workers", "1"]
+    assert main([*argv, "--duration", "0.3", "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["backend"] == "serial"
+    assert report["summary"]["nominal"]["runs"] == 1
+    assert (tmp_path / "hand" / "montecarlo.json").exists()
