@@ -154,13 +154,7 @@ def simulate_torque_limited(
         commanded_torque=commanded,
         applied_torque=applied,
         max_limit_violation=violation,
-        left_certified_set=bool(not np.all(certified.contains(q, v) | _near_set(certified, q, v))),
+        # a 1e-7 tolerance: the continuous integrator's error, not the filter's
+        left_certified_set=bool(not np.all(certified.contains(q, v, tol=1e-7))),
         saturation_acted=bool(np.any(np.abs(commanded - applied) > 1e-9)),
     )
-
-
-def _near_set(certified: CertifiedInvariantSet, q, v) -> np.ndarray:
-    """Membership with a 1e-7 tolerance: the continuous integrator's error, not the filter's."""
-    from synthesis.viability import is_viable
-
-    return np.all(is_viable(q, v, certified.limits, certified.w_max, tol=1e-7), axis=-1)
