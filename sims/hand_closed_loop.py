@@ -545,7 +545,10 @@ def stroboscopic_figure(result: ClosedLoopResult, path, title: str, n_frames: in
     geometry = result.config.geometry
     mu = geometry.friction
     fig, ax = plt.subplots(figsize=(7, 6))
-    frames = np.linspace(0, len(result.times) - 1, n_frames).astype(int)
+    # Frames over the move and the second after it (the object is at rest later).
+    last = int(np.searchsorted(result.times, result.config.move_end + 1.0))
+    last = min(len(result.times) - 1, max(last, 1))
+    frames = np.linspace(0, last, n_frames).astype(int)
     force_scale = 10.0 / max(1e-9, float(result.contact[:, :, 0].max()))  # mm per N
     from models.hand import OUTWARD_NORMALS
     from synthesis.hand_dynamics import fingertip_centres
