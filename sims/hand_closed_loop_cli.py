@@ -32,8 +32,9 @@ def run_sim(args) -> int:
     )
 
     out = output_dir(args.out, "hand")
-    gain, info = controller_gain(args.controller, args.out)
+    # Bad input first, before any synthesis runs.
     config = ClosedLoopConfig(ic=args.ic, delta=args.delta * 1e-3, duration=args.duration)
+    gain, info = controller_gain(args.controller, args.out)
     meshcat = start_meshcat() if args.meshcat else None
     result = run_closed_loop(config, controller_params(gain), meshcat)
     stem = f"sim_ic{args.ic}_{args.controller}_delta{args.delta:g}mm"
