@@ -32,7 +32,7 @@ from synthesis.dregion import (
     ProgramSpec,
     RegionInfeasibleError,
     check_batch,
-    lmi_max_eigenvalues,
+    lmi_violations,
     n_decision,
     solve_region_program,
 )
@@ -55,6 +55,8 @@ class ConstraintGenerationResult:
     solve_time: float  # time inside the SDP solver
     total_time: float
     history: list[dict] = field(default_factory=list)
+    support_exact_solves: int = 0  # removals the convex-combination bound could not settle
+    support_time: float = 0.0
 
 
 class _Screen:
@@ -72,12 +74,17 @@ class _Screen:
         self.evaluations = 0
 
     def exact(self, idx: np.ndarray | None, sol: LMISolution) -> np.ndarray:
-        """Exact violations lambda_max(M_k) - (gamma - margin) of scenarios idx (all if None)."""
+        """Violations lambda_max(M_k) - (gamma - margin) of scenarios idx (all if None): exact down to
+        -1e-3 |gamma|, an upper bound below (see ``dregion.lmi_violations``)."""
         A = self.A if idx is None else self.A[idx]
         B = self.B if idx is None else self.B[idx]
-        lam = lmi_max_eigenvalues(A, B, sol.P, sol.Y, self.spec.region, chunk=self.chunk)
         self.evaluations += A.shape[0]
-        return lam - (sol.gamma - self.spec.margin)
+        level = sol.gamma - self.spec.margin
+        # Exact down to -floor (so near-active and violated scenarios are exact), a bound below.
+        floor = 1e-3 * abs(sol.gamma) + 1e-9
+        return lmi_violations(
+            A, B, sol.P, sol.Y, level, self.spec.region, floor=floor, chunk=self.chunk
+        )
 
     def record(self, idx: np.ndarray | None, sol: LMISolution, v: np.ndarray) -> None:
         self.refs.append((sol.P.copy(), sol.Y.copy(), sol.gamma))
@@ -175,6 +182,7 @@ def _generate(
     require_region: bool,
     history: list[dict] | None,
     progress: Callable[[dict], None] | None,
+    drop_inactive: float | None = None,
 ) -> tuple[LMISolution, list[int], float, int]:
     """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
     the time in the solver and the number of rounds. Does not do the final certificate pass."""
@@ -191,6 +199,12 @@ def _generate(
             screen.record(None, sol, v)
             idx = np.flatnonzero(pool_mask)
             viol = v[idx]
+            if drop_inactive is not None and viol.max() > tol:
+                # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
+                # the smaller set is still the current point (only active constraints carry
+                # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
+                floor = -drop_inactive * abs(sol.gamma)
+                working = [j for j in working if v[j].max() >= floor]
         else:
             viol = screen.exact(suspect, sol) if suspect.size else np.empty((0, 3))
             if suspect.size:
@@ -199,7 +213,7 @@ def _generate(
         worst = float(viol.max()) if viol.size else -math.inf
         entry = {
             "round": rnd,
-            "working_set": len(working),
+            "working_set": int(w.size),
             "gamma": sol.gamma,
             "checked": int(idx.size),
             "max_violation": worst,
@@ -231,9 +245,10 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 8,
+    add_per_round: int = 12,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
+    drop_inactive: float | None = 5e-4,
     find_support: bool = True,
     support_rtol: float = 1e-5,
     seed: int = 0,
@@ -242,7 +257,9 @@ def solve_constraint_generation(
 ) -> ConstraintGenerationResult:
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
-    ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied. Support
+    ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied.
+    ``drop_inactive`` removes working-set scenarios whose violation is below
+    ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
     ``support_rtol * |gamma*|``. Raises RegionInfeasibleError when gamma* >= 0.
     """
@@ -269,6 +286,7 @@ def solve_constraint_generation(
         add_per_round=add_per_round,
         max_rounds=max_rounds,
         full_fraction=full_fraction,
+        drop_inactive=drop_inactive,
     )
     sol, working, solve_time, rounds = _generate(
         screen,
@@ -306,6 +324,8 @@ def solve_constraint_generation(
     per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
 
     support, support_gammas = [], []
+    exact_solves = 0
+    t_support = time.perf_counter()
     if find_support:
         w = np.array(working)
         active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
@@ -321,9 +341,13 @@ def solve_constraint_generation(
             bound = _removal_bound(screen, sol, v_final, relaxed, i, tol_abs)
             if bound is None or bound >= threshold:
                 # The cheap certificate is inconclusive: solve the program without i exactly.
+                exact_solves += 1
                 saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
                 pool = everyone.copy()
                 pool[i] = False
+                # Start from the scenarios nearest to active at z*: the likely new blockers.
+                near = np.argsort(-v_final.max(axis=1))[:16]
+                reduced = sorted(set(reduced) | {int(j) for j in near if j != i})
                 without, _, more_time, _ = _generate(
                     screen,
                     pool,
@@ -353,4 +377,6 @@ def solve_constraint_generation(
         solve_time=solve_time,
         total_time=time.perf_counter() - t_start,
         history=history,
+        support_exact_solves=exact_solves,
+        support_time=time.perf_counter() - t_support,
     )

@@ -238,6 +238,51 @@ def lmi_max_eigenvalues(
     return out
 
 
+def lmi_violations(
+    A: np.ndarray,
+    B: np.ndarray,
+    P: np.ndarray,
+    Y: np.ndarray,
+    level: float,
+    region: DRegion,
+    *,
+    floor: float,
+    chunk: int = DEFAULT_CHUNK,
+) -> np.ndarray:
+    """(N, 3) violations lambda_max(M_k) - level, exact wherever they are >= -floor (floor > 0),
+    and otherwise an upper bound (-floor): enough to rank violated scenarios and to certify.
+
+    The disk matrix is the expensive one (2n x 2n); with R = r P + s I > 0 for s = level - floor,
+    Schur's complement gives lambda_max(M_disk) <= s iff ||R^-1/2 X R^-1/2||_2 <= 1, an n x n test
+    with R common to all scenarios. Only scenarios failing it get the 2n x 2n eigenvalues.
+    """
+    N = A.shape[0]
+    out = np.empty((N, 3))
+    s = level - floor
+    R = region.r * P + s * np.eye(P.shape[0])
+    r_eig, r_vec = np.linalg.eigh(R)
+    schur = r_eig[0] > 0
+    if schur:
+        W = (r_vec / np.sqrt(r_eig)) @ r_vec.T  # R^-1/2
+    for start in range(0, N, chunk):
+        stop = min(start + chunk, N)
+        X = closed_loop_x(A[start:stop], B[start:stop], P, Y)
+        out[start:stop, 0] = np.linalg.eigvalsh(decay_matrix(X, P, region))[:, -1] - level
+        out[start:stop, 2] = np.linalg.eigvalsh(sector_hermitian(X, region))[:, -1] - level
+        if schur:
+            G = W @ X @ W
+            sigma2 = np.linalg.eigvalsh(_t(G) @ G)[:, -1]
+            fail = np.flatnonzero(sigma2 > 1.0)
+        else:
+            fail = np.arange(stop - start)
+        disk = np.full(stop - start, -floor)
+        if fail.size:
+            M = disk_matrix(X[fail], P, region)
+            disk[fail] = np.maximum(np.linalg.eigvalsh(M)[:, -1] - level, -floor)
+        out[start:stop, 1] = disk
+    return out
+
+
 def lmi_coefficients(
     A: np.ndarray, B: np.ndarray, spec: ProgramSpec, regions: Sequence[str] = REGION_LMIS
 ) -> dict[str, np.ndarray]:
