@@ -3,8 +3,8 @@ verified support scenarios, a certificate over all N. Hand-independent (mass-spr
 
 import numpy as np
 import pytest
-from scenario_fixtures import spring_damper_batch
 
+from synthesis.benchmark_systems import spring_damper_batch
 from synthesis.constraint_generation import solve_constraint_generation
 from synthesis.dregion import (
     DRegion,

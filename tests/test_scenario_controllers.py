@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 import pytest
-from scenario_fixtures import spring_damper_batch
 
+from synthesis.benchmark_systems import spring_damper_batch
 from synthesis.controllers import (
     ControllerGains,
     SynthesisConfig,

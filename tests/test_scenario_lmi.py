@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scenario_fixtures import spring_damper_batch
 
+from synthesis.benchmark_systems import spring_damper_batch
 from synthesis.dregion import (
     DRegion,
     LMISolution,

@@ -1,4 +1,5 @@
-"""A hand-independent scenario batch for testing the LMI machinery: perturbed 3-DOF mass-spring-dampers.
+"""A hand-independent scenario family for tests and benchmarks of the LMI machinery: perturbed 3-DOF
+mass-spring-dampers (6 states, 3 inputs, like the object-level hand model).
 
 x = (q, q'), x' = [[0, I], [-M^-1 K, -M^-1 D]] x + [[0], [M^-1]] u, with masses, stiffnesses and dampings
 drawn uniformly around nominal values (fixed seed), so a test never depends on the hand model.
