@@ -40,7 +40,7 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import FixedOffsetFrame, PlanarJoint
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
+from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from models import baxter, make_parser, package_url
@@ -61,11 +61,15 @@ from systems.acceleration_plant import HeldDisturbance
 from systems.mounted_hand import (
     ArmComputedTorque,
     ContactForceMonitor,
+    MountedGravityCompensation,
     ObjectPDGains,
     ObjectPDStandIn,
     PoseTrajectorySource,
 )
+from systems.object_controller import ObjectStateFeedback
 from systems.viability_filter import TaskSpaceQPParams, TaskSpaceViabilityQP, ViabilityFilterParams
+
+HAND_CONTROLLERS = ("scenario", "stand_in")
 
 # Contact counts as "kept" while both fingertips touch; the first instants settle the squeeze.
 SETTLE_TIME = 0.05  # s
@@ -113,6 +117,13 @@ class HandTaskParams:
     """The hand's task: from IC1 (q_eq, x_o,eq) a smooth move by ``move`` (x, y in m, theta in rad)
     between ``start`` and ``start + move_duration``; the paper's move is 40 mm and ~11 degrees."""
 
+    # "scenario": the paper's object-level state feedback (systems.object_controller, eqs. 3 and
+    # 15) with the gain named by ``gain`` plus mounted gravity compensation; "stand_in": the
+    # object-level PID of systems.mounted_hand.ObjectPDStandIn.
+    controller: str = "scenario"
+    # Gain of the scenario controller: "opt" | "feas" | "delta" (synthesized, cached under
+    # <out>/gains) or "nominal" (sims.hand_closed_loop.nominal_gain, inside the paper's D-region).
+    gain: str = "opt"
     move: list[float] = field(default_factory=lambda: [0.04, 0.0, math.radians(11.0)])
     start: float = 0.5  # s
     move_duration: float = 2.0  # s
@@ -122,18 +133,35 @@ class HandTaskParams:
     kp: list[float] = field(default_factory=lambda: [2500.0, 2500.0, 2500.0])  # 1/s^2
     kd: list[float] = field(default_factory=lambda: [100.0, 100.0, 100.0])  # 1/s
     ki: list[float] = field(default_factory=lambda: [1e4, 1e4, 5e4])  # 1/s^3
-    squeeze: float = 2.0 * math.sqrt(2.0)  # lambda of eq. (3), N (2 N normal force per finger)
+    squeeze: float = 2.0 * math.sqrt(2.0)  # stand-in's lambda of eq. (3), N (2 N per finger)
+    # The scenario controller's nominal normal force per contact (N), its own default
+    # (systems.object_controller.ObjectControllerParams: a larger squeeze turns contact-location
+    # errors into moments its D-region-limited gains resist only weakly).
+    scenario_normal_force: float = 0.2
     tracking_tolerance: float = 0.005  # m: "grasp kept" needs the final error below this
+    # Point contact as in sims.hand_closed_loop.ClosedLoopConfig: N/m and SAP relaxation time (s).
+    contact_stiffness: float = 1e4
+    contact_dissipation: float = 0.05
 
     def __post_init__(self) -> None:
         if any(len(v) != 3 for v in (self.move, self.kp, self.kd, self.ki)):
             raise ValueError("hand.move, hand.kp, hand.kd and hand.ki need 3 entries (x, y, theta)")
-        for name in ("move_duration", "control_period", "squeeze", "tracking_tolerance"):
+        for name in (
+            "move_duration",
+            "control_period",
+            "squeeze",
+            "scenario_normal_force",
+            "tracking_tolerance",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"hand.{name} = {value} must be finite and > 0")
         if self.start < 0.0:
             raise ValueError(f"hand.start = {self.start} must be >= 0")
+        if self.controller not in HAND_CONTROLLERS:
+            raise ValueError(
+                f"hand.controller = {self.controller!r}; valid: {', '.join(HAND_CONTROLLERS)}"
+            )
 
 
 @dataclass
@@ -143,13 +171,23 @@ class ArmHandParams:
     duration: float = 6.0  # s
     time_step: float = 1e-3  # s, discrete plant (SAP)
     log_period: float = 2e-3  # s
-    # The palm frame H in the left gripper frame G: H's y axis (along which the fingers reach)
-    # is G's z axis (out of the gripper); the finger bases sit this far out along it.
+    # The palm frame H sits this far out along the left gripper frame's z axis.
     palm_offset: float = 0.07  # m
+    # True: the hand plane starts horizontal (gravity normal to it, A.3); False: the plane is
+    # fixed in the gripper frame (H's y along G's z), so gravity acts in the plane.
+    hand_plane_level: bool = True
     arm: ArmMotionParams = field(default_factory=ArmMotionParams)
     hand: HandTaskParams = field(default_factory=HandTaskParams)
+    # The hand controllers :func:`run_arm_hand` compares (each with the arm moving and still);
+    # the first one's moving run is the one shown in Meshcat and in the joint-bounds figure.
+    controllers: list[str] = field(default_factory=lambda: ["scenario", "stand_in"])
 
     def __post_init__(self) -> None:
+        bad = [c for c in self.controllers if c not in HAND_CONTROLLERS]
+        if bad or not self.controllers:
+            raise ValueError(
+                f"controllers = {self.controllers}; give one or more of {', '.join(HAND_CONTROLLERS)}"
+            )
         for name in ("duration", "time_step", "log_period"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -206,9 +244,26 @@ def add_hand_on_frame(
     return handles, palm
 
 
-def palm_in_gripper(offset: float) -> RigidTransform:
-    """X_GH: H's y axis along G's z axis (R_x(90 deg): y -> z, z -> -y), origin ``offset`` out."""
-    return RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, 0.0, offset])
+def palm_in_gripper(offset: float, R_WG: RotationMatrix | None = None) -> RigidTransform:
+    """X_GH, the palm frame H in the gripper frame G, origin ``offset`` out along G's z axis.
+
+    With the gripper's initial world orientation ``R_WG``: the hand plane horizontal (H's z axis
+    up, so gravity is normal to the plane as A.3 assumes) and H's y axis (along which the fingers
+    reach) along the horizontal part of G's z axis. The task keeps the gripper's orientation, so
+    the plane stays near horizontal while the arm moves. Without ``R_WG``: H's y axis along G's
+    z axis (R_x(90 deg)).
+    """
+    if R_WG is None:
+        return RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2), [0.0, 0.0, offset])
+    reach = R_WG.matrix()[:, 2].copy()
+    reach[2] = 0.0
+    if np.linalg.norm(reach) < 1e-6:
+        reach = R_WG.matrix()[:, 0].copy()
+        reach[2] = 0.0
+    y = reach / np.linalg.norm(reach)
+    z = np.array([0.0, 0.0, 1.0])
+    R_WH = RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
+    return RigidTransform(R_WG.inverse() @ R_WH, [0.0, 0.0, offset])
 
 
 def object_reference(hand: HandTaskParams) -> PiecewisePolynomial:
@@ -255,7 +310,60 @@ class ArmHandHandles:
     visualizer: object = None
 
 
-def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bool = False):
+def _add_hand_controller(builder, plant, hand_handles, geometry, hand, reference, gain_dir):
+    """The hand's object controller; returns ``(controller, port of the 4 joint torques)``."""
+    if hand.controller == "stand_in":
+        m_eq = object_level_terms(XO_EQ, geometry=geometry).M
+        controller = builder.AddSystem(
+            ObjectPDStandIn(
+                plant,
+                hand_handles,
+                geometry,
+                m_eq,
+                ObjectPDGains(tuple(hand.kp), tuple(hand.kd), tuple(hand.ki), hand.squeeze),
+                hand.control_period,
+            )
+        )
+        controller.set_name("object_pd_stand_in")
+        builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
+        builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+        return controller, controller.GetOutputPort("hand_actuation")
+
+    from sims.hand_closed_loop import controller_gain, controller_params
+
+    gain, _ = controller_gain(hand.gain, gain_dir)
+    # Gravity in the turning hand plane is compensated outside the controller (its own
+    # feed-forward assumes a fixed in-plane gravity, A.3).
+    params = controller_params(
+        gain,
+        control_period=hand.control_period,
+        gravity_feedforward=False,
+        normal_force=hand.scenario_normal_force,
+    )
+    controller = builder.AddSystem(ObjectStateFeedback(params))
+    controller.set_name(f"object_state_feedback_{hand.gain}")
+    nq = plant.num_positions()
+    rows = [j.position_start() for j in hand_handles.finger_joints] + [
+        nq + j.velocity_start() for j in hand_handles.finger_joints
+    ]
+    hand_state = builder.AddSystem(_Selector(plant, rows, "hand_state"))
+    builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
+    builder.Connect(hand_state.get_output_port(), controller.GetInputPort("hand_state"))
+    builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+    gravity = builder.AddSystem(
+        MountedGravityCompensation(plant, hand_handles, geometry, hand.control_period)
+    )
+    builder.Connect(plant.get_state_output_port(), gravity.get_input_port())
+    total = builder.AddSystem(Adder(2, 4))
+    total.set_name("hand_torque")
+    builder.Connect(controller.GetOutputPort("joint_torque"), total.get_input_port(0))
+    builder.Connect(gravity.get_output_port(), total.get_input_port(1))
+    return controller, total.get_output_port()
+
+
+def build_arm_hand_diagram(
+    params: ArmHandParams, meshcat=None, *, arm_still: bool = False, gain_dir: Path = Path("out")
+):
     """Baxter with the hand on its left wrist, the task-space viability QP on the arm, the stand-in
     object controller on the hand. ``arm_still``: the arm holds its initial pose undisturbed (the
     baseline that isolates the cost of a moving hand base). Returns ``(diagram, ArmHandHandles)``.
@@ -268,15 +376,35 @@ def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bo
     # geometry, and point-contact results give one force per fingertip for the cone check.
     plant.set_contact_model(ContactModel.kPoint)
     plant.set_name("arm_hand_plant")
+    # The QP's own kinematic Baxter (14 velocities, one limit each); it never reads the plant.
+    q0 = baxter.default_arm_configuration()
+    model = MultibodyPlant(time_step=0.0)
+    model_handles = baxter.add_baxter(model)
+    model_context = model.CreateDefaultContext()
+    model.SetPositions(model_context, q0)
+    X_WE0 = model_handles.end_effector_frames["left"].CalcPoseInWorld(model_context)
+
     bax = baxter.add_baxter(plant, finalize=False)
     geometry = HandGeometry()
     hand_handles, palm = add_hand_on_frame(
-        plant, bax.end_effector_frames["left"], palm_in_gripper(params.palm_offset), geometry
+        plant,
+        bax.end_effector_frames["left"],
+        palm_in_gripper(params.palm_offset, X_WE0.rotation() if params.hand_plane_level else None),
+        geometry,
     )
     plant.Finalize()
     bax = baxter.baxter_handles(plant, bax.model_instance)
+    # The same point-contact stiffness and SAP dissipation as the fixed-base closed loop (issue 6).
+    from sims.hand_closed_loop import ClosedLoopConfig, _set_point_contact
 
-    q0 = baxter.default_arm_configuration()
+    _set_point_contact(
+        plant,
+        scene_graph,
+        ClosedLoopConfig(
+            contact_stiffness=hand.contact_stiffness, contact_dissipation=hand.contact_dissipation
+        ),
+    )
+
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, bax.model_instance, q0)
     set_hand_state(plant, context, hand_handles, Q_EQ, XO_EQ)
@@ -288,12 +416,6 @@ def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bo
         disturbance = dataclasses.replace(disturbance, injected_fraction=0.0)
     w_max, capped = disturbance.w_max(limits, arm.dt)
 
-    # The QP's own kinematic Baxter (14 velocities, one limit each); it never reads the plant.
-    model = MultibodyPlant(time_step=0.0)
-    model_handles = baxter.add_baxter(model)
-    model_context = model.CreateDefaultContext()
-    model.SetPositions(model_context, q0)
-    X_WE0 = model_handles.end_effector_frames["left"].CalcPoseInWorld(model_context)
     target = (lambda t: X_WE0) if arm_still else wrist_path(X_WE0, arm)
     qp = builder.AddSystem(
         TaskSpaceViabilityQP(
@@ -314,7 +436,9 @@ def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bo
     builder.Connect(pose_source.get_output_port(), qp.GetInputPort("ee_pose_desired"))
 
     # The arm's state (14 + 14) out of the combined plant's state.
-    arm_state = builder.AddSystem(_Selector(plant, bax))
+    nq = plant.num_positions()
+    arm_rows = np.concatenate([bax.position_indices, nq + bax.velocity_indices])
+    arm_state = builder.AddSystem(_Selector(plant, arm_rows, "arm_state"))
     arm_state.set_name("arm_state")
     builder.Connect(plant.get_state_output_port(), arm_state.get_input_port())
     builder.Connect(arm_state.get_output_port(), qp.GetInputPort("state"))
@@ -330,27 +454,16 @@ def build_arm_hand_diagram(params: ArmHandParams, meshcat=None, *, arm_still: bo
     builder.Connect(qp.GetOutputPort("acceleration"), torque.GetInputPort("acceleration"))
     builder.Connect(held.GetOutputPort("disturbance"), torque.GetInputPort("disturbance"))
 
-    m_eq = object_level_terms(XO_EQ, geometry=geometry).M
-    controller = builder.AddSystem(
-        ObjectPDStandIn(
-            plant,
-            hand_handles,
-            geometry,
-            m_eq,
-            ObjectPDGains(tuple(hand.kp), tuple(hand.kd), tuple(hand.ki), hand.squeeze),
-            hand.control_period,
-        )
-    )
-    controller.set_name("object_pd_stand_in")
     reference = builder.AddSystem(TrajectorySource(object_reference(hand), 1))
     reference.set_name("object_reference")
-    builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
-    builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+    controller, hand_torque_port = _add_hand_controller(
+        builder, plant, hand_handles, geometry, hand, reference, gain_dir
+    )
 
     _check_actuator_order(plant, bax, hand_handles)
     mux = builder.AddSystem(Multiplexer([baxter.NUM_ARM_JOINTS, 4]))
     builder.Connect(torque.GetOutputPort("arm_actuation"), mux.get_input_port(0))
-    builder.Connect(controller.GetOutputPort("hand_actuation"), mux.get_input_port(1))
+    builder.Connect(hand_torque_port, mux.get_input_port(1))
     builder.Connect(mux.get_output_port(), plant.get_actuation_input_port())
 
     monitor = builder.AddSystem(ContactForceMonitor(plant, hand_handles))
@@ -393,14 +506,13 @@ def _check_actuator_order(plant, bax, hand) -> None:
 
 
 class _Selector(LeafSystem):
-    """The arm's ``[q, v]`` (28) out of the combined plant's state."""
+    """Rows of the combined plant's state (the arm's or the hand's ``[q, v]``)."""
 
-    def __init__(self, plant, bax: baxter.BaxterHandles):
+    def __init__(self, plant, rows, name: str):
         super().__init__()
-        nq = plant.num_positions()
-        self._rows = np.concatenate([bax.position_indices, nq + bax.velocity_indices])
-        self.DeclareVectorInputPort("plant_state", nq + plant.num_velocities())
-        self.DeclareVectorOutputPort("arm_state", self._rows.size, self._calc)
+        self._rows = np.asarray(rows, dtype=int)
+        self.DeclareVectorInputPort("plant_state", plant.num_positions() + plant.num_velocities())
+        self.DeclareVectorOutputPort(name, self._rows.size, self._calc)
 
     def _calc(self, context, output) -> None:
         output.SetFromVector(self.get_input_port().Eval(context)[self._rows])
@@ -422,6 +534,7 @@ class ArmHandRun:
     reference: np.ndarray  # 3 x T
     contact: np.ndarray  # 5 x T: fn1, ft1, fn2, ft2, count
     wall_time: float
+    failure: str | None = None  # a controller's error, when the run stopped early
 
     @property
     def realtime_factor(self) -> float:
@@ -434,7 +547,11 @@ def simulate_arm_hand(diagram, handles: ArmHandHandles, duration: float, meshcat
     if handles.visualizer is not None:
         handles.visualizer.StartRecording(set_transforms_while_recording=True)
     start = time.perf_counter()
-    simulator.AdvanceTo(duration)
+    failure = None
+    try:
+        simulator.AdvanceTo(duration)
+    except RuntimeError as err:  # a controller gave up (e.g. no squeeze keeps the cones)
+        failure = f"t = {simulator.get_context().get_time():.3f} s: {err}"
     wall = time.perf_counter() - start
     if handles.visualizer is not None:
         handles.visualizer.StopRecording()
@@ -457,6 +574,7 @@ def simulate_arm_hand(diagram, handles: ArmHandHandles, duration: float, meshcat
         reference=handles.reference_log.FindLog(context).data()[:3],
         contact=handles.contact_log.FindLog(context).data(),
         wall_time=wall,
+        failure=failure,
     )
 
 
@@ -498,7 +616,10 @@ def hand_metrics(run: ArmHandRun) -> dict:
         "both_contacts_fraction": float(both[after].mean()),
         "max_cone_ratio": float(ratio[:, after].max()),  # |f_t| / (mu f_n); <= 1 inside the cone
         "max_normal_force": float(fn.max()),
-        "grasp_kept": bool(both[after].all() and final_error < params.tracking_tolerance),
+        "grasp_kept": bool(
+            run.failure is None and both[after].all() and final_error < params.tracking_tolerance
+        ),
+        "simulated_time_s": float(run.t[-1]),
     }
 
 
@@ -565,42 +686,58 @@ def plot_joint_bounds(run: ArmHandRun, path: Path) -> Path:
 
 
 def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
-    """Object tracking in the hand frame and the contact forces against the friction cones, with
-    the arm moving and with the arm still."""
+    """Object tracking in the hand frame and the contact forces against the friction cones, for
+    every run (controller x arm moving / still)."""
     plt = _pyplot()
     mu = HandGeometry().friction
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    ref = next(iter(runs.values()))
-    units = [("x [mm]", 1e3), ("y [mm]", 1e3), ("theta [deg]", 180 / math.pi)]
-    ax = axes[0]
-    for i, (_label, scale) in enumerate(units[:2]):
-        ax.plot(ref.t, scale * ref.reference[i], "k--", lw=0.8)
-    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
-        for i in range(2):
-            ax.plot(run.t, 1e3 * run.x_o[i], style, color=f"C{i}", label=f"{'xy'[i]}, {name}")
-    ax.set_ylabel("object x, y [mm] (dashed: ref.)")
-    ax.legend(fontsize=7, ncol=2)
-    ax = axes[1]
-    ax.plot(ref.t, np.degrees(ref.reference[2]), "k--", lw=0.8)
-    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
-        ax.plot(run.t, np.degrees(run.x_o[2]), style, color="C2", label=name)
-    ax.set_ylabel("object theta [deg]")
-    ax.legend(fontsize=7)
-    ax = axes[2]
-    for style, (name, run) in zip(("-", ":"), runs.items(), strict=False):
-        for finger in range(2):
-            fn, ft = run.contact[2 * finger], run.contact[2 * finger + 1]
-            ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
-            ax.plot(run.t, ratio, style, color=f"C{3 + finger}", label=f"tip {finger + 1}, {name}")
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    ref = max(runs.values(), key=lambda r: r.t.size)
+    styles = ("-", "--", ":", "-.")
+    for k, unit, scale in (
+        (0, "x [mm]", 1e3),
+        (1, "y [mm]", 1e3),
+        (2, "theta [deg]", 180 / math.pi),
+    ):
+        ax = axes[k]
+        ax.plot(ref.t, scale * ref.reference[k], "k", lw=2.0, alpha=0.25, label="reference")
+        for n, (name, run) in enumerate(runs.items()):
+            ax.plot(run.t, scale * run.x_o[k], styles[n % 4], color=f"C{n}", lw=1, label=name)
+        ax.set_ylabel(f"object {unit}")
+    axes[0].legend(fontsize=7, ncol=2)
+    ax = axes[3]
+    for n, (name, run) in enumerate(runs.items()):
+        fn = run.contact[[0, 2]]
+        ft = run.contact[[1, 3]]
+        ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
+        ax.plot(run.t, np.fmax(ratio[0], ratio[1]), styles[n % 4], color=f"C{n}", lw=1, label=name)
     ax.axhline(1.0, color="k", ls="--", lw=0.8)
-    ax.set_ylabel("|f_t| / (mu f_n)  (cone: <= 1)")
+    ax.set_ylabel("max_i |f_t| / (mu f_n) (cone: <= 1)")
     ax.set_xlabel("t [s]")
-    ax.legend(fontsize=7, ncol=2)
     axes[0].set_title("Object in the hand frame; contact forces against the friction cones")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _run_label(controller: str, still: bool) -> str:
+    return f"{controller}, arm {'still' if still else 'moving'}"
+
+
+def resolve_gain(params: ArmHandParams, gain_dir: Path) -> tuple[ArmHandParams, str]:
+    """``params`` with a gain the scenario controller can load, and a note saying which: the
+    configured one, or the nominal gain (labelled as such) when the synthesis cannot provide it."""
+    hand = params.hand
+    if hand.gain == "nominal":
+        return params, "nominal (sims.hand_closed_loop.nominal_gain)"
+    from sims.hand_closed_loop import controller_gain
+
+    try:
+        controller_gain(hand.gain, gain_dir)
+    except (RuntimeError, ValueError) as err:
+        note = f"nominal: the synthesized gain '{hand.gain}' is not available ({err})"
+        return dataclasses.replace(params, hand=dataclasses.replace(hand, gain="nominal")), note
+    return params, f"{hand.gain} (synthesized, cached under {Path(gain_dir) / 'gains'})"
 
 
 def run_arm_hand(
@@ -610,30 +747,46 @@ def run_arm_hand(
     *,
     baseline: bool = True,
     progress: bool = True,
+    gain_dir: Path = Path("out"),
 ) -> dict:
-    """The moving-arm run (shown in Meshcat when given) and, with ``baseline``, the same hand task
-    with the arm still; metrics, figures and the replay path."""
+    """For each of ``params.controllers``: the moving-arm run and, with ``baseline``, the same hand
+    task with the arm still. The first controller's moving run is shown in Meshcat when given.
+    Metrics, figures and the replay path. ``gain_dir``: where the synthesized gains are cached
+    (``<gain_dir>/gains``), for the scenario controller. A run in which a controller raises (the
+    internal-force QP finds no squeeze, say) is kept up to that instant and reported as failed."""
     from tqdm import tqdm
 
     params = params or ArmHandParams()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cases = [("arm moving", False)] + ([("arm still", True)] if baseline else [])
-    runs: dict[str, ArmHandRun] = {}
     result: dict = {"params": dataclasses.asdict(params), "runs": {}}
-    for name, still in tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress):
-        live = meshcat if not still else None
-        diagram, handles = build_arm_hand_diagram(params, live, arm_still=still)
+    if "scenario" in params.controllers:
+        params, result["scenario_gain"] = resolve_gain(params, gain_dir)
+    cases = [(c, s) for c in params.controllers for s in ((False, True) if baseline else (False,))]
+    runs: dict[str, ArmHandRun] = {}
+    for index, (controller, still) in enumerate(
+        tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress)
+    ):
+        name = _run_label(controller, still)
+        live = meshcat if index == 0 else None
+        case = dataclasses.replace(
+            params, hand=dataclasses.replace(params.hand, controller=controller)
+        )
+        diagram, handles = build_arm_hand_diagram(case, live, arm_still=still, gain_dir=gain_dir)
         run = simulate_arm_hand(diagram, handles, params.duration)
         runs[name] = run
         result["runs"][name] = {
+            "controller": controller,
+            "arm_still": still,
+            "completed": run.failure is None,
+            "failure": run.failure,
             "arm": arm_metrics(run),
             "hand": hand_metrics(run),
             "palm": palm_acceleration(run),
             "realtime_factor": run.realtime_factor,
             "wall_time_s": run.wall_time,
         }
-        if not still:
+        if not still and "w_max" not in result:
             result["w_max"] = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
             result["w_max_capped_joints"] = handles.capped_joints
         if live is not None:
@@ -641,50 +794,60 @@ def run_arm_hand(
 
             result["replay"] = save_replay(live, out_dir / "arm_hand_replay.html")
     if baseline:
-        moving = result["runs"]["arm moving"]["hand"]
-        still = result["runs"]["arm still"]["hand"]
-        result["fixed_base_cost"] = {
-            "rms_position_error_increase_mm": moving["rms_position_error_mm"]
-            - still["rms_position_error_mm"],
-            "rms_rotation_error_increase_deg": moving["rms_rotation_error_deg"]
-            - still["rms_rotation_error_deg"],
-            "max_cone_ratio_increase": moving["max_cone_ratio"] - still["max_cone_ratio"],
-        }
+        result["fixed_base_cost"] = {}
+        for controller in params.controllers:
+            moving = result["runs"][_run_label(controller, False)]["hand"]
+            still = result["runs"][_run_label(controller, True)]["hand"]
+            result["fixed_base_cost"][controller] = {
+                "rms_position_error_increase_mm": moving["rms_position_error_mm"]
+                - still["rms_position_error_mm"],
+                "rms_rotation_error_increase_deg": moving["rms_rotation_error_deg"]
+                - still["rms_rotation_error_deg"],
+                "max_cone_ratio_increase": moving["max_cone_ratio"] - still["max_cone_ratio"],
+            }
+    first = _run_label(params.controllers[0], False)
     result["figures"] = [
-        plot_joint_bounds(runs["arm moving"], out_dir / "arm_hand_joint_bounds.png"),
+        plot_joint_bounds(runs[first], out_dir / "arm_hand_joint_bounds.png"),
         plot_object(runs, out_dir / "arm_hand_object.png"),
     ]
     return result
 
 
 def run_all(out_dir: Path, params: ArmHandParams | None = None, meshcat=None) -> dict:
-    """For ``rdex demo``: the scenario with its baseline."""
-    return run_arm_hand(params, out_dir, meshcat)
+    """The scenario with its baseline, figures under ``out_dir/arm_hand``, gains from
+    ``out_dir/gains``."""
+    return run_arm_hand(params, Path(out_dir) / "arm_hand", meshcat, gain_dir=Path(out_dir))
 
 
 def format_summary(result: dict) -> str:
-    lines = ["Baxter carrying the hand (robust viability QP on the arm, stand-in PD on the hand)"]
+    lines = [
+        "Baxter carrying the hand (robust viability QP on the arm; hand controllers: "
+        + ", ".join(result["params"]["controllers"])
+        + (f"; scenario gain: {result['scenario_gain']}" if "scenario_gain" in result else "")
+        + ")"
+    ]
     for name, entry in result["runs"].items():
         a, h, p = entry["arm"], entry["hand"], entry["palm"]
         lines.append(
-            f"  {name:<10} arm: max pos viol {a['max_position_violation']:.2e} rad, max vel viol "
+            f"  {name}: arm max pos viol {a['max_position_violation']:.2e} rad, max vel viol "
             f"{a['max_velocity_violation']:.2e} rad/s, closest margin {a['min_position_margin']:.3f}"
             f" rad ({a['joint_closest_to_its_limit']}), max |v|/v_max "
             f"{a['max_speed_fraction_of_v_max']:.2f}"
         )
         lines.append(
-            f"  {'':<10} hand: RMS err {h['rms_position_error_mm']:.2f} mm / "
+            f"    hand: RMS err {h['rms_position_error_mm']:.2f} mm / "
             f"{h['rms_rotation_error_deg']:.2f} deg, final {h['final_position_error_mm']:.2f} mm, "
             f"both contacts {100 * h['both_contacts_fraction']:.1f} %, max |f_t|/(mu f_n) "
             f"{h['max_cone_ratio']:.2f}, grasp kept: {h['grasp_kept']}; palm in-plane accel. "
             f"{p['max_in_plane_acceleration']:.2f} m/s^2; real-time factor "
             f"{entry['realtime_factor']:.2f}"
         )
-    if "fixed_base_cost" in result:
-        c = result["fixed_base_cost"]
+        if entry["failure"]:
+            lines.append(f"    STOPPED: {entry['failure']}")
+    for controller, c in result.get("fixed_base_cost", {}).items():
         lines.append(
-            f"  fixed-base assumption costs {c['rms_position_error_increase_mm']:+.2f} mm RMS, "
-            f"{c['rms_rotation_error_increase_deg']:+.2f} deg RMS, cone ratio "
+            f"  {controller}: the moving base costs {c['rms_position_error_increase_mm']:+.2f} mm "
+            f"RMS, {c['rms_rotation_error_increase_deg']:+.2f} deg RMS, cone ratio "
             f"{c['max_cone_ratio_increase']:+.2f}"
         )
     return "\n".join(lines)

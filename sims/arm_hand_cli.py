@@ -36,7 +36,14 @@ def run(args) -> int:
         params.duration = args.duration
     out = output_dir(args.out, "arm_hand")
     meshcat = start_meshcat() if args.meshcat else None
-    result = run_arm_hand(params, out, meshcat, baseline=not args.no_baseline)
+    if args.controller is not None:
+        params.hand.controller = args.controller
+    if args.gain is not None:
+        params.hand.gain = args.gain
+    params.hand.__post_init__()
+    result = run_arm_hand(
+        params, out, meshcat, baseline=not args.no_baseline, gain_dir=Path(args.out)
+    )
     result["metrics_file"] = write_json(out / "arm_hand.json", result)
     if args.json:
         print_json(result)
@@ -61,6 +68,18 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--no-baseline", action="store_true", help="skip the arm-still baseline run"
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("scenario", "stand_in"),
+        default=None,
+        help="hand controller: the paper's state feedback (default) or the stand-in PID",
+    )
+    parser.add_argument(
+        "--gain",
+        choices=("opt", "feas", "delta", "nominal"),
+        default=None,
+        help="gain of the scenario controller (opt; synthesized gains are cached under --out)",
     )
     add_output_args(parser)
     parser.set_defaults(run=run)

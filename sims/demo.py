@@ -662,23 +662,28 @@ def stage_arm_hand(ctx: StageContext) -> Section:
     meshcat = ctx.meshcat
     if meshcat is not None:
         meshcat.Delete()
-    result = run_arm_hand(ctx.config.arm_hand, folder, meshcat, progress=False)
+    result = run_arm_hand(ctx.config.arm_hand, folder, meshcat, progress=False, gain_dir=ctx.out)
     write_json(folder / "arm_hand.json", result)
     section = Section(
         "Beyond both sources: Baxter carrying the two-finger hand",
         "Baxter's left arm runs a closed wrist path under the task-space viability QP (2.56) "
         "with the robust bounds and a velocity-sign disturbance; the hand, welded to the left "
-        "gripper, moves the object by the paper's 40 mm / 11 degrees with the object controller "
-        "(currently a documented stand-in PID through the grasp-map torque map of eq. (3); "
-        "ObjectStateFeedback of issue 6 replaces it when it lands). The same hand task with the "
-        "arm still measures what the object-level model's fixed-base assumption costs.",
+        "gripper with its plane level, moves the object by the paper's 40 mm / 11 degrees. Hand "
+        "controllers: 'scenario' is the paper's object-level state feedback (eqs. 3, 15; "
+        "systems/object_controller.py) with mounted gravity compensation, 'stand_in' an "
+        "object-level PID through the same torque map (50 rad/s). Each runs with the arm moving "
+        "and with the arm still; the difference is what the object-level model's fixed-base "
+        "assumption costs (docs/demo.md).",
     )
+    if "scenario_gain" in result:
+        section.text += f"\n\nScenario controller gain: {result['scenario_gain']}."
     rows = []
     for name, entry in result["runs"].items():
         a, h, palm = entry["arm"], entry["hand"], entry["palm"]
         rows.append(
             [
                 name,
+                "completed" if entry["completed"] else f"stopped: {entry['failure']}",
                 _fmt(a["max_position_violation"], 3),
                 _fmt(a["max_velocity_violation"], 3),
                 _fmt(h["rms_position_error_mm"], 3),
@@ -692,6 +697,7 @@ def stage_arm_hand(ctx: StageContext) -> Section:
         Table(
             [
                 "run",
+                "status",
                 "arm max pos. viol. [rad]",
                 "arm max vel. viol. [rad/s]",
                 "object RMS error [mm]",
@@ -703,13 +709,13 @@ def stage_arm_hand(ctx: StageContext) -> Section:
             rows,
         )
     )
-    if "fixed_base_cost" in result:
-        cost = result["fixed_base_cost"]
+    for controller, cost in result.get("fixed_base_cost", {}).items():
         section.text += (
-            f"\n\nThe moving base costs {cost['rms_position_error_increase_mm']:+.2f} mm and "
+            f"\n\n{controller}: the moving base costs "
+            f"{cost['rms_position_error_increase_mm']:+.2f} mm and "
             f"{cost['rms_rotation_error_increase_deg']:+.2f} deg of RMS tracking error and "
-            f"{cost['max_cone_ratio_increase']:+.2f} of friction-cone usage against the arm-still "
-            "run."
+            f"{cost['max_cone_ratio_increase']:+.2f} of friction-cone usage against the "
+            "arm-still run."
         )
     section.figures += [Path(f) for f in result["figures"]]
     if result.get("replay"):

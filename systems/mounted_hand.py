@@ -234,3 +234,46 @@ class PoseTrajectorySource(LeafSystem):
 
     def _calc(self, context, output) -> None:
         output.set_value(self._trajectory(context.get_time()))
+
+
+class MountedGravityCompensation(LeafSystem):
+    """Joint torques that cancel gravity on a hand whose plane turns with the wrist: on the fingers
+    directly, and on the object through eq. (3)'s map (the wrench ``-g_object`` as
+    ``J_h^T G_hat^+ (-g_object)``). Gravity in the hand frame changes with the arm's pose, which
+    the object-level controllers (designed for a fixed base, A.3) do not model. Held every
+    ``period``.
+
+    Input: ``state`` (the combined plant's q then v). Output: ``gravity_torque`` (4).
+    """
+
+    def __init__(self, plant: MultibodyPlant, hand: HandHandles, geometry: HandGeometry, period):
+        super().__init__()
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._geometry = geometry
+        self._nq = plant.num_positions()
+        self._finger_q = np.array([j.position_start() for j in hand.finger_joints])
+        self._finger_v = np.array([j.velocity_start() for j in hand.finger_joints])
+        self._object_q = hand.object_joint.position_start() + np.arange(3)
+        self._object_v = hand.object_joint.velocity_start() + np.arange(3)
+        self._state_port = self.DeclareVectorInputPort("state", self._nq + plant.num_velocities())
+        torque = self.DeclareDiscreteState(4)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=_check_period("gravity compensation period", period),
+            offset_sec=0.0,
+            update=self._update,
+        )
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareStateOutputPort("gravity_torque", torque)
+
+    def torques(self, x: np.ndarray) -> np.ndarray:
+        self._plant.SetPositionsAndVelocities(self._plant_context, x)
+        gravity = self._plant.CalcGravityGeneralizedForces(self._plant_context)
+        q = x[: self._nq]
+        on_object = control_torques(
+            q[self._finger_q], q[self._object_q], -gravity[self._object_v], 0.0, self._geometry
+        )
+        return on_object - gravity[self._finger_v]
+
+    def _update(self, context, discrete_state) -> None:
+        discrete_state.set_value(0, self.torques(self._state_port.Eval(context)))

@@ -19,8 +19,25 @@ from synthesis.hand_dynamics import control_torques
 @pytest.fixture(scope="module")
 def moving_run():
     params = ArmHandParams(duration=1.2)
+    params.hand.controller = "stand_in"
     diagram, handles = build_arm_hand_diagram(params)
     return simulate_arm_hand(diagram, handles, params.duration)
+
+
+def test_scenario_controller_holds_the_object_with_the_arm_still():
+    """The paper's state feedback (issue 6's ObjectStateFeedback, nominal gain inside the D-region)
+    on the mounted hand, plus the mounted gravity compensation."""
+    params = ArmHandParams(duration=1.0)
+    params.hand.controller = "scenario"
+    params.hand.gain = "nominal"
+    diagram, handles = build_arm_hand_diagram(params, arm_still=True)
+    run = simulate_arm_hand(diagram, handles, params.duration)
+    assert run.failure is None
+    metrics = hand_metrics(run)
+    assert metrics["both_contacts_fraction"] == 1.0
+    assert metrics["max_cone_ratio"] < 1.0
+    assert metrics["max_position_error_mm"] < 5.0
+    assert arm_metrics(run)["max_position_violation"] == 0.0
 
 
 def test_one_plant_holds_arm_hand_and_object(moving_run):
@@ -73,3 +90,5 @@ def test_bad_parameters_are_named():
         ArmHandParams().hand.__class__(squeeze=-1.0)
     with pytest.raises(ValueError, match=r"arm\.amplitude"):
         ArmHandParams().arm.__class__(amplitude=[0.1, 0.2])
+    with pytest.raises(ValueError, match="telepathy"):
+        ArmHandParams(controllers=["telepathy"])

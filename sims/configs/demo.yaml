@@ -64,6 +64,7 @@ arm_hand:
   time_step: 0.001
   log_period: 0.002
   palm_offset: 0.07
+  hand_plane_level: true
   arm:
     dt: 0.01
     kp: 10.0
@@ -80,6 +81,8 @@ arm_hand:
       injected_fraction: 0.8
     torque_period: 0.001
   hand:
+    controller: scenario
+    gain: opt
     move: [0.04, 0.0, 0.19198621771937624]
     start: 0.5
     move_duration: 2.0
@@ -88,5 +91,9 @@ arm_hand:
     kd: [100.0, 100.0, 100.0]
     ki: [10000.0, 10000.0, 50000.0]
     squeeze: 2.8284271247461903
+    scenario_normal_force: 0.2
     tracking_tolerance: 0.005
+    contact_stiffness: 10000.0
+    contact_dissipation: 0.05
+  controllers: [scenario, stand_in]
 viability_replays: false
