@@ -118,7 +118,7 @@ def run(
             else ""
         )
         echo(
-            f"N={n}: sampling {res['sampling_s']:.1f} s (hand sampler), constraint generation "
+            f"N={n}: constraint generation "
             f"{res['time_s']:.1f} s in {res['rounds']} rounds ({res['full_passes']} full passes, "
             f"working set {res['working_set']}, solver {res['solver_s']:.1f} s), certificate "
             f"{res['certificate']:.1e}, peak RSS {res['peak_rss_mb']:.0f} MB{extra}"

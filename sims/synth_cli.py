@@ -139,11 +139,20 @@ def run(args) -> int:
     out = output_dir(args.out)
     report: dict = {"controllers": {}, "config": config.as_dict()}
     gains = {}
+    failed = []
     for name in names:
         update, close = _progress_bar(name, not args.no_progress)
         t0 = time.perf_counter()
         try:
             g = load_or_synthesize(name, out, config, force=args.force, progress=update)
+        except (ValueError, RuntimeError) as err:
+            if len(names) == 1:
+                raise
+            # With several controllers, one infeasible program does not hide the others.
+            failed.append(name)
+            report["controllers"][name] = {"error": str(err)}
+            print(f"rdex synth: {name}: error: {err}", file=sys.stderr)
+            continue
         finally:
             close()
         gains[name] = g
@@ -159,7 +168,7 @@ def run(args) -> int:
                 f"a posteriori {meta['epsilon_a_posteriori']}, "
                 f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
             )
-    if args.validate:
+    if args.validate and gains:
         batch = validation_batch(args.validate, progress=not args.no_progress)
         results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
         figure = plot_poles(results, config.region, out / "synth_poles.png")
@@ -177,7 +186,7 @@ def run(args) -> int:
     report["report_file"] = write_json(out / "synth_report.json", report)
     if args.json:
         print_json(report)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

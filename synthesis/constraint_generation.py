@@ -50,10 +50,10 @@ class ConstraintGenerationResult:
     ]  # per region LMI, max over N of lambda_max(M) - (gamma - margin)
     n_scenarios: int
     rounds: int
-    full_passes: int
+    full_passes: int  # exact passes over all N before the support search
     evaluations: int  # scenario LMI evaluations, counting each scenario once per evaluation
-    solve_time: float  # time inside the SDP solver
-    total_time: float
+    solve_time: float  # time inside the SDP solver before the support search
+    total_time: float  # including the support search (support_time)
     history: list[dict] = field(default_factory=list)
     support_exact_solves: int = 0  # removals the convex-combination bound could not settle
     support_time: float = 0.0
@@ -324,6 +324,7 @@ def solve_constraint_generation(
     per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
 
     support, support_gammas = [], []
+    main_solve_time, main_passes = solve_time, screen.full_passes
     exact_solves = 0
     t_support = time.perf_counter()
     if find_support:
@@ -372,9 +373,9 @@ def solve_constraint_generation(
         max_lmi_eigenvalues=per_lmi,
         n_scenarios=N,
         rounds=rounds,
-        full_passes=screen.full_passes,
+        full_passes=main_passes,
         evaluations=screen.evaluations,
-        solve_time=solve_time,
+        solve_time=main_solve_time,
         total_time=time.perf_counter() - t_start,
         history=history,
         support_exact_solves=exact_solves,

@@ -109,8 +109,15 @@ def test_region_outline_is_the_region_boundary():
     assert (np.abs(margins.min(axis=1)) < 1e-9).all()  # and on its boundary
 
 
-def test_load_or_synthesize_reuses_and_regenerates(tmp_path):
+@pytest.fixture(scope="module")
+def hand_out(tmp_path_factory):
+    """One output folder for the hand-model tests, so the CLI test reuses the synthesized gains."""
+    return tmp_path_factory.mktemp("synth")
+
+
+def test_load_or_synthesize_reuses_and_regenerates(hand_out):
     """On the hand model, C^Delta with a wider disk (the paper's r = 7 is infeasible for it)."""
+    tmp_path = hand_out
     config = SynthesisConfig(region=DRegion(r=60.0))
     first = load_or_synthesize("delta", tmp_path, config)
     meta = first.metadata
@@ -124,3 +131,22 @@ def test_load_or_synthesize_reuses_and_regenerates(tmp_path):
         load_gains(
             tmp_path / "gains" / "delta.json", spec_hash("delta", other, meta["model_fingerprint"])
         )
+
+
+def test_rdex_synth_writes_gains_report_and_pole_plot(hand_out, capsys):
+    from sims import cli
+
+    tmp_path = hand_out
+    argv = ["synth", "--controller", "delta", "--r", "60", "--out", str(tmp_path)]
+    argv += ["--validate", "2000", "--no-progress", "--json"]
+    assert cli.main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    meta = report["controllers"]["delta"]
+    assert meta["N"] == 46 and meta["gamma"] < 0
+    (row,) = report["validation"]
+    assert row["samples"] == 2000
+    assert 0 <= row["region_exit_rate"] <= row["region_exit_upper"] <= 1
+    assert (tmp_path / "gains" / "delta.json").exists()
+    png = tmp_path / "synth_poles.png"
+    assert png.stat().st_size > 10_000
+    assert (tmp_path / "synth_report.json").exists()
