@@ -17,7 +17,7 @@ while the controller keeps G_hat = G(0) and so estimates a pose off by about (0,
 2 rho)). For delta = 0, IK(x_o0, 0) is the paper's q0 (IC1: q_eq; IC2: q_0^2) to 1e-4 rad.
 
 The reference is the paper's move (40 mm along x with a rotation of about 11 degrees; the sign is not
-printed, we use the direction the fingers reach best, -x with -11 deg: ``MOVE``) as a minimum-jerk
+printed, we use the direction the fingers reach best, +x with -11 deg: ``MOVE``) as a minimum-jerk
 ramp from the initial pose, output with its derivative ([r; r_dot], 6).
 """
 
@@ -52,7 +52,7 @@ from systems.object_controller import ObjectControllerParams, ObjectStateFeedbac
 # Paper Sec. IV-D: initial conditions (q0 rad, x_o0 m, m, rad), zero velocities.
 INITIAL_CONDITIONS = {1: (Q_EQ, XO_EQ), 2: (Q_IC2, XO_IC2)}
 # The move of Sec. IV: 40 mm along x and about 11 deg (sign ours, see the module docstring).
-MOVE = np.array([-0.040, 0.0, -math.radians(11.0)])
+MOVE = np.array([0.040, 0.0, -math.radians(11.0)])
 CONTROLLERS = ("delta", "feas", "opt")
 
 
@@ -637,6 +637,7 @@ def implemented_loop_poles(result: ClosedLoopResult, params, stride: float = 0.1
     for k in range(0, len(result.times), step):
         x = np.concatenate([result.object_pose[k], np.zeros(3)])
         try:
+            inverse_kinematics(x[:3], delta, result.config.geometry)  # raises: no grasp here
             jac = np.column_stack(
                 [(flow(x + h * e, x) - flow(x - h * e, x)) / (2 * h) for e in np.eye(6)]
             )

@@ -7,7 +7,7 @@ Every control period T_c (default 1 ms, 1 kHz) the controller
    ``ObjectControllerParams.use_object_sensor`` is set). With the fixed contacts of A.2 the fingertip
    centres sit at x_o + R(theta) (+-(r0 + rho), 0), so the pose is their midpoint and the direction
    from centre 2 to centre 1. Our fingertips are discs that roll on the faces, which that closure
-   misreads as object rotation (about 11 deg of error over the paper's move), so by default
+   misreads as object rotation (up to 11 deg of error on the paper's move), so by default
    (``rolling_contacts``) the estimate integrates the rolling from the first tick: contact i moves
    along its face by s_1 = rho (dphi_1 - dtheta), s_2 = -rho (dphi_2 - dtheta) (dphi_i the distal
    link's rotation), see :func:`estimate_object_state`. Rates are the exact time derivatives of the

@@ -40,7 +40,7 @@ def test_ic1_reaches_the_reference_without_static_error_inside_the_cones(ic1_run
     # The reference moved 40 mm and 11 deg; the object ends on it.
     final_reference = ic1_run.reference[-1, :3]
     np.testing.assert_allclose(
-        final_reference - ic1_run.reference[0, :3], [-0.040, 0.0, -math.radians(11)], atol=1e-9
+        final_reference - ic1_run.reference[0, :3], [0.040, 0.0, -math.radians(11)], atol=1e-9
     )
     assert m["final_position_error_mm"] < 0.2
     assert m["final_angle_error_deg"] < 0.2
@@ -108,3 +108,18 @@ def test_cli_sim_prints_metrics_and_saves_a_replay(tmp_path, capsys):
     replay = tmp_path / "hand" / "sim_ic1_nominal_delta0mm.html"
     assert replay.exists() and replay.stat().st_size > 10_000
     assert (tmp_path / "hand" / "sim_ic1_nominal_delta0mm_tracking.png").exists()
+
+
+@pytest.mark.slow
+def test_figures_are_written_with_metrics_per_controller_and_ic(tmp_path):
+    from sims.hand_closed_loop import run_figures
+
+    summary = run_figures(tmp_path, duration=3.0, controllers=("nominal",), progress=False)
+    for key in ("fig2", "fig3", "fig4", "fig5", "fig6"):
+        path = summary["figures"][key]
+        assert path.exists() and path.stat().st_size > 10_000
+    entry = summary["metrics"]["nominal"]
+    assert entry["ic1"]["grasp_kept"] and entry["ic2"]["grasp_kept"]
+    # The implemented loop is stable along the trajectory (the design model's panel need not be).
+    assert entry["ic1_implemented_max_pole_real"] < 0
+    assert entry["ic2_implemented_max_pole_real"] < 0
