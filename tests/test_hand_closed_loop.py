@@ -53,8 +53,8 @@ def test_ic1_reaches_the_reference_without_static_error_inside_the_cones(ic1_run
 
 def test_rolling_estimate_follows_the_true_object(ic1_run):
     error = ic1_run.estimate[:, :3] - ic1_run.object_pose
-    assert np.abs(error[:, :2]).max() < 3e-4  # m
-    assert np.abs(error[:, 2]).max() < math.radians(0.5)
+    assert np.abs(error[:, :2]).max() < 1e-4  # m
+    assert np.abs(error[:, 2]).max() < math.radians(0.2)
 
 
 def test_contact_2_shift_is_physical():
