@@ -5,9 +5,10 @@ Measured in one run, on this machine:
 
 1. the closed loop of ``sims.hand_closed_loop`` (SAP plant at 1 ms, the Python controller at 1 kHz,
    the contact monitor and the logs): real-time factor, target >= 1 (``TARGET_REAL_TIME_FACTOR``);
-2. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
+2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
+3. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
    (no Python in the loop), whose real-time factor bounds what any controller can reach;
-3. one controller tick (``control_law``) in microseconds, the Python cost per control period.
+4. one controller tick (``control_law``) in microseconds, the Python cost per control period.
 """
 
 from __future__ import annotations
@@ -66,6 +67,10 @@ def run(quick: bool = False) -> dict:
     duration = 2.0 if quick else 6.0
     params = controller_params(nominal_gain())
     result = run_closed_loop(ClosedLoopConfig(ic=1, duration=duration), params)
+    slower = run_closed_loop(
+        ClosedLoopConfig(ic=1, duration=duration),
+        controller_params(nominal_gain(), control_period=2e-3),
+    )
     baseline = _plant_only_rtf(duration)
     reference = np.concatenate([XO_EQ, np.zeros(3)])
     origin = (Q_EQ, 0.0)
@@ -81,6 +86,10 @@ def run(quick: bool = False) -> dict:
             "real_time_factor": rtf,
             "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
             "meets_target": float(rtf >= TARGET_REAL_TIME_FACTOR),
+        },
+        "closed_loop_500Hz_controller": {
+            "real_time_factor": slower.metrics["real_time_factor"],
+            "over_1kHz": slower.metrics["real_time_factor"] / rtf,
         },
         "baseline_plant_only": {
             "real_time_factor": baseline,
