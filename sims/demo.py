@@ -7,7 +7,7 @@ Stages, in order (each a function returning a report :class:`~sims.report.Sectio
 2. ``hand_model``: the hand's geometry, linearization and Lipschitz constants against the paper,
    its figure and a Meshcat replay of the grasps (``sims.hand_cli``).
 3. ``hand_closed_loop``: the paper's closed-loop simulations (issue 6's
-   ``sims.hand_closed_loop.run_all``).
+   ``sims.hand_closed_loop.run_figures``, what its ``run_all`` runs).
 4. ``viability_joint``: the single joint of thesis Sec. 2.4.1 (``sims.viability_joint``).
 5. ``viability_arm``: Baxter in joint and Cartesian space on the ideal and the multibody plant
    (``sims.viability_arm``).
@@ -76,6 +76,12 @@ class KernelParams:
 
 
 @dataclass
+class ClosedLoopParams:
+    duration: float = 6.0  # s, the paper's Figs. 2-3
+    controllers: list[str] = field(default_factory=lambda: ["delta", "feas", "opt"])
+
+
+@dataclass
 class DemoConfig:
     """Every parameter of ``rdex demo``; the defaults are the sources' settings."""
 
@@ -86,6 +92,12 @@ class DemoConfig:
     hand_model: HandModelParams = field(default_factory=HandModelParams)
     kernels: KernelParams = field(default_factory=KernelParams)
     arm_hand: ArmHandParams = field(default_factory=ArmHandParams)
+    closed_loop: ClosedLoopParams = field(default_factory=ClosedLoopParams)
+    # The arm-hand runs with the arm still (the fixed-base baseline), next to the moving ones.
+    arm_hand_baseline: bool = True
+    # Scenarios of C^Xi_feas and C^Xi_opt; None: the N that Theorems 1 and 2 ask for. A smaller
+    # N is a truncated run, recorded as such in the gain files.
+    synthesis_samples: int | None = None
     # Replays of the Baxter viability runs (three methods x two tests, ~40 MB each): off by default.
     viability_replays: bool = False
 
@@ -107,7 +119,10 @@ def quick_config(config: DemoConfig) -> DemoConfig:
     c.kernels = dataclasses.replace(
         config.kernels, lengths=[1.5], methods="certified", gilbert_tan=False, double_pendulum=False
     )
-    c.arm_hand = dataclasses.replace(config.arm_hand, duration=0.6)
+    c.arm_hand = dataclasses.replace(config.arm_hand, duration=0.4)
+    c.closed_loop = dataclasses.replace(config.closed_loop, duration=1.0, controllers=["nominal"])
+    c.synthesis_samples = 200
+    c.arm_hand_baseline = False
     return c
 
 
@@ -194,9 +209,10 @@ def stage_synthesis(ctx: StageContext) -> Section:
     controllers = importlib.import_module("synthesis.controllers")
     # Gains are cached as <out>/gains/<name>.json and reused while their spec hash matches.
     rows, summary = [], {}
+    config = controllers.SynthesisConfig(samples=ctx.config.synthesis_samples)
     for name in controllers.CONTROLLERS:
         t0 = time.perf_counter()
-        gains = load_or_synthesize(name, ctx.out)
+        gains = load_or_synthesize(name, ctx.out, config)
         meta = gains.metadata
         summary[name] = {k: v for k, v in meta.items() if k not in ("support", "config")}
         rows.append(
@@ -372,9 +388,12 @@ _CLOSED_LOOP_KEYS = (
 
 
 def stage_hand_closed_loop(ctx: StageContext) -> Section:
-    run_all = _require("sims.hand_closed_loop", "run_all")
-    # run_all reads the gains the synthesis stage cached under <out>/gains and writes <out>/hand.
-    result = run_all(ctx.out)
+    run_figures = _require("sims.hand_closed_loop", "run_figures")
+    # It reads the gains the synthesis stage cached under <out>/gains and writes <out>/hand.
+    p = ctx.config.closed_loop
+    result = run_figures(
+        ctx.out, duration=p.duration, controllers=tuple(p.controllers), progress=False
+    )
     folder = output_dir(ctx.out, "hand")
     write_json(folder / "demo_hand_closed_loop.json", result)
     section = Section(
@@ -662,7 +681,14 @@ def stage_arm_hand(ctx: StageContext) -> Section:
     meshcat = ctx.meshcat
     if meshcat is not None:
         meshcat.Delete()
-    result = run_arm_hand(ctx.config.arm_hand, folder, meshcat, progress=False, gain_dir=ctx.out)
+    result = run_arm_hand(
+        ctx.config.arm_hand,
+        folder,
+        meshcat,
+        baseline=ctx.config.arm_hand_baseline,
+        progress=False,
+        gain_dir=ctx.out,
+    )
     write_json(folder / "arm_hand.json", result)
     section = Section(
         "Beyond both sources: Baxter carrying the two-finger hand",

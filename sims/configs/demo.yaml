@@ -96,4 +96,8 @@ arm_hand:
     contact_stiffness: 10000.0
     contact_dissipation: 0.05
   controllers: [scenario, stand_in]
+closed_loop:
+  duration: 6.0
+  controllers: [delta, feas, opt]
+arm_hand_baseline: true
 viability_replays: false
