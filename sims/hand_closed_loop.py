@@ -447,10 +447,11 @@ def gain_in_si(gain, metadata: dict | None = None) -> np.ndarray:
     return gain
 
 
-def controller_gain(name: str, out_dir="out") -> tuple[np.ndarray, dict]:
+def controller_gain(name: str, out_dir="out", synthesis=None) -> tuple[np.ndarray, dict]:
     """(L_c in SI, description) of controller ``name``: "delta" | "feas" | "opt" from the synthesis
     (``synthesis.controllers.load_or_synthesize``: the gain file under ``out_dir/gains`` when it
-    matches the current model and spec, else synthesized), or "nominal" (:func:`nominal_gain`)."""
+    matches the current model and spec, else synthesized), or "nominal" (:func:`nominal_gain`).
+    ``synthesis`` is a ``synthesis.controllers.SynthesisConfig`` (default: the paper's Sec. IV-C)."""
     if name not in GAIN_SOURCES:
         raise ValueError(f"controller={name!r}; valid: {', '.join(GAIN_SOURCES)}")
     if name == "nominal":
@@ -459,9 +460,9 @@ def controller_gain(name: str, out_dir="out") -> tuple[np.ndarray, dict]:
             "omega_rad_s": NOMINAL_OMEGA,
             "zeta": NOMINAL_ZETA,
         }
-    from synthesis.controllers import load_or_synthesize
+    from synthesis.controllers import SynthesisConfig, load_or_synthesize
 
-    gains = load_or_synthesize(name, out_dir)
+    gains = load_or_synthesize(name, out_dir, SynthesisConfig() if synthesis is None else synthesis)
     return gain_in_si(gains.gain, gains.metadata), {
         "controller": name,
         "spec_hash": gains.metadata.get("spec_hash"),
@@ -469,14 +470,15 @@ def controller_gain(name: str, out_dir="out") -> tuple[np.ndarray, dict]:
     }
 
 
-def load_gain_file(path, name: str) -> np.ndarray:
+def load_gain_file(path, name: str, synthesis=None) -> np.ndarray:
     """L_c (SI) from a gain file, which must match the current hand model and synthesis spec
     (ValueError naming both hashes otherwise)."""
     from synthesis.controllers import SynthesisConfig, load_gains, model_fingerprint, spec_hash
 
     if name not in CONTROLLERS:
         raise ValueError(f"controller={name!r}; valid: {', '.join(CONTROLLERS)}")
-    expected = spec_hash(name, SynthesisConfig(), model_fingerprint())
+    config = SynthesisConfig() if synthesis is None else synthesis
+    expected = spec_hash(name, config, model_fingerprint())
     gains = load_gains(path, expected)
     return gain_in_si(gains.gain, gains.metadata)
 
@@ -690,7 +692,12 @@ def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: di
 
 
 def run_figures(
-    out_dir="out", *, duration: float = 6.0, controllers=GAIN_SOURCES, progress=True
+    out_dir="out",
+    *,
+    duration: float = 6.0,
+    controllers=GAIN_SOURCES,
+    progress=True,
+    synthesis=None,
 ) -> dict:
     """Figs. 2-6 for every controller whose gain is available, plus the metrics table."""
     from pathlib import Path
@@ -701,7 +708,7 @@ def run_figures(
     gains, skipped = {}, {}
     for name in controllers:
         try:
-            gains[name] = controller_gain(name, out_dir)[0]
+            gains[name] = controller_gain(name, out_dir, synthesis)[0]
         except (RuntimeError, ValueError) as err:  # synthesis failure: report, draw the others
             skipped[name] = str(err)
     runs = [(ic, name) for ic in (1, 2) for name in gains]
@@ -766,19 +773,21 @@ def run_figures(
     return summary
 
 
-def run_all(out_dir="out", *, replay: bool = True) -> dict:
+def run_all(out_dir="out", *, replay: bool = True, synthesis=None) -> dict:
     """Everything of this section for the demo: Figs. 2-6 and the metrics per controller and IC
     (Monte Carlo excluded: ``rdex hand montecarlo``), plus a Meshcat replay of the Fig. 4 run."""
     from pathlib import Path
 
     from sims.common import output_dir, save_replay, start_meshcat
 
-    summary = run_figures(out_dir)
+    summary = run_figures(out_dir, synthesis=synthesis)
     if replay and summary.get("strobe_controller"):
         name = summary["strobe_controller"]
         meshcat = start_meshcat()
         run_closed_loop(
-            ClosedLoopConfig(ic=2), controller_params(controller_gain(name, out_dir)[0]), meshcat
+            ClosedLoopConfig(ic=2),
+            controller_params(controller_gain(name, out_dir, synthesis)[0]),
+            meshcat,
         )
         path = output_dir(Path(out_dir), "hand") / f"closed_loop_ic2_{name}.html"
         summary["replay"] = save_replay(meshcat, path)

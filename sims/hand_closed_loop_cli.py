@@ -34,7 +34,7 @@ def run_sim(args) -> int:
     out = output_dir(args.out, "hand")
     # Bad input first, before any synthesis runs.
     config = ClosedLoopConfig(ic=args.ic, delta=args.delta * 1e-3, duration=args.duration)
-    gain, info = controller_gain(args.controller, args.out)
+    gain, info = controller_gain(args.controller, args.out, _synthesis(args))
     meshcat = start_meshcat() if args.meshcat else None
     result = run_closed_loop(config, controller_params(gain), meshcat)
     stem = f"sim_ic{args.ic}_{args.controller}_delta{args.delta:g}mm"
@@ -73,7 +73,12 @@ def run_sim(args) -> int:
 def run_figures_command(args) -> int:
     from sims.hand_closed_loop import run_figures
 
-    summary = run_figures(args.out, duration=args.duration)
+    summary = run_figures(
+        args.out,
+        duration=args.duration,
+        controllers=tuple(args.controllers),
+        synthesis=_synthesis(args),
+    )
     if args.json:
         print_json(summary)
     else:
@@ -88,7 +93,8 @@ def run_montecarlo_command(args) -> int:
     from sims.hand_closed_loop import controller_gain
     from sims.hand_montecarlo import run_monte_carlo
 
-    gains = {name: controller_gain(name, args.out)[0] for name in args.controllers}
+    synthesis = _synthesis(args)
+    gains = {name: controller_gain(name, args.out, synthesis)[0] for name in args.controllers}
     report = run_monte_carlo(
         args.runs,
         gains,
@@ -110,6 +116,33 @@ def run_montecarlo_command(args) -> int:
     return 0
 
 
+def _synthesis(args):
+    """The synthesis configuration: the paper's D-region unless --r / --mu change it."""
+    if args.r is None and args.mu is None:
+        return None
+    import dataclasses
+
+    from synthesis.controllers import SynthesisConfig
+    from synthesis.dregion import DRegion
+
+    config = SynthesisConfig()
+    if args.r is not None:
+        config = dataclasses.replace(config, region=dataclasses.replace(config.region, r=args.r))
+    if args.mu is not None:
+        config = dataclasses.replace(config, mu=args.mu)
+    DRegion(config.region.alpha, config.region.theta_deg, config.region.r)  # validates
+    return config
+
+
+def _add_synthesis_args(parser):
+    parser.add_argument(
+        "--r", type=float, default=None, help="D-region disk radius of the synthesis (paper: 7)"
+    )
+    parser.add_argument(
+        "--mu", type=float, default=None, help="normalisation bound mu of the synthesis (1)"
+    )
+
+
 def _positive(kind):
     def parse(text):
         value = kind(text)
@@ -124,6 +157,7 @@ def _positive(kind):
 def _add_sim(subparsers, help_text):
     parser = subparsers.add_parser("sim", help=help_text, description=help_text)
     add_output_args(parser)
+    _add_synthesis_args(parser)
     parser.add_argument("--ic", type=int, choices=(1, 2), default=1, help="initial condition (1)")
     parser.add_argument(
         "--controller", choices=CONTROLLER_CHOICES, default="opt", help="gain (opt)"
@@ -140,13 +174,22 @@ def _add_sim(subparsers, help_text):
 def _add_figures(subparsers, help_text):
     parser = subparsers.add_parser("figures", help=help_text, description=help_text)
     add_output_args(parser)
+    _add_synthesis_args(parser)
     parser.add_argument("--duration", type=_positive(float), default=6.0, help="seconds (6)")
+    parser.add_argument(
+        "--controllers",
+        nargs="+",
+        choices=CONTROLLER_CHOICES,
+        default=list(CONTROLLER_CHOICES),
+        help="controllers to draw (delta feas opt nominal)",
+    )
     parser.set_defaults(run=run_figures_command)
 
 
 def _add_montecarlo(subparsers, help_text):
     parser = subparsers.add_parser("montecarlo", help=help_text, description=help_text)
     add_output_args(parser)
+    _add_synthesis_args(parser)
     parser.add_argument(
         "--runs", type=_positive(int), default=20, help="draws of (delta, x_o0) (20)"
     )
