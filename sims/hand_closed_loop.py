@@ -667,7 +667,12 @@ def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: di
         [[complex(-region.alpha, corner)], arc[::-1], [complex(-region.alpha, -corner)]]
     )
     for ax, (subtitle, sets) in zip(axes[0], panels, strict=True):
-        ax.fill(boundary.real, boundary.imag, color="0.85", label="D-region")
+        ax.fill(
+            boundary.real,
+            boundary.imag,
+            color="0.85",
+            label=f"D-region (alpha {region.alpha}, theta {region.theta_deg} deg, r {region.r})",
+        )
         for name, poles in sets.items():
             if poles.size:
                 ax.plot(
@@ -743,6 +748,7 @@ def run_figures(
                 pole_sets,
                 out / f"closed_loop_poles_ic{ic}.png",
                 f"IC{ic}: closed-loop poles along the trajectory (paper Fig. {fig_no + 3})",
+                region=None if synthesis is None else synthesis.region,
                 implemented=implemented,
             )
             for name in pole_sets:
