@@ -279,10 +279,10 @@ class _BoundsEvaluator:
     mirrored limits, so ``lb(q, v) = -ub(-q, -v)`` holds exactly and no side is favoured.
 
     :meth:`reference` is the formulation (any batch shape, every method). One state of the
-    ``viability`` or ``robust`` method, the case of a control loop, takes :meth:`_hot_path`: the
-    same floating-point operations in the same order, so the same bits, with the constants
-    precomputed and the intermediates in preallocated per-thread buffers (at 14 joints the cost
-    is the number of numpy calls, not the arithmetic).
+    ``viability`` or ``robust`` method, the case of a control loop, takes the hot path of
+    :func:`_hot_path_function`: the same floating-point operations in the same order, so the
+    same bits, with the constants precomputed and the intermediates in preallocated per-thread
+    buffers (at 14 joints the cost is the number of numpy calls, not the arithmetic).
     """
 
     def __init__(self, limits: JointLimits, dt: float, w: np.ndarray, method: str):
@@ -311,7 +311,11 @@ class _BoundsEvaluator:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         if q.shape in self._hot_shapes and v.shape in self._hot_shapes:
-            return self._hot_path(q, v)
+            try:
+                hot_path = self._hot_functions.bounds
+            except AttributeError:  # first call in this thread
+                hot_path = self._hot_functions.bounds = _hot_path_function(self)
+            return hot_path(q, v)
         return self.reference(q, v)
 
     def reference(self, q, v) -> tuple[np.ndarray, np.ndarray]:
@@ -380,13 +384,6 @@ class _BoundsEvaluator:
             ub = np.where(viable, ub, brake)
         return lb, ub
 
-    def _hot_path(self, q, v) -> tuple[np.ndarray, np.ndarray]:
-        try:
-            bounds = self._hot_functions.bounds
-        except AttributeError:  # first call in this thread
-            bounds = self._hot_functions.bounds = _hot_path_function(self)
-        return bounds(q, v)
-
 
 def _hot_path_function(e: _BoundsEvaluator) -> Callable:
     """The hot path of ``e``: :meth:`_BoundsEvaluator.reference` for one state of ``e.n``
@@ -395,10 +392,13 @@ def _hot_path_function(e: _BoundsEvaluator) -> Callable:
     Each call is the reference line quoted in its comment, with the same operands in the same
     order, so the result is the same bits; independent lines with the same operation share one
     call over adjacent rows. The constants are full arrays (a Python float operand costs a
-    conversion per call) computed by the reference's expressions. Only the final decision,
-    "every joint viable and no crossing", is written differently, as an exact equivalent:
-    ``v <= fl(min(v_max, s) + tol)`` iff ``v <= fl(v_max + tol)`` and ``v <= fl(s + tol)``
-    (rounding is monotone). When it fails, the shared ``_inside`` and ``_resolve`` finish.
+    conversion per call) computed by the reference's expressions. Three rewrites are exact
+    identities: the mirrored side's ``(-v) c`` as ``v (-c)`` (rounding is sign-symmetric),
+    ``x - w`` as ``x + (-w)`` (IEEE defines it so), and the final decision, "every joint viable
+    and no crossing": ``v <= fl(min(v_max, s) + tol)`` iff ``v <= fl(v_max + tol)`` and
+    ``v <= fl(s + tol)`` (rounding is monotone). When that decision fails, the shared
+    ``_inside`` and ``_resolve`` finish the call. tests/test_viability_fast_path.py checks the
+    bits against the reference.
     """
     n, dt = e.n, e.dt
     size = 2 * n

@@ -11,6 +11,7 @@ w_max > 0, on Baxter's limits and on random asymmetric limit sets, at several dt
 
 from __future__ import annotations
 
+import sys
 import threading
 import warnings
 
@@ -188,10 +189,15 @@ def test_threads_do_not_share_buffers():
                     errors.append((offset, rep, k))
 
     threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads often, also in the middle of a call
+    try:
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(interval)
     assert not errors, errors[:5]
 
 
