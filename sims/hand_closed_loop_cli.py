@@ -219,3 +219,14 @@ CLOSED_LOOP_SUBCOMMANDS = {
     ),
     "montecarlo": (_add_montecarlo, "Monte Carlo over delta and initial grasps: success rates"),
 }
+
+
+def build_parser_for_tests(argv):
+    """Parses ``rdex hand <argv>`` with the closed-loop subcommands only (for tests)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="rdex hand")
+    commands = parser.add_subparsers(dest="subcommand", required=True)
+    for add, help_text in CLOSED_LOOP_SUBCOMMANDS.values():
+        add(commands, help_text)
+    return parser.parse_args(argv)

@@ -123,3 +123,26 @@ def test_figures_are_written_with_metrics_per_controller_and_ic(tmp_path):
     # The implemented loop is stable along the trajectory (the design model's panel need not be).
     assert entry["ic1_implemented_max_pole_real"] < 0
     assert entry["ic2_implemented_max_pole_real"] < 0
+
+
+def test_cli_figures_with_a_synthesis_region(tmp_path, capsys):
+    from sims.cli import main
+    from sims.hand_closed_loop_cli import _synthesis, build_parser_for_tests
+
+    args = build_parser_for_tests(["figures", "--r", "300", "--mu", "2"])
+    config = _synthesis(args)
+    assert config.region.r == 300 and config.mu == 2 and config.region.alpha == 0.5
+    argv = [
+        "hand",
+        "figures",
+        "--controllers",
+        "nominal",
+        "--duration",
+        "0.3",
+        "--out",
+        str(tmp_path),
+    ]
+    assert main([*argv, "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary["figures"]) == {"fig2", "fig3", "fig4", "fig5", "fig6"}
+    assert summary["metrics"]["nominal"]["ic2"]["grasp_kept"] is True
