@@ -366,9 +366,12 @@ class ObjectStateFeedback(LeafSystem):
 
 
 __all__ = [
+    "INTERNAL_FORCE_STRATEGIES",
     "ObjectControllerParams",
     "ObjectStateFeedback",
+    "contact_shifts",
     "control_law",
     "estimate_object_state",
+    "estimated_grasp_map",
     "internal_force",
 ]
