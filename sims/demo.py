@@ -487,11 +487,12 @@ def stage_viability_joint(ctx: StageContext) -> Section:
         if "robust" in rows:
             robust_steps[title] = rows["robust"]["steps_in_violation"]
     for title, steps in robust_steps.items():
+        in_thesis = "multibody" not in title
         section.comparisons.append(
             Comparison(
                 f"robust bounds, {title}: steps in violation",
                 str(steps),
-                "0 (Figs. 2.6-2.11)",
+                "0 (Figs. 2.6-2.11)" if in_thesis else "- (the thesis has the ideal joint only)",
                 "" if steps == 0 else "see docs/viability.md",
             )
         )
@@ -542,6 +543,20 @@ def stage_viability_arm(ctx: StageContext) -> Section:
                 )
             for label, replay in entry.get("replays", {}).items():
                 section.links.append((f"replay {name} {label}", Path(replay)))
+        real = result["plants"].get("multibody", {}).get("table", {}).get("robust")
+        if real is not None:
+            section.comparisons.append(
+                Comparison(
+                    f"{name}, Baxter MultibodyPlant, robust: max position violation [rad]",
+                    _fmt(real["max_position_violation"], 3),
+                    "- (the thesis simulates the ideal plant only)",
+                    ""
+                    if real["steps_in_violation"] == 0
+                    else "the real plant's acceleration differs from a + w (torque held over the "
+                    "period, M and the bias change within it): that gap is a disturbance the "
+                    "filter was not told about (docs/baxter.md)",
+                )
+            )
         ideal = result["plants"].get("ideal", {}).get("table", {}).get("robust")
         if ideal is not None:
             section.comparisons.append(
@@ -609,8 +624,9 @@ def stage_kernels(ctx: StageContext) -> Section:
                         f"extended Bravo box count, threshold 1/{round(1 / fraction)}, l = {length:g} m",
                         str(run["boxes"]),
                         str(run["thesis_boxes"]),
-                        "box counts depend on the bisection and merge order, which the thesis "
-                        "does not fully specify"
+                        "the thesis' list management (Alg. 8 discards a kept box with its areas, "
+                        "Alg. 9 re-analyzes whole strips) is not recoverable from the text and "
+                        "ours refines more, so we keep more, more accurate boxes (docs/kernels.md)"
                         if run["boxes"] != run["thesis_boxes"]
                         else "",
                     )
@@ -621,8 +637,12 @@ def stage_kernels(ctx: StageContext) -> Section:
                         f"extended Bravo v at q = 0, threshold 1/{round(1 / fraction)}, l = {length:g} m",
                         _fmt(run["v_at_q0_approx"]),
                         _fmt(run["thesis_v_at_q0"]),
-                        "the thesis measures against its brute-force 1.92, ours against the exact "
-                        "kernel of this length",
+                        "the thesis' value is for its (l = 2 m) pendulum and its own box lists; "
+                        "at l = 1.5 m the exact kernel reaches the bound 2.0 at q = 0, and the "
+                        "literal Alg. 8 can discard the top-left strip (docs/kernels.md)"
+                        if abs(length - 1.5) < 1e-9
+                        else "more boxes refine closer to the exact kernel (1.9238 rad/s); the "
+                        "thesis' list management is not recoverable from the text",
                     )
                 )
             rows.append(
