@@ -51,3 +51,17 @@ def test_cli_montecarlo_json(tmp_path, capsys):
     assert report["backend"] == "serial"
     assert report["summary"]["nominal"]["runs"] == 1
     assert (tmp_path / "hand" / "montecarlo.json").exists()
+
+
+def test_scheduler_address_on_loopback_equals_serial_run():
+    """The `--scheduler ADDRESS` path: a TCP scheduler on 127.0.0.1 (in-process workers)."""
+    from distributed import LocalCluster
+
+    kwargs = {"seed": 1, "duration": 0.3, "progress": False}
+    with LocalCluster(
+        n_workers=1, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = run_monte_carlo(1, GAINS, scheduler=cluster.scheduler_address, **kwargs)
+    serial = run_monte_carlo(1, GAINS, workers=1, **kwargs)
+    assert remote["scheduler"].startswith("tcp://127.0.0.1:")
+    assert remote["rows"] == serial["rows"]
