@@ -101,8 +101,9 @@ def plot_poles(results: list[dict], region, path, max_points: int = 20000):
     colors = {"delta": "tab:red", "feas": "tab:blue", "opt": "tab:green"}
     for res in results:
         poles = res["poles"].ravel()
-        if poles.size > max_points:
-            poles = poles[:: poles.size // max_points]
+        if poles.size > max_points:  # a fixed random subset: a stride would skip conjugates
+            pick = np.random.default_rng(0).choice(poles.size, max_points, replace=False)
+            poles = poles[pick]
         ax.scatter(
             poles.real,
             poles.imag,

@@ -245,7 +245,7 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 12,
+    add_per_round: int = 40,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
     drop_inactive: float | None = 5e-4,
