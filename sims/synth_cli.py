@@ -126,11 +126,31 @@ def plot_poles(results: list[dict], region, path, max_points: int = 20000):
     return path
 
 
+def sample_size_line(name: str, need: dict) -> str:
+    """The formula's N beside the paper's, with the reading used."""
+    from synthesis.scenario_bounds import sample_size, sample_size_optimality
+
+    d = need["n_decision"]
+    if name == "feas":
+        eps, beta = need["epsilon_a_priori"], need["beta"]
+        return (
+            f"Theorem 1, eq. (25): eps={eps}, beta={beta}, d={d} -> N={need['N']} "
+            f"(d={d - 1} without gamma: {sample_size(eps, beta, d - 1)}; the paper prints 111)"
+        )
+    args = (need["epsilon_optimality"], need["beta"], need["lipschitz"], need["n_xi"])
+    return (
+        f"Theorem 2, eq. (29), reading L={args[2]}, eps={args[0]}, beta={args[1]}, n_xi={args[3]}: "
+        f"d={d} -> N={need['N']}, d={d - 1} -> N={sample_size_optimality(*args, d - 1)} "
+        f"(the paper prints 111714), margin={need['margin']:.4g}"
+    )
+
+
 def run(args) -> int:
     from sims.common import output_dir, print_json, write_json
     from synthesis.controllers import (
         gains_path,
         load_or_synthesize,
+        required_samples,
         validate_gains,
         validation_batch,
     )
@@ -138,7 +158,14 @@ def run(args) -> int:
     config = config_from_args(args)
     names = CONTROLLERS if args.controller == "all" else (args.controller,)
     out = output_dir(args.out)
-    report: dict = {"controllers": {}, "config": config.as_dict()}
+    report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
+    for name in names:
+        if name == "delta":
+            continue
+        need = required_samples(name, config)
+        report["sample_sizes"][name] = need
+        if not args.json:
+            print(sample_size_line(name, need))
     gains = {}
     failed = []
     for name in names:
