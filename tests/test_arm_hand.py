@@ -92,3 +92,38 @@ def test_bad_parameters_are_named():
         ArmHandParams().arm.__class__(amplitude=[0.1, 0.2])
     with pytest.raises(ValueError, match="telepathy"):
         ArmHandParams(controllers=["telepathy"])
+
+
+def test_hand_plane_starts_level(moving_run):
+    """Gravity is normal to the hand plane at the start (A.3): the palm's z axis points up."""
+    plant = moving_run.handles.plant
+    context = plant.CreateDefaultContext()
+    R_WH = moving_run.handles.palm.CalcPoseInWorld(context).rotation().matrix()
+    np.testing.assert_allclose(R_WH[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+
+
+def test_cli_writes_metrics_and_figures(tmp_path, capsys):
+    import json
+
+    from sims.cli import main
+
+    status = main(
+        [
+            "arm-hand",
+            "--duration",
+            "0.3",
+            "--no-baseline",
+            "--controller",
+            "stand_in",
+            "--json",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert status == 0
+    payload = json.loads(capsys.readouterr().out)
+    run = payload["runs"]["stand_in, arm moving"]
+    assert run["completed"] and run["arm"]["max_position_violation"] == 0.0
+    for figure in payload["figures"]:
+        assert (tmp_path / "arm_hand" / figure.split("/")[-1]).stat().st_size > 1000
+    assert main(["arm-hand", "--duration", "-1", "--out", str(tmp_path)]) == 2
