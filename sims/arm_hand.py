@@ -8,11 +8,16 @@ welded to a ``hand_palm`` frame fixed on the left gripper, and whose object sits
 in that palm frame (the hand's plane moves with the wrist).
 
 * Arm: ``TaskSpaceViabilityQP`` (2.56) drives the left gripper along a closed path, its bounds
-  ``RobustViabilityFilter``'s (Alg. 3-4); a held disturbance ``w`` (velocity-sign adversary,
-  ``w_max = a_max / 3`` capped to (2.28)) is added; ``ArmComputedTorque`` turns ``a + w`` into the
-  arm's torques on the combined plant.
-* Hand: :class:`systems.mounted_hand.ObjectPDStandIn` (a stand-in for the scenario controller,
-  see there) moves the object in the hand frame.
+  the robust viability bounds of Alg. 3-4 (as in ``RobustViabilityFilter``); a held disturbance
+  ``w`` (velocity-sign adversary, ``w_max = a_max / 3`` capped to (2.28)) is added;
+  ``ArmComputedTorque`` turns ``a + w`` into the arm's torques on the combined plant.
+* Hand: ``hand.controller = "scenario"``, the paper's object-level state feedback
+  (``systems.object_controller.ObjectStateFeedback``, eqs. 3 and 15) plus
+  ``MountedGravityCompensation``; or ``"stand_in"``, the object-level PID
+  ``systems.mounted_hand.ObjectPDStandIn`` through the same torque map. :func:`run_arm_hand`
+  runs every controller of ``ArmHandParams.controllers``.
+* The hand plane starts level (gravity normal to it, A.3) and the task keeps the gripper's
+  orientation.
 
 The object-level model of the paper assumes a fixed hand base. Here the base accelerates; the
 resulting inertial force on the object is an unmodelled disturbance. :func:`run_arm_hand` measures

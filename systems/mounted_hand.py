@@ -6,11 +6,13 @@ welded to Baxter's wrist, in one MultibodyPlant with the arm.
   the arm's model. ``systems.acceleration_plant.InverseDynamicsTorque`` needs one actuator per plant
   velocity; here the hand's fingers and the object's planar joint are velocities too.
 * :class:`ObjectPDStandIn`: a **stand-in** for the scenario controller of paper Sec. IV
-  (``ObjectStateFeedback`` of issue 6, not in the tree when this was written): an object-level PD
-  in the hand frame, mapped to joint torques by the same grasp-map torque map, eq. (3),
+  (written before ``systems.object_controller.ObjectStateFeedback`` landed; kept as a stiff
+  comparison): an object-level PID in the hand frame, mapped to joint torques by the same grasp-map torque map, eq. (3),
   ``tau = J_h^T G_hat^+ u + J_h^T N_G lambda``, with a constant squeeze ``lambda`` and gravity
   compensation (the hand's plane turns with the wrist, so gravity has an in-plane component that
   changes with the arm's pose).
+* :class:`MountedGravityCompensation`: the torques that cancel gravity on the fingers and the
+  object of a hand whose plane turns with the wrist (added to ``ObjectStateFeedback``'s output).
 * :class:`ContactForceMonitor`: the normal and tangential contact force at each fingertip, for
   the friction-cone check.
 
