@@ -768,6 +768,10 @@ def run_arm_hand(
     if "scenario" in params.controllers:
         params, result["scenario_gain"] = resolve_gain(params, gain_dir)
     cases = [(c, s) for c in params.controllers for s in ((False, True) if baseline else (False,))]
+    if meshcat is not None:
+        # Baxter's left side and the hand, from the front-left (the view a previous scene set is
+        # replaced).
+        meshcat.SetCameraPose(camera_in_world=[2.6, 1.8, 1.1], target_in_world=[0.6, 0.6, 0.1])
     runs: dict[str, ArmHandRun] = {}
     for index, (controller, still) in enumerate(
         tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress)
