@@ -98,11 +98,12 @@ class ArmMotionParams:
     amplitude: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.10])  # m
     period: float = 4.0  # s
     method: str = "robust"  # bounds of the QP: naive | viability | robust
-    # The velocity-sign adversary with w_max = a_max / 3 (capped to (2.28)), injected at 80 %:
-    # the other 20 % is left for the hand's unmodelled reaction on the light wrist joints (with
-    # the full w_max injected, left_w2 overshoots its limit by ~1e-3 rad; docs/demo.md).
+    # The velocity-sign adversary with w_max = a_max / 3 (capped to (2.28)), injected at 70 %:
+    # the other 30 % is left for the real plant's gap to q'' = a + w (the hand's reaction on the
+    # light wrist, the discrete plant's one-step torque delay). At 80 % a wrist joint exceeds its
+    # speed limit by ~2e-3 rad/s, at 100 % left_w2 its position limit by ~5e-2 rad (docs/demo.md).
     disturbance: DisturbanceParams = field(
-        default_factory=lambda: DisturbanceParams(kind="sign", injected_fraction=0.8)
+        default_factory=lambda: DisturbanceParams(kind="sign", injected_fraction=0.7)
     )
     # The arm's inverse-dynamics torque is recomputed at this servo period from the held
     # acceleration (as the thesis' controller runs: 1 kHz torque loop, 100 Hz QP).
@@ -177,7 +178,7 @@ class ArmHandParams:
     time_step: float = 1e-3  # s, discrete plant (SAP)
     log_period: float = 2e-3  # s
     # The palm frame H sits this far out along the left gripper frame's z axis.
-    palm_offset: float = 0.07  # m
+    palm_offset: float = 0.02  # m
     # True: the hand plane starts horizontal (gravity normal to it, A.3); False: the plane is
     # fixed in the gripper frame (H's y along G's z), so gravity acts in the plane.
     hand_plane_level: bool = True
@@ -771,7 +772,7 @@ def run_arm_hand(
     if meshcat is not None:
         # Baxter's left side and the hand, from the front-left (the view a previous scene set is
         # replaced).
-        meshcat.SetCameraPose(camera_in_world=[2.6, 1.8, 1.1], target_in_world=[0.6, 0.6, 0.1])
+        meshcat.SetCameraPose(camera_in_world=[1.5, 1.6, 0.45], target_in_world=[0.7, 0.85, -0.1])
     runs: dict[str, ArmHandRun] = {}
     for index, (controller, still) in enumerate(
         tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress)

@@ -63,7 +63,7 @@ arm_hand:
   duration: 6.0
   time_step: 0.001
   log_period: 0.002
-  palm_offset: 0.07
+  palm_offset: 0.02
   hand_plane_level: true
   arm:
     dt: 0.01
@@ -78,7 +78,7 @@ arm_hand:
       ratio: 0.3333333333333333
       cap_to_admissible: true
       seed: 0
-      injected_fraction: 0.8
+      injected_fraction: 0.7
     torque_period: 0.001
   hand:
     controller: scenario
