@@ -544,6 +544,19 @@ def _run_pendulum(args) -> int:
     return 0
 
 
+def double_pendulum_summary(report: dict) -> str:
+    """One line of the double-pendulum report for the terminal."""
+    sims = report["simulations"]
+    certified = report["certified"]["position_dependent"]
+    return (
+        f"double pendulum: braking authority up >= {np.round(certified['accel_up_min'], 3)}, "
+        f"down >= {np.round(certified['accel_down_min'], 3)} rad/s^2, w_max = "
+        f"{np.round(certified['w_max'], 3)}; certified {report['grid_states_in_certified_set']}"
+        f" of {report['grid_states_viable_union']} viable grid states; sims: max violation "
+        f"{sims['max_limit_violation']:.2e}, saturation acted: {sims['saturation_acted']}"
+    )
+
+
 def _run_double_pendulum(args) -> int:
     out = output_dir(args.out)
     meshcat = start_meshcat() if args.meshcat else None
@@ -554,13 +567,7 @@ def _run_double_pendulum(args) -> int:
     if args.json:
         print_json(report)
     else:
-        sims = report["simulations"]
-        print(
-            f"double pendulum: a_max = {np.round(report['certified']['a_max'], 3)}, w_max = "
-            f"{np.round(report['certified']['w_max'], 3)}; certified {report['grid_states_in_certified_set']}"
-            f" of {report['grid_states_viable_union']} viable grid states; sims: max violation "
-            f"{sims['max_limit_violation']:.2e}, saturation acted: {sims['saturation_acted']}"
-        )
+        print(double_pendulum_summary(report))
     if meshcat is not None:
         keep_meshcat_alive(meshcat, hold=not args.no_hold)
     return 0

@@ -257,3 +257,7 @@ def test_cli_double_pendulum_json(tmp_path, capsys):
     for key in ("v_max_viable_at_q0_exact", "v_max_viable_at_q0_approx", "box_count", "seconds"):
         assert key in report
     assert (tmp_path / "kernel_double_pendulum.png").is_file()
+    # The terminal summary reads the same report (it once named keys the report no longer had).
+    from sims.kernel_cli import double_pendulum_summary
+
+    assert "viable grid states" in double_pendulum_summary(report)
