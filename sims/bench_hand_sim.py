@@ -13,10 +13,11 @@ Measured in one run, on this machine:
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
+
+from sims.common import bench_main
 
 TARGET_REAL_TIME_FACTOR = 1.0
 
@@ -107,11 +108,13 @@ def print_report(results: dict) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 s instead of 6 s of simulation")
-    args = parser.parse_args(argv)
-    print_report(run(quick=args.quick))
-    return 0
+    return bench_main(
+        __doc__.splitlines()[0],
+        run,
+        print_report,
+        argv,
+        quick_help="2 s instead of 6 s of simulation",
+    )
 
 
 if __name__ == "__main__":

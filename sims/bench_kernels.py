@@ -11,10 +11,10 @@ Run: ``python -m sims.bench_kernels [--json]``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import timeit
 
+from sims.common import bench_main
 from synthesis import kernels as K
 
 TARGET_CERTIFIED_MS = 10.0
@@ -85,18 +85,9 @@ def print_report(results: dict, file=None) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
-    parser.add_argument("--json", action="store_true", help="print the numbers as JSON")
-    args = parser.parse_args(argv)
-    results = run(quick=args.quick)
-    if args.json:
-        from sims.common import print_json
-
-        print_json(results)
-    else:
-        print_report(results)
-    return 0
+    return bench_main(
+        __doc__.splitlines()[0], run, print_report, argv, quick_help="fewer repetitions"
+    )
 
 
 if __name__ == "__main__":

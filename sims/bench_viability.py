@@ -15,7 +15,6 @@ Run: ``python -m sims.bench_viability [--quick]``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import timeit
 
@@ -24,6 +23,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import ZeroOrderHold
 
 from models import baxter
+from sims.common import bench_main
 from synthesis.viability import acceleration_bounds, is_viable
 from systems.viability_filter import RobustViabilityFilter, ViabilityFilterParams
 
@@ -181,18 +181,9 @@ def print_report(results: dict, file=None) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="10x fewer repetitions")
-    parser.add_argument("--json", action="store_true", help="print the numbers as JSON")
-    args = parser.parse_args(argv)
-    results = run(quick=args.quick)
-    if args.json:
-        from sims.common import print_json
-
-        print_json(results)
-    else:
-        print_report(results)
-    return 0
+    return bench_main(
+        __doc__.splitlines()[0], run, print_report, argv, quick_help="10x fewer repetitions"
+    )
 
 
 if __name__ == "__main__":

@@ -95,3 +95,17 @@ def keep_meshcat_alive(meshcat, *, hold: bool = True) -> None:
             time.sleep(0.5)
     except KeyboardInterrupt:
         print("stopped", file=sys.stderr)
+
+
+def bench_main(description: str, run, print_report, argv=None, *, quick_help: str) -> int:
+    """The command line every ``sims/bench_*.py`` with a ``--quick`` run shares."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--json", action="store_true", help="print the numbers as JSON")
+    args = parser.parse_args(argv)
+    results = run(quick=args.quick)
+    if args.json:
+        print_json(results)
+    else:
+        print_report(results)
+    return 0
