@@ -105,10 +105,10 @@ class HandGeometry:
     finger2_links: tuple[float, float] = (0.1072926386, 0.04904909067)
     fingertip_radius: float = FINGERTIP_RADIUS
     # Links are uniform rods: centre of mass at mid-link, izz = m l^2 / 12.
-    link_mass_per_length: float = 0.5  # kg/m
+    link_mass_per_length: float = 5.0  # kg/m (calibrated: docs/hand.md "Calibration")
     r0: float = R0  # object half-width (eq. 30)
     object_height: float = 0.06  # m, along the object's y axis (not given in the paper)
-    object_mass: float = 0.03  # kg
+    object_mass: float = 0.3  # kg (calibrated: docs/hand.md "Calibration")
     friction: float = 0.8  # Coulomb coefficient, fingertips and object (A.5)
     # In-plane gravity along world -y (m/s^2). 0: the hand plane is horizontal (A.3, neglected).
     gravity_in_plane: float = 0.0

@@ -24,6 +24,7 @@ samples of a batch therefore do not depend on the requested total.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,8 +48,8 @@ Y_RANGE = (0.0365, 0.0665)
 # Proposal box for the object pose (x m, y m, theta rad). x and theta are not given by the paper;
 # with the default hand, accepted poses span x in [-41.5, 5.4] mm and theta in [-0.71, 0.66] rad.
 POSE_BOX = (np.array([-0.050, Y_RANGE[0], -0.85]), np.array([0.015, Y_RANGE[1], 0.85]))
-NORMAL_FORCE_RANGE = (0.5, 2.0)  # N, squeeze per contact (our choice; the paper gives none)
-F_N_NOMINAL = 1.0  # N, squeeze at the design equilibrium
+NORMAL_FORCE_RANGE = (0.0025, 0.01)  # N, Xi squeeze per contact (our calibration, docs/hand.md)
+F_N_NOMINAL = 0.005  # N, squeeze at the design equilibrium (our calibration, docs/hand.md)
 DELTA_GRID_SIZE = 46  # C^Delta: 46 grid points (Sec. IV-A)
 CHUNK = 8192
 KINDS = ("delta", "xi")
@@ -113,13 +114,34 @@ def _batch(kind, x_o, delta, f_n, rate, seed, geometry) -> ScenarioBatch:
     return ScenarioBatch(kind, a, b, v, q, x_o, delta, tau, f_n, rate, seed)
 
 
-def delta_grid(n: int = DELTA_GRID_SIZE, geometry: HandGeometry = DEFAULT_GEOMETRY):
-    """The C^Delta scenarios: n evenly spaced delta in Delta at the design equilibrium."""
+def _check_squeeze(normal_force: float) -> float:
+    if not (math.isfinite(normal_force) and normal_force > 0.0):
+        raise ValueError(f"normal_force={normal_force!r} N must be a positive finite squeeze")
+    return float(normal_force)
+
+
+def _check_squeeze_range(normal_force_range) -> tuple[float, float]:
+    low, high = (float(v) for v in normal_force_range)
+    if not (math.isfinite(high) and 0.0 < low <= high):
+        raise ValueError(
+            f"normal_force_range={normal_force_range!r} N must satisfy 0 < low <= high < inf"
+        )
+    return low, high
+
+
+def delta_grid(
+    n: int = DELTA_GRID_SIZE,
+    geometry: HandGeometry = DEFAULT_GEOMETRY,
+    normal_force: float = F_N_NOMINAL,
+):
+    """The C^Delta scenarios: n evenly spaced delta in Delta at the design equilibrium (squeeze
+    ``normal_force`` N per contact)."""
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
         raise ValueError(f"n={n!r} must be an integer >= 2 (the paper's grid has 46 points)")
+    f_n = _check_squeeze(normal_force)
     delta = np.linspace(*DELTA_RANGE, n)
     x_o = np.tile(XO_EQ, (n, 1))
-    return _batch("delta", x_o, delta, np.full(n, F_N_NOMINAL), 1.0, None, geometry)
+    return _batch("delta", x_o, delta, np.full(n, f_n), 1.0, None, geometry)
 
 
 def in_joint_box(q) -> np.ndarray:
@@ -127,12 +149,12 @@ def in_joint_box(q) -> np.ndarray:
     return np.all((q >= Q_BOX[0]) & (q <= Q_BOX[1]), axis=-1) & ~np.isnan(q).any(axis=-1)
 
 
-def _propose(seed: int, chunk: int, geometry):
+def _propose(seed: int, chunk: int, geometry, normal_force_range=NORMAL_FORCE_RANGE):
     """One chunk of proposals: poses, deltas, squeeze forces, and the acceptance mask."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(chunk,)))
     x_o = rng.uniform(POSE_BOX[0], POSE_BOX[1], size=(CHUNK, 3))
     delta = rng.uniform(*DELTA_RANGE, size=CHUNK)
-    f_n = rng.uniform(*NORMAL_FORCE_RANGE, size=CHUNK)
+    f_n = rng.uniform(*normal_force_range, size=CHUNK)
     with np.errstate(invalid="ignore"):
         q = inverse_kinematics(x_o, delta, geometry, check=False)
     return x_o, delta, f_n, in_joint_box(q)
@@ -145,21 +167,26 @@ def sample_scenarios(
     geometry: HandGeometry = DEFAULT_GEOMETRY,
     *,
     progress: bool = False,
+    normal_force: float = F_N_NOMINAL,
+    normal_force_range: tuple[float, float] = NORMAL_FORCE_RANGE,
 ) -> ScenarioBatch:
-    """n i.i.d. scenarios of Delta ("delta": delta uniform at the design equilibrium) or of Xi
-    ("xi": see the module docstring); reproducible by ``seed`` and nested in n."""
+    """n i.i.d. scenarios of Delta ("delta": delta uniform at the design equilibrium, squeeze
+    ``normal_force``) or of Xi ("xi": see the module docstring, squeeze uniform on
+    ``normal_force_range``); reproducible by ``seed`` and nested in n."""
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r}; valid kinds are {KINDS}")
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"n={n!r} must be a positive integer")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed={seed!r} must be a non-negative integer")
+    f_n_design = _check_squeeze(normal_force)
+    f_n_range = _check_squeeze_range(normal_force_range)
     if kind == "delta":
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
         # One draw per sample in order: the first N do not depend on n.
         delta = check_delta(rng.uniform(*DELTA_RANGE, size=n))
         x_o = np.tile(XO_EQ, (n, 1))
-        return _batch(kind, x_o, delta, np.full(n, F_N_NOMINAL), 1.0, seed, geometry)
+        return _batch(kind, x_o, delta, np.full(n, f_n_design), 1.0, seed, geometry)
 
     parts, proposed, accepted, chunk = [], 0, 0, 0
     bar = None
@@ -168,7 +195,7 @@ def sample_scenarios(
 
         bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
     while accepted < n:
-        x_o, delta, f_n, keep = _propose(seed, chunk, geometry)
+        x_o, delta, f_n, keep = _propose(seed, chunk, geometry, f_n_range)
         take = np.flatnonzero(keep)[: n - accepted]
         # Proposals count up to the last one used, so the rate does not depend on n either.
         proposed += CHUNK if accepted + keep.sum() <= n else int(take[-1]) + 1

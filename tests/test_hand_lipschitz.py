@@ -12,7 +12,7 @@ from synthesis.lipschitz import (
     lemma1_constraint_constants,
     lemma1_lipschitz,
 )
-from synthesis.scenarios import sample_scenarios
+from synthesis.scenarios import NORMAL_FORCE_RANGE, sample_scenarios
 
 
 def test_lemma1_formula():
@@ -78,7 +78,9 @@ def test_estimated_constants_bound_nearby_pairs(estimate):
     batch = sample_scenarios("xi", 2000, seed=11)
     rng = np.random.default_rng(12)
     xi = np.column_stack([batch.x_o, batch.delta, batch.normal_force])
-    step = rng.normal(size=xi.shape) * [2e-4, 2e-4, 5e-3, 1e-4, 2e-2]
+    # The squeeze step is 1/75 of its range (2e-2 N for the earlier (0.5, 2) N range).
+    f_n_step = (NORMAL_FORCE_RANGE[1] - NORMAL_FORCE_RANGE[0]) / 75.0
+    step = rng.normal(size=xi.shape) * [2e-4, 2e-4, 5e-3, 1e-4, f_n_step]
     other = xi + step
     other[:, 3] = np.clip(other[:, 3], -0.004, 0.005)
     tau = equilibrium_torques(other[:, :3], other[:, 3], other[:, 4])

@@ -124,3 +124,27 @@ def test_paper_units_keep_the_poles(xi_batch):
         poles_paper = np.sort_complex(np.linalg.eigvals(a[k] - b[k] @ k_paper))
         np.testing.assert_allclose(poles_paper, poles_si, rtol=1e-8, atol=1e-8)
     assert v.shape == (20, 6)
+
+
+def test_default_calibration_reaches_the_paper_region_for_c_delta():
+    """The calibrated defaults (docs/hand.md) make the paper's D-region (r = 7) reachable on the
+    46-point Delta grid with a clear margin; a 400x squeeze (2 N, the squeeze/inertia ratio of
+    0.2 N on the earlier 10x lighter hand) does not."""
+    from models.hand import HandGeometry
+    from sims.calibration_sweep import region_gamma
+    from synthesis.dregion import ProgramSpec
+    from synthesis.scenarios import F_N_NOMINAL, delta_grid
+
+    grid = delta_grid()
+    assert region_gamma(grid.A, grid.B, ProgramSpec()) < -1e-3
+    heavy_squeeze = delta_grid(geometry=HandGeometry(), normal_force=400 * F_N_NOMINAL)
+    assert region_gamma(heavy_squeeze.A, heavy_squeeze.B, ProgramSpec()) >= 0
+
+
+def test_bad_squeeze_is_refused():
+    from synthesis.scenarios import delta_grid, sample_scenarios
+
+    with pytest.raises(ValueError, match="normal_force"):
+        delta_grid(normal_force=0.0)
+    with pytest.raises(ValueError, match="normal_force_range"):
+        sample_scenarios("xi", 4, normal_force_range=(0.02, 0.01))

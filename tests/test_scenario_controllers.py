@@ -116,9 +116,10 @@ def hand_out(tmp_path_factory):
 
 
 def test_load_or_synthesize_reuses_and_regenerates(hand_out):
-    """On the hand model, C^Delta with a wider disk (the paper's r = 7 is infeasible for it)."""
+    """On the hand model, C^Delta at the paper's D-region (r = 7, feasible with the calibration of
+    docs/hand.md)."""
     tmp_path = hand_out
-    config = SynthesisConfig(region=DRegion(r=60.0))
+    config = SynthesisConfig()
     first = load_or_synthesize("delta", tmp_path, config)
     meta = first.metadata
     assert meta["N"] == 46 and meta["support_count"] >= 1 and meta["certificate"] <= 1e-7
@@ -126,7 +127,7 @@ def test_load_or_synthesize_reuses_and_regenerates(hand_out):
     again = load_or_synthesize("delta", tmp_path, config)
     assert again.metadata["created_utc"] == meta["created_utc"]  # reused, not re-solved
     np.testing.assert_array_equal(again.gain, first.gain)
-    other = dataclasses.replace(config, region=DRegion(r=70.0))
+    other = dataclasses.replace(config, region=DRegion(r=8.0))
     with pytest.raises(ValueError, match="re-run `rdex synth`"):
         load_gains(
             tmp_path / "gains" / "delta.json", spec_hash("delta", other, meta["model_fingerprint"])
@@ -137,7 +138,7 @@ def test_rdex_synth_writes_gains_report_and_pole_plot(hand_out, capsys):
     from sims import cli
 
     tmp_path = hand_out
-    argv = ["synth", "--controller", "delta", "--r", "60", "--out", str(tmp_path)]
+    argv = ["synth", "--controller", "delta", "--out", str(tmp_path)]
     argv += ["--validate", "2000", "--no-progress", "--json"]
     assert cli.main(argv) == 0
     report = json.loads(capsys.readouterr().out)
