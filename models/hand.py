@@ -97,7 +97,8 @@ def solve_finger_geometry(
 class HandGeometry:
     """Geometry and inertia of the hand and object (SI). Defaults: lengths and bases solved by
     :func:`solve_finger_geometry` for ``fingertip_radius`` = 5 mm (tested to match); masses and
-    inertias are our choice (the paper gives none): uniform rods of 0.5 kg/m."""
+    inertias are our choice (the paper gives none): uniform rods of 5 kg/m and a 0.3 kg object,
+    calibrated so that the paper's D-region is feasible (docs/hand.md, "Calibration")."""
 
     finger1_base: tuple[float, float] = (-0.02803656995, -0.06261428209)
     finger1_links: tuple[float, float] = (0.0979639257, 0.05710097793)

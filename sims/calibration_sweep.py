@@ -15,7 +15,7 @@ design squeeze f (N per contact), this solves
 in balanced coordinates (as ``synthesis.controllers`` does), Clarabel, mu = 1, and prints gamma*
 (negative: the region is reachable) and the largest open-loop real pole.
 
-    python -m sims.calibration_sweep [--masses 1 3 10] [--squeeze 0.2 0.05 0.02 0.01] [--json]
+    python -m sims.calibration_sweep [--masses 1 3 10] [--squeeze 0.2 0.05 0.02 0.01 0.005] [--r R] [--json]
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def format_table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--masses", type=float, nargs="+", default=[1.0, 3.0, 10.0])
-    parser.add_argument("--squeeze", type=float, nargs="+", default=[0.2, 0.05, 0.02, 0.01])
+    parser.add_argument("--squeeze", type=float, nargs="+", default=[0.2, 0.05, 0.02, 0.01, 0.005])
     parser.add_argument("--r", type=float, default=None, help="disk radius (default: paper's 7)")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = parser.parse_args(argv)

@@ -75,9 +75,10 @@ class ObjectControllerParams:
     gain: np.ndarray
     control_period: float = 1e-3  # s, 1 kHz
     x_o_eq: np.ndarray = field(default_factory=lambda: XO_EQ.copy())  # design equilibrium (IV-B)
-    # N per contact, nominal squeeze. Smaller than the design equilibrium's F_N_NOMINAL (1 N): any
-    # contact-location error e (delta, rolling) turns the squeeze into a moment f_n e, which the
-    # D-region-limited gains (|s| < 7) resist only weakly (see docs/closed_loop.md).
+    # N per contact, nominal squeeze (our choice, docs/closed_loop.md). Larger than the design
+    # equilibrium's F_N_NOMINAL (5 mN, chosen so that the paper's D-region is feasible): law (3)
+    # re-evaluates J_h every tick, so at delta = 0 the squeeze does not enter the loop dynamics
+    # (measured: same tracking at 0.01, 0.05 and 0.2 N), and 0.2 N keeps the cone ratio lower.
     normal_force: float = 0.2
     internal_force: str = "cone_qp"  # see the module docstring
     friction: float = 0.8  # the controller's friction coefficient (A.5)
