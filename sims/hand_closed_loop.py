@@ -762,7 +762,8 @@ def run_figures(
                     )
         for name, r in results[ic].items():
             metrics.setdefault(name, {})[f"ic{ic}"] = r.metrics
-    strobe = "opt" if "opt" in results[2] else next(iter(results[2]), None)
+    # Fig. 4 shows C^Xi_opt; without it, the other Xi design, then whatever ran.
+    strobe = next((n for n in ("opt", "feas") if n in results[2]), next(iter(results[2]), None))
     if strobe is not None:
         figures["fig4"] = stroboscopic_figure(
             results[2][strobe],

@@ -160,7 +160,10 @@ def _add_sim(subparsers, help_text):
     _add_synthesis_args(parser)
     parser.add_argument("--ic", type=int, choices=(1, 2), default=1, help="initial condition (1)")
     parser.add_argument(
-        "--controller", choices=CONTROLLER_CHOICES, default="opt", help="gain (opt)"
+        "--controller",
+        choices=CONTROLLER_CHOICES,
+        default="feas",
+        help="gain (feas: C^Xi_feas; opt is infeasible at the paper's region, docs/synthesis.md)",
     )
     parser.add_argument(
         "--delta", type=float, default=0.0, help="true contact-2 offset in mm, in [-4, 5] (0)"
@@ -205,8 +208,8 @@ def _add_montecarlo(subparsers, help_text):
         "--controllers",
         nargs="+",
         choices=CONTROLLER_CHOICES,
-        default=["delta", "feas", "opt"],
-        help="controllers to compare (delta feas opt)",
+        default=["delta", "feas"],
+        help="controllers to compare (delta feas; opt is infeasible at the paper's region)",
     )
     parser.set_defaults(run=run_montecarlo_command)
 

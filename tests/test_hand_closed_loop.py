@@ -1,5 +1,6 @@
 """The closed-loop contact simulation: builds, simulates, tracks the paper's move at IC1 with no
-static error and with the contact forces inside the cones; gain files are checked."""
+static error and with the contact forces inside the cones, carries the object from IC2 with the
+paper's C^Delta at the paper's D-region; gain files are checked."""
 
 from __future__ import annotations
 
@@ -146,3 +147,25 @@ def test_cli_figures_with_a_synthesis_region(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert set(summary["figures"]) == {"fig2", "fig3", "fig4", "fig5", "fig6"}
     assert summary["metrics"]["nominal"]["ic2"]["grasp_kept"] is True
+
+
+def test_paper_c_delta_at_the_paper_region_carries_the_object_at_ic2(tmp_path):
+    """C^Delta synthesized at the paper's D-region (r = 7; feasible with the calibrated hand of
+    docs/hand.md) moves the object from IC2 along the paper's move inside the friction cones."""
+    from sims.hand_closed_loop import controller_gain, reference_trajectory
+
+    gain, info = controller_gain("delta", tmp_path)
+    assert info["gamma"] < -1e-3  # a clear margin, not a 1e-6 borderline solution
+    config = ClosedLoopConfig(ic=2, duration=5.0)  # the move ends at 2.5 s
+    run = run_closed_loop(config, controller_params(gain))
+    metrics = run.metrics
+    assert metrics["completed"] and metrics["grasp_kept"] and metrics["failure"] is None
+    assert metrics["max_cone_violation_N"] == 0.0 and metrics["max_cone_ratio"] < 0.7
+    target = reference_trajectory(config).value(config.duration).ravel()[:3]
+    start = run.object_pose[0]
+    assert target[0] - start[0] == pytest.approx(0.04)
+    # The object travels the 40 mm and ends within 1 mm / 0.5 deg of the target (static error at
+    # 6 s: 0.3 mm / 0.04 deg, docs/closed_loop.md).
+    assert run.object_pose[-1, 0] - start[0] > 0.035
+    assert np.abs(run.object_pose[-1, :2] - target[:2]).max() < 1e-3
+    assert abs(run.object_pose[-1, 2] - target[2]) < math.radians(0.5)
