@@ -129,7 +129,7 @@ class HandTaskParams:
     controller: str = "scenario"
     # Gain of the scenario controller: "opt" | "feas" | "delta" (synthesized, cached under
     # <out>/gains) or "nominal" (sims.hand_closed_loop.nominal_gain, inside the paper's D-region).
-    gain: str = "opt"
+    gain: str = "feas"  # C^Xi_opt is infeasible as the paper specifies it (docs/synthesis.md)
     move: list[float] = field(default_factory=lambda: [0.04, 0.0, math.radians(11.0)])
     start: float = 0.5  # s
     move_duration: float = 2.0  # s
@@ -139,7 +139,9 @@ class HandTaskParams:
     kp: list[float] = field(default_factory=lambda: [2500.0, 2500.0, 2500.0])  # 1/s^2
     kd: list[float] = field(default_factory=lambda: [100.0, 100.0, 100.0])  # 1/s
     ki: list[float] = field(default_factory=lambda: [1e4, 1e4, 5e4])  # 1/s^3
-    squeeze: float = 2.0 * math.sqrt(2.0)  # stand-in's lambda of eq. (3), N (2 N per finger)
+    # Stand-in's lambda of eq. (3), N: 10 N per finger, about 3.4 times the 0.3 kg object's weight,
+    # so friction (0.8) holds it under gravity plus the wrist's accelerations of about 1 g.
+    squeeze: float = 10.0 * math.sqrt(2.0)
     # The scenario controller's nominal normal force per contact (N), its own default
     # (systems.object_controller.ObjectControllerParams: a larger squeeze turns contact-location
     # errors into moments its D-region-limited gains resist only weakly).

@@ -79,7 +79,7 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
         "--gain",
         choices=("opt", "feas", "delta", "nominal"),
         default=None,
-        help="gain of the scenario controller (opt; synthesized gains are cached under --out)",
+        help="gain of the scenario controller (feas; synthesized gains are cached under --out)",
     )
     add_output_args(parser)
     parser.set_defaults(run=run)

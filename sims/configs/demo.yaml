@@ -82,7 +82,7 @@ arm_hand:
     torque_period: 0.001
   hand:
     controller: scenario
-    gain: opt
+    gain: feas
     move: [0.04, 0.0, 0.19198621771937624]
     start: 0.5
     move_duration: 2.0
@@ -90,7 +90,7 @@ arm_hand:
     kp: [2500.0, 2500.0, 2500.0]
     kd: [100.0, 100.0, 100.0]
     ki: [10000.0, 10000.0, 50000.0]
-    squeeze: 2.8284271247461903
+    squeeze: 14.142135623730951
     scenario_normal_force: 0.2
     tracking_tolerance: 0.005
     contact_stiffness: 10000.0
