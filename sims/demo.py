@@ -205,14 +205,27 @@ def _violation_row_sets(tables, prefix: str = ""):
 
 
 def stage_synthesis(ctx: StageContext) -> Section:
+    from synthesis.dregion import RegionInfeasibleError
+
     load_or_synthesize = _require("synthesis.controllers", "load_or_synthesize")
     controllers = importlib.import_module("synthesis.controllers")
     # Gains are cached as <out>/gains/<name>.json and reused while their spec hash matches.
     rows, summary = [], {}
     config = controllers.SynthesisConfig(samples=ctx.config.synthesis_samples)
+    infeasible_by_construction = []
     for name in controllers.CONTROLLERS:
         t0 = time.perf_counter()
-        gains = load_or_synthesize(name, ctx.out, config)
+        try:
+            gains = load_or_synthesize(name, ctx.out, config)
+        except RegionInfeasibleError as err:
+            if name != "opt":
+                raise
+            # (28) needs Theorem 2's margin below r mu, which the paper's constants exceed for
+            # any model (docs/synthesis.md): a finding reported as such, not a failed stage.
+            summary[name] = {"infeasible": str(err)}
+            infeasible_by_construction.append(name)
+            rows.append([name, *(["infeasible"] + ["-"] * 7), f"{time.perf_counter() - t0:.1f}"])
+            continue
         meta = gains.metadata
         summary[name] = {k: v for k, v in meta.items() if k not in ("support", "config")}
         rows.append(
@@ -256,6 +269,17 @@ def stage_synthesis(ctx: StageContext) -> Section:
         )
     )
     section.comparisons += _sample_size_comparisons()
+    if infeasible_by_construction:
+        section.comparisons.append(
+            Comparison(
+                "C^Xi_opt, program (28) at the paper's constants",
+                "infeasible: " + summary["opt"]["infeasible"],
+                "a controller (Figs. 2-6)",
+                "(28) needs Theorem 2's margin L eps^(1/n_xi) = 8.0188 * 0.99^(1/4) = 7.999 below "
+                "r mu = 7 mu, and Lemma 1's L grows with mu, so no model, sample or solver makes "
+                "it feasible (docs/synthesis.md); the closed loop compares C^Delta with C^Xi_feas",
+            )
+        )
     section.figures += sorted(folder.glob("*.png"))
     return section
 
