@@ -16,8 +16,14 @@ COMMAND_GROUPS: dict[str, tuple[str, str]] = {
     "viability": ("sims.viability_cli", "robust viability filter: single joint and Baxter arm"),
     "demo": ("sims.demo_cli", "run every study and write its figures and tables under --out"),
     "hand": ("sims.hand_cli", "planar two-finger hand: model info, Meshcat view, closed-loop sims"),
-    "arm-hand": ("sims.arm_hand_cli", "Baxter carrying the two-finger hand: both guarantees at once"),
-    "kernel": ("sims.kernel_cli", "viability kernels under torque limits: pendulum and double pendulum"),
+    "arm-hand": (
+        "sims.arm_hand_cli",
+        "Baxter carrying the two-finger hand: both guarantees at once",
+    ),
+    "kernel": (
+        "sims.kernel_cli",
+        "viability kernels under torque limits: pendulum and double pendulum",
+    ),
     "synth": ("sims.synth_cli", "scenario LMI synthesis of the object-level controllers"),
 }
 
