@@ -372,8 +372,10 @@ def add_hand_and_object(
     geometry: HandGeometry = HandGeometry(),
     *,
     contact_offset: float = 0.0,
+    parent_frame=None,
 ) -> HandHandles:
-    """Adds both fingers (bases welded to the world) and the object on a planar joint.
+    """Adds both fingers (bases welded to ``parent_frame``, the world by default) and the object on
+    a planar joint in that frame (a hand mounted on an arm passes a frame on its wrist).
 
     The default geometry loads the static files ``models/hand/*.sdf`` by ``package://`` URL; any
     other geometry parses the same SDF generated for it. ``contact_offset`` (m) inflates only the
@@ -384,6 +386,13 @@ def add_hand_and_object(
     """
     if not math.isfinite(contact_offset) or contact_offset < 0.0:
         raise ValueError(f"contact_offset={contact_offset!r} m must be finite and >= 0")
+    palm = plant.world_frame() if parent_frame is None else parent_frame
+    if geometry.gravity_in_plane != 0.0 and parent_frame is not None:
+        raise ValueError(
+            f"gravity_in_plane={geometry.gravity_in_plane!r} sets the whole plant's gravity along "
+            "the hand plane, which only makes sense for a hand fixed to the world; use 0 for a "
+            "mounted hand (the plant's own gravity then acts)"
+        )
     parser = make_parser(plant)
     texts = model_texts(geometry, contact_offset=contact_offset)
     use_files = geometry == HandGeometry() and contact_offset == 0.0
@@ -398,7 +407,7 @@ def add_hand_and_object(
     joints, tip_bodies, tip_frames = [], [], []
     for finger, instance in enumerate(finger_instances):
         plant.WeldFrames(
-            plant.world_frame(),
+            palm,
             plant.GetFrameByName("base", instance),
             finger_base_pose(geometry, finger),
         )
@@ -410,7 +419,7 @@ def add_hand_and_object(
         tip_frames.append(plant.GetFrameByName("fingertip", instance))
     object_body = plant.GetBodyByName("object", object_instance)
     object_joint = plant.AddJoint(
-        PlanarJoint("object_planar", plant.world_frame(), object_body.body_frame(), [0, 0, 0])
+        PlanarJoint("object_planar", palm, object_body.body_frame(), [0, 0, 0])
     )
     if geometry.gravity_in_plane != 0.0:
         plant.mutable_gravity_field().set_gravity_vector([0.0, -geometry.gravity_in_plane, 0.0])

@@ -42,22 +42,19 @@ from pydrake.multibody.plant import (
     DiscreteContactApproximation,
     MultibodyPlant,
 )
-from pydrake.multibody.tree import FixedOffsetFrame, PlanarJoint
+from pydrake.multibody.tree import FixedOffsetFrame
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from models import baxter, make_parser, package_url
+from models import baxter
 from models.hand import (
-    FINGER_FILES,
-    OBJECT_FILE,
     Q_EQ,
     XO_EQ,
     HandGeometry,
     HandHandles,
-    finger_base_pose,
-    model_texts,
+    add_hand_and_object,
     set_hand_state,
 )
 from sims.viability_arm import DisturbanceParams
@@ -210,45 +207,11 @@ class ArmHandParams:
 def add_hand_on_frame(
     plant, parent_frame, X_PH: RigidTransform, geometry: HandGeometry | None = None
 ) -> tuple[HandHandles, object]:
-    """Adds the two fingers and the object (``models.hand``'s SDF models) with their base frames
-    welded to a new frame ``hand_palm`` = ``parent_frame`` * ``X_PH``, and the object on a planar
-    joint in that palm frame. Drake's SDF parser gives each finger joint an actuator (the SDF sets
-    no zero effort limit). Returns ``(handles, palm)``.
-
-    ``models.hand.add_hand_and_object`` does the same for a hand welded to the world.
-    """
-    geometry = geometry or HandGeometry()
-    parser = make_parser(plant)
-    texts = model_texts(geometry)
-    instances = []
-    for rel in (*FINGER_FILES, OBJECT_FILE):
-        if geometry == HandGeometry():
-            (instance,) = parser.AddModels(url=package_url(rel))
-        else:
-            (instance,) = parser.AddModelsFromString(texts[rel], "sdf")
-        instances.append(instance)
+    """Adds the two fingers and the object (``models.hand``) with their base frames welded to a
+    new frame ``hand_palm`` = ``parent_frame`` * ``X_PH``, and the object on a planar joint in that
+    palm frame. Returns ``(handles, palm)``."""
     palm = plant.AddFrame(FixedOffsetFrame("hand_palm", parent_frame, X_PH))
-    joints, tip_bodies, tip_frames = [], [], []
-    for finger, instance in enumerate(instances[:2]):
-        plant.WeldFrames(
-            palm, plant.GetFrameByName("base", instance), finger_base_pose(geometry, finger)
-        )
-        joints += [plant.GetJointByName(name, instance) for name in ("joint_a", "joint_b")]
-        tip_bodies.append(plant.GetBodyByName("distal", instance))
-        tip_frames.append(plant.GetFrameByName("fingertip", instance))
-    object_body = plant.GetBodyByName("object", instances[2])
-    object_joint = plant.AddJoint(
-        PlanarJoint("object_planar", palm, object_body.body_frame(), [0.0, 0.0, 0.0])
-    )
-    handles = HandHandles(
-        finger_instances=tuple(instances[:2]),
-        object_instance=instances[2],
-        object_body=object_body,
-        object_joint=object_joint,
-        finger_joints=tuple(joints),
-        fingertip_bodies=tuple(tip_bodies),
-        fingertip_frames=tuple(tip_frames),
-    )
+    handles = add_hand_and_object(plant, geometry or HandGeometry(), parent_frame=palm)
     return handles, palm
 
 

@@ -175,3 +175,38 @@ def test_scene_graph_sees_the_fingertips_touch_the_object(q, x_o):
         (tip,) = plant.GetCollisionGeometriesForBody(body)
         distance = query.ComputeSignedDistancePairClosestPoints(tip, object_geometry).distance
         assert abs(distance) < 1e-9, inspector.GetName(tip)
+
+
+def test_hand_mounted_on_a_frame_is_the_world_hand_moved_rigidly():
+    """With ``parent_frame`` the same hand hangs on any frame (an arm's wrist): every fingertip
+    sits where the world-fixed hand's does, moved by that frame's pose."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.tree import FixedOffsetFrame
+
+    X_WP = RigidTransform(RollPitchYaw(0.3, -0.2, 1.1), [0.4, -0.1, 0.9])
+    mounted = MultibodyPlant(0.0)
+    palm = mounted.AddFrame(FixedOffsetFrame("palm", mounted.world_frame(), X_WP))
+    mounted_handles = add_hand_and_object(mounted, HandGeometry(), parent_frame=palm)
+    mounted.Finalize()
+    fixed, fixed_handles = _plant()
+    contexts = []
+    for plant, handles in ((mounted, mounted_handles), (fixed, fixed_handles)):
+        contexts.append(plant.CreateDefaultContext())
+        set_hand_state(plant, contexts[-1], handles, Q_EQ, XO_EQ)
+    for tip_mounted, tip_fixed in zip(
+        mounted_handles.fingertip_frames, fixed_handles.fingertip_frames, strict=True
+    ):
+        p_mounted = tip_mounted.CalcPoseInWorld(contexts[0]).translation()
+        p_fixed = tip_fixed.CalcPoseInWorld(contexts[1]).translation()
+        np.testing.assert_allclose(p_mounted, X_WP @ p_fixed, atol=1e-12)
+
+
+def test_gravity_along_the_plane_is_refused_for_a_mounted_hand():
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import FixedOffsetFrame
+
+    plant = MultibodyPlant(0.0)
+    palm = plant.AddFrame(FixedOffsetFrame("palm", plant.world_frame(), RigidTransform()))
+    geometry = HandGeometry(gravity_in_plane=9.81)
+    with pytest.raises(ValueError, match="gravity_in_plane"):
+        add_hand_and_object(plant, geometry, parent_frame=palm)
