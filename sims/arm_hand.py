@@ -366,9 +366,9 @@ def build_arm_hand_diagram(
     plant.Finalize()
     bax = baxter.baxter_handles(plant, bax.model_instance)
     # The same point-contact stiffness and SAP dissipation as the fixed-base closed loop (issue 6).
-    from sims.hand_closed_loop import ClosedLoopConfig, _set_point_contact
+    from sims.hand_closed_loop import ClosedLoopConfig, set_point_contact
 
-    _set_point_contact(
+    set_point_contact(
         plant,
         scene_graph,
         ClosedLoopConfig(

@@ -122,7 +122,7 @@ def reference_trajectory(config: ClosedLoopConfig, n_knots: int = 41) -> Piecewi
     return PiecewisePolynomial.CubicHermite(times, values, rates)
 
 
-def _set_point_contact(plant, scene_graph, config: ClosedLoopConfig) -> None:
+def set_point_contact(plant, scene_graph, config: ClosedLoopConfig) -> None:
     """Point-contact stiffness and SAP dissipation on every collision geometry."""
     inspector = scene_graph.model_inspector()
     for geometry_id in inspector.GetAllGeometryIds(Role.kProximity):
@@ -168,7 +168,7 @@ def build_closed_loop(
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
     hand = add_hand_and_object(plant, config.geometry)
     plant.Finalize()
-    _set_point_contact(plant, scene_graph, config)
+    set_point_contact(plant, scene_graph, config)
 
     # hand_state = [q1..q4, v1..v4] picked out of the plant state.
     nq, nv = plant.num_positions(), plant.num_velocities()

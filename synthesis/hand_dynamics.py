@@ -367,6 +367,12 @@ def _object_level(x_o, x_o_dot, delta, geometry, *, q=None):
     return m, cv, n, gamma, q, q_dot
 
 
+def object_level_gravity(x_o, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+    """N(x_o) of eq. (1) alone, for a controller's feedforward (no validation: a per-tick call)."""
+    x_o = np.asarray(x_o, dtype=float)
+    return _object_level(x_o, np.zeros_like(x_o), delta, geometry)[2]
+
+
 def object_level_terms(
     x_o, x_o_dot=None, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY
 ) -> ObjectLevelTerms:

@@ -58,9 +58,9 @@ from pydrake.systems.framework import LeafSystem
 from models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
 from synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
 from synthesis.hand_dynamics import (
-    _object_level,
     fingertip_centres,
     hand_jacobian,
+    object_level_gravity,
 )
 
 INTERNAL_FORCE_STRATEGIES = ("cone_qp", "fixed")
@@ -296,7 +296,7 @@ def control_law(
     # components of G are object-fixed, so rotate it into the object frame, G_w = diag(R, 1) G.
     wrench = u.copy()
     if params.gravity_feedforward and geometry.gravity_in_plane != 0.0:
-        wrench += _object_level(x_hat[:3], np.zeros(3), 0.0, geometry)[2]  # N(x_o_hat), eq. (1)
+        wrench += object_level_gravity(x_hat[:3], 0.0, geometry)  # N(x_o_hat), eq. (1)
     c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
     body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
     f_motion = g_pinv @ body

@@ -29,6 +29,7 @@ from synthesis.hand_dynamics import (
     hand_jacobian,
     inverse_kinematics,
     object_acceleration,
+    object_level_gravity,
     object_level_terms,
     world_grasp_map,
 )
@@ -388,3 +389,15 @@ def test_grasp_closure_properties(x, y, theta, delta, rates):
     )
     tau = np.array([0.1, -0.2, 0.05, 0.3])
     assert tau @ terms.q_dot == pytest.approx((terms.Gamma.T @ tau) @ x_o_dot, abs=1e-14)
+
+
+def test_object_level_gravity_is_the_n_of_eq_1():
+    """The controller's gravity feedforward equals N of the full object-level terms, and is zero
+    without gravity in the hand plane."""
+    x_o = np.array([XO_EQ, XO_IC2])
+    with_gravity = HandGeometry(gravity_in_plane=9.81)
+    n = object_level_gravity(x_o, 0.002, with_gravity)
+    np.testing.assert_allclose(n, object_level_terms(x_o, None, 0.002, with_gravity).N, atol=1e-12)
+    # N is minus the generalized gravity force: positive along y, as gravity pulls along -y.
+    assert np.all(n[:, 1] > 0.0)
+    np.testing.assert_allclose(object_level_gravity(x_o, 0.0, HandGeometry()), 0.0, atol=1e-15)
