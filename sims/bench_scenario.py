@@ -1,9 +1,9 @@
 """Benchmark: the exact scenario program by constraint generation against the direct solve.
 
 The programs are solved on perturbed mass-spring-dampers (``synthesis.benchmark_systems``, 6 states,
-3 inputs, feasible for the paper's D-region at every size), because the hand model's Xi scenarios
-admit no common gain for any practical disk (docs/synthesis.md). The hand's sampler, which the
-controllers use, is timed separately. Each stage runs in a fresh process so its peak resident memory
+3 inputs, feasible for the paper's D-region at every size), because at the paper's region the hand
+model's Xi program has a common gain only for few scenarios (N = 112, C^Xi_feas: yes; N >= 1000: no,
+docs/synthesis.md). The hand's sampler, which the controllers use, is timed separately. Each stage runs in a fresh process so its peak resident memory
 is its own.
 
 * direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run);
