@@ -23,6 +23,7 @@ from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from synthesis.viability import DISTURBANCES, disturbance
+from systems.plant_checks import require_one_actuator_per_velocity
 
 
 def _check_period(dt: float) -> float:
@@ -126,15 +127,7 @@ class InverseDynamicsTorque(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, dt: float):
         super().__init__()
-        if not plant.is_finalized():
-            raise ValueError("InverseDynamicsTorque needs a finalized MultibodyPlant")
-        B = plant.MakeActuationMatrix()
-        nv = plant.num_velocities()
-        if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
-            raise ValueError(
-                "InverseDynamicsTorque needs one actuator per velocity in velocity order "
-                f"(actuation matrix {B.shape} is not the identity)"
-            )
+        nv = require_one_actuator_per_velocity(plant, "InverseDynamicsTorque")
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
         self._forces = MultibodyForces(plant)

@@ -19,6 +19,7 @@ from pydrake.systems.framework import LeafSystem
 
 from synthesis.kernels import CertifiedInvariantSet, torque_aware_bounds
 from synthesis.viability import check_discrete_time_condition
+from systems.plant_checks import require_one_actuator_per_velocity
 
 
 class TorqueViabilityFilter(LeafSystem):
@@ -32,15 +33,7 @@ class TorqueViabilityFilter(LeafSystem):
 
     def __init__(self, plant, certified: CertifiedInvariantSet):
         super().__init__()
-        if not plant.is_finalized():
-            raise ValueError("TorqueViabilityFilter needs a finalized MultibodyPlant")
-        n = plant.num_velocities()
-        actuation = plant.MakeActuationMatrix()
-        if actuation.shape != (n, n) or not np.array_equal(actuation, np.eye(n)):
-            raise ValueError(
-                "TorqueViabilityFilter needs one actuator per joint in velocity order "
-                f"(the actuation matrix {actuation.shape} is not the identity)"
-            )
+        n = require_one_actuator_per_velocity(plant, "TorqueViabilityFilter")
         if certified.limits.n_joints != n:
             raise ValueError(
                 f"the certified set has {certified.limits.n_joints} joints, the plant {n}"
