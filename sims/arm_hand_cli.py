@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from sims.common import (
+    add_meshcat_args,
     add_output_args,
     keep_meshcat_alive,
     output_dir,
@@ -60,12 +61,7 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds (6)")
     parser.add_argument("--config", type=Path, default=None, help="ArmHandParams as YAML")
-    parser.add_argument(
-        "--meshcat", action="store_true", help="show the run live; save a replay HTML"
-    )
-    parser.add_argument(
-        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
-    )
+    add_meshcat_args(parser, "show the run live; save a replay HTML")
     parser.add_argument(
         "--no-baseline", action="store_true", help="skip the arm-still baseline run"
     )

@@ -109,3 +109,13 @@ def bench_main(description: str, run, print_report, argv=None, *, quick_help: st
     else:
         print_report(results)
     return 0
+
+
+def add_meshcat_args(parser: argparse.ArgumentParser, meshcat_help: str) -> None:
+    """``--meshcat`` (live view, replay HTML saved next to the figures) and ``--no-hold``."""
+    parser.add_argument("--meshcat", action="store_true", help=meshcat_help)
+    parser.add_argument(
+        "--no-hold",
+        action="store_true",
+        help="with --meshcat: exit at the end instead of serving until Ctrl-C",
+    )

@@ -55,19 +55,14 @@ def _run(args) -> int:
 
 
 def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
-    from sims.common import add_output_args
+    from sims.common import add_meshcat_args, add_output_args
 
     parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
     add_output_args(parser)
     parser.add_argument(
         "--config", type=Path, default=None, help="DemoConfig as YAML (see sims/configs/demo.yaml)"
     )
-    parser.add_argument(
-        "--meshcat", action="store_true", help="live Meshcat; kept up until Ctrl-C at the end"
-    )
-    parser.add_argument(
-        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
-    )
+    add_meshcat_args(parser, "live Meshcat; kept up until Ctrl-C at the end")
     parser.add_argument(
         "--quick", action="store_true", help="shorter simulations and samples (for tests)"
     )

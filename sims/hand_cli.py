@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from sims.common import (
+    add_meshcat_args,
     add_output_args,
     keep_meshcat_alive,
     output_dir,
@@ -304,12 +305,7 @@ def _add_info(subparsers, help_text):
 def _add_show(subparsers, help_text):
     parser = subparsers.add_parser("show", help=help_text, description=help_text)
     add_output_args(parser)
-    parser.add_argument(
-        "--meshcat", action="store_true", help="show in Meshcat and save a replay HTML"
-    )
-    parser.add_argument(
-        "--no-hold", action="store_true", help="do not keep the Meshcat server up at the end"
-    )
+    add_meshcat_args(parser, "show in Meshcat and save a replay HTML")
     parser.set_defaults(run=run_show)
 
 

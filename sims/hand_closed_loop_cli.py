@@ -7,6 +7,7 @@ import math
 import sys
 
 from sims.common import (
+    add_meshcat_args,
     add_output_args,
     keep_meshcat_alive,
     output_dir,
@@ -169,8 +170,7 @@ def _add_sim(subparsers, help_text):
         "--delta", type=float, default=0.0, help="true contact-2 offset in mm, in [-4, 5] (0)"
     )
     parser.add_argument("--duration", type=_positive(float), default=6.0, help="seconds (6)")
-    parser.add_argument("--meshcat", action="store_true", help="live view and replay HTML")
-    parser.add_argument("--no-hold", action="store_true", help="do not keep Meshcat up at the end")
+    add_meshcat_args(parser, "live view and replay HTML")
     parser.set_defaults(run=run_sim)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sims.common import (
+    add_meshcat_args,
     add_output_args,
     keep_meshcat_alive,
     output_dir,
@@ -632,8 +633,7 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
         help="certified invariant set + torque-aware filter on a torque-limited double pendulum",
     )
     double.add_argument("--sims", type=int, default=6, help="simulations from the set (default 6)")
-    double.add_argument("--meshcat", action="store_true", help="show the first simulation")
-    double.add_argument("--no-hold", action="store_true", help="do not wait for Ctrl-C")
+    add_meshcat_args(double, "show the first simulation")
     add_output_args(double)
     double.set_defaults(run=_run_double_pendulum)
 

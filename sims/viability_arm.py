@@ -990,7 +990,7 @@ def run_all(out_dir: Path) -> dict:
 
 
 def _add_common_arguments(parser) -> None:
-    from sims.common import add_output_args
+    from sims.common import add_meshcat_args, add_output_args
 
     parser.add_argument(
         "--method", choices=(*METHODS, "all"), default="all", help="bounds to compare (all)"
@@ -1030,10 +1030,7 @@ def _add_common_arguments(parser) -> None:
         help="recompute the inverse-dynamics torque at this period (default: held over dt)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random disturbance")
-    parser.add_argument("--meshcat", action="store_true", help="show the multibody runs live")
-    parser.add_argument(
-        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
-    )
+    add_meshcat_args(parser, "show the multibody runs live")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_output_args(parser)
 

@@ -12,7 +12,7 @@ from synthesis.viability import METHODS
 
 
 def _add_joint_subcommand(subparsers) -> None:
-    from sims.common import add_output_args
+    from sims.common import add_meshcat_args, add_output_args
 
     joint = subparsers.add_parser(
         "joint",
@@ -43,12 +43,7 @@ def _add_joint_subcommand(subparsers) -> None:
         default="both",
         help="ideal q''=a+w, the one-link MultibodyPlant with held torque, or both (default)",
     )
-    joint.add_argument(
-        "--meshcat", action="store_true", help="show the multibody runs live, save replays"
-    )
-    joint.add_argument(
-        "--no-hold", action="store_true", help="with --meshcat: exit instead of serving"
-    )
+    add_meshcat_args(joint, "show the multibody runs live, save replays")
     joint.add_argument("--no-figures", action="store_true", help="only the tables")
     joint.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_output_args(joint)
