@@ -60,9 +60,9 @@ from models.hand import (
 from sims.viability_arm import DisturbanceParams
 from synthesis.hand_dynamics import object_level_terms
 from systems.acceleration_plant import HeldDisturbance
+from systems.contact_monitor import FIELDS_PER_CONTACT, FingertipContactMonitor
 from systems.mounted_hand import (
     ArmComputedTorque,
-    ContactForceMonitor,
     MountedGravityCompensation,
     ObjectPDGains,
     ObjectPDStandIn,
@@ -437,7 +437,9 @@ def build_arm_hand_diagram(
     builder.Connect(hand_torque_port, mux.get_input_port(1))
     builder.Connect(mux.get_output_port(), plant.get_actuation_input_port())
 
-    monitor = builder.AddSystem(ContactForceMonitor(plant, hand_handles))
+    monitor = builder.AddSystem(
+        FingertipContactMonitor(hand_handles.fingertip_bodies, hand_handles.object_body)
+    )
     builder.Connect(plant.get_contact_results_output_port(), monitor.get_input_port())
 
     visualizer = None
@@ -572,8 +574,8 @@ def hand_metrics(run: ArmHandRun) -> dict:
     error = run.x_o - run.reference
     after = run.t >= SETTLE_TIME
     position_error = np.linalg.norm(error[:2], axis=0)
-    fn = run.contact[[0, 2]]
-    ft = run.contact[[1, 3]]
+    fn = run.contact[0::FIELDS_PER_CONTACT]  # normal force per fingertip
+    ft = run.contact[1::FIELDS_PER_CONTACT]  # tangential magnitude
     touching = fn > 1e-6
     both = touching.all(axis=0)
     ratio = np.where(touching, ft / (mu * np.maximum(fn, 1e-12)), 0.0)
@@ -677,8 +679,8 @@ def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
     axes[0].legend(fontsize=7, ncol=2)
     ax = axes[3]
     for n, (name, run) in enumerate(runs.items()):
-        fn = run.contact[[0, 2]]
-        ft = run.contact[[1, 3]]
+        fn = run.contact[0::FIELDS_PER_CONTACT]
+        ft = run.contact[1::FIELDS_PER_CONTACT]
         ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
         ax.plot(run.t, np.fmax(ratio[0], ratio[1]), styles[n % 4], color=f"C{n}", lw=1, label=name)
     ax.axhline(1.0, color="k", ls="--", lw=0.8)

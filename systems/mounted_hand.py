@@ -13,8 +13,6 @@ welded to Baxter's wrist, in one MultibodyPlant with the arm.
   changes with the arm's pose).
 * :class:`MountedGravityCompensation`: the torques that cancel gravity on the fingers and the
   object of a hand whose plane turns with the wrist (added to ``ObjectStateFeedback``'s output).
-* :class:`ContactForceMonitor`: the normal and tangential contact force at each fingertip, for
-  the friction-cone check.
 
 All controllers are discrete (periodic update, state output port), so a command is held for its
 period, and each model-based system owns its plant context.
@@ -27,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.value import Value
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem
 
@@ -188,40 +186,6 @@ class ObjectPDStandIn(LeafSystem):
             raise RuntimeError(f"ObjectPDStandIn: non-finite torques at t = {context.get_time()}")
         discrete_state.set_value(self._torque, tau)
         discrete_state.set_value(self._integral, integral + self._period * e)
-
-
-class ContactForceMonitor(LeafSystem):
-    """``contact_forces`` = (f_n, |f_t|) of fingertip 1, then of fingertip 2, from the plant's
-    point-contact results (0 when a fingertip is not touching), plus the contact count: 5 entries.
-    """
-
-    def __init__(self, plant: MultibodyPlant, hand: HandHandles):
-        super().__init__()
-        self._tips = [body.index() for body in hand.fingertip_bodies]
-        self._object = hand.object_body.index()
-        self._results_port = self.DeclareAbstractInputPort(
-            "contact_results", Value(ContactResults())
-        )
-        self.DeclareVectorOutputPort("contact_forces", 5, self._calc)
-
-    def _calc(self, context, output) -> None:
-        results = self._results_port.Eval(context)
-        values = np.zeros(5)
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            bodies = {info.bodyA_index(), info.bodyB_index()}
-            if self._object not in bodies:
-                continue
-            for finger, tip in enumerate(self._tips):
-                if tip in bodies:
-                    force = info.contact_force()
-                    normal = info.point_pair().nhat_BA_W
-                    f_n = abs(float(force @ normal))
-                    f_t = float(np.linalg.norm(force - (force @ normal) * normal))
-                    values[2 * finger] += f_n
-                    values[2 * finger + 1] += f_t
-                    values[4] += 1
-        output.SetFromVector(values)
 
 
 class PoseTrajectorySource(LeafSystem):
