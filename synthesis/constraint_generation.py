@@ -288,21 +288,10 @@ def solve_constraint_generation(
         full_fraction=full_fraction,
         drop_inactive=drop_inactive,
     )
-    sol, working, solve_time, rounds = _generate(
-        screen,
-        everyone,
-        working,
-        require_region=False,
-        history=history,
-        progress=progress,
-        **common,
-    )
-    # Certificate: one exact pass over all N at the final point (the screen is only a bound).
+    solve_time, rounds = 0.0, 0
+    # Generate on the screen's bounds, then certify with one exact pass over all N at the final
+    # point (the screen is only a bound); resume generation if that pass finds a violation.
     while True:
-        v = screen.exact(None, sol)
-        screen.record(None, sol, v)
-        if v.max() <= tol_abs:
-            break
         sol, working, more_time, more_rounds = _generate(
             screen,
             everyone,
@@ -314,6 +303,10 @@ def solve_constraint_generation(
         )
         solve_time += more_time
         rounds += more_rounds
+        v = screen.exact(None, sol)
+        screen.record(None, sol, v)
+        if v.max() <= tol_abs:
+            break
     if sol.gamma >= 0:
         # Re-solve on the working set with the diagnosis switched on, which names the region.
         w = np.array(working)
