@@ -397,6 +397,21 @@ def sample_certified_states(certified, count: int, rng) -> tuple[np.ndarray, np.
     return q, v
 
 
+def certify_double_pendulum(dynamics, authority: str) -> K.CertifiedInvariantSet:
+    """The double pendulum's certified invariant set on its box, with one of
+    ``DOUBLE_PENDULUM_AUTHORITIES`` ("symmetric" or "position_dependent")."""
+    box = DOUBLE_PENDULUM_BOX
+    return K.certify_invariant_set(
+        dynamics,
+        box["q_min"],
+        box["q_max"],
+        box["v_max"],
+        DOUBLE_PENDULUM_DT,
+        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+        **DOUBLE_PENDULUM_AUTHORITIES[authority],
+    )
+
+
 def double_pendulum_report(
     out_dir: Path | None, *, num_sims: int = 6, duration: float = 2.0, meshcat=None
 ) -> dict:
@@ -405,18 +420,7 @@ def double_pendulum_report(
 
     dynamics = double_pendulum_dynamics()
     box = DOUBLE_PENDULUM_BOX
-    sets = {
-        name: K.certify_invariant_set(
-            dynamics,
-            box["q_min"],
-            box["q_max"],
-            box["v_max"],
-            DOUBLE_PENDULUM_DT,
-            DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-            **options,
-        )
-        for name, options in DOUBLE_PENDULUM_AUTHORITIES.items()
-    }
+    sets = {name: certify_double_pendulum(dynamics, name) for name in DOUBLE_PENDULUM_AUTHORITIES}
     certified = sets["position_dependent"]  # the least conservative; simulated below
     start = time.perf_counter()
     grid_q, grid_v, brute = K.brute_force_viable(

@@ -12,8 +12,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from models.pendulums import add_double_pendulum, add_simple_pendulum
 from sims.kernel_cli import (
     DOUBLE_PENDULUM_BOX,
-    DOUBLE_PENDULUM_DT,
-    DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+    certify_double_pendulum,
     sample_certified_states,
 )
 from sims.kernel_sim import simulate_torque_limited
@@ -37,15 +36,7 @@ def dynamics(plant):
 
 @pytest.fixture(scope="module")
 def certified(dynamics):
-    box = DOUBLE_PENDULUM_BOX
-    return K.certify_invariant_set(
-        dynamics,
-        box["q_min"],
-        box["q_max"],
-        box["v_max"],
-        DOUBLE_PENDULUM_DT,
-        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-    )
+    return certify_double_pendulum(dynamics, "symmetric")
 
 
 def test_certificate_numbers(certified):
@@ -187,17 +178,7 @@ def test_conservatism_against_coarse_brute_force(dynamics, certified):
 
 @pytest.fixture(scope="module")
 def position_dependent(dynamics):
-    box = DOUBLE_PENDULUM_BOX
-    return K.certify_invariant_set(
-        dynamics,
-        box["q_min"],
-        box["q_max"],
-        box["v_max"],
-        DOUBLE_PENDULUM_DT,
-        DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-        position_cells=8,
-        cells_per_dim=4,
-    )
+    return certify_double_pendulum(dynamics, "position_dependent")
 
 
 def test_position_dependent_authority_is_monotone_and_larger(certified, position_dependent):
