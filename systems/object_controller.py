@@ -74,6 +74,11 @@ class ObjectControllerParams:
     # L_c of eq. (15), (3, 6): u (N, N, N m) per x_tilde (m, m, rad, m/s, m/s, rad/s).
     gain: np.ndarray
     control_period: float = 1e-3  # s, 1 kHz
+    # s, phase of the periodic ticks (the initialization tick is at t = 0). In a diagram with a
+    # discrete plant of step T_c, ticks at offset T_c / 2 read the state the plant's last step
+    # produced and the other systems' new outputs, so the command applies in the very next step
+    # (no one-step lag); at offset 0 every same-time update reads the pre-step values.
+    control_offset: float = 0.0
     x_o_eq: np.ndarray = field(default_factory=lambda: XO_EQ.copy())  # design equilibrium (IV-B)
     # N per contact, nominal squeeze (our choice, docs/closed_loop.md). Larger than the design
     # equilibrium's F_N_NOMINAL (5 mN, chosen so that the paper's D-region is feasible): law (3)
@@ -87,6 +92,10 @@ class ObjectControllerParams:
     prefilter: bool = True  # e = L_p (r - x_o_eq) + L_d r_dot; False: e = 0 (regulation)
     gravity_feedforward: bool = True  # w_ff = N(x_o_hat) (A.3: compensated by the control law)
     use_object_sensor: bool = False  # True: an ``object_state`` input replaces the estimate
+    # True: a ``wrench_feedforward`` input (3, the frame of x_o) is added to u before the
+    # internal-force QP: loads the fixed-base model leaves out, e.g. a moving hand base
+    # (systems.mounted_hand.MountedHandCompensation), so the squeeze is raised against them.
+    wrench_feedforward: bool = False
     # True: the estimate accounts for the fingertip discs rolling on the faces (our sphere
     # fingertips do; A.2's fixed contacts would not); False: the fixed-contact closure of G_hat.
     rolling_contacts: bool = True
@@ -107,6 +116,13 @@ class ObjectControllerParams:
         object.__setattr__(self, "x_o_eq", x_o_eq)
         if not (math.isfinite(self.control_period) and self.control_period > 0):
             raise ValueError(f"control_period={self.control_period!r} s must be positive")
+        if not (
+            math.isfinite(self.control_offset) and 0 <= self.control_offset < self.control_period
+        ):
+            raise ValueError(
+                f"control_offset={self.control_offset!r} s must lie in [0, control_period = "
+                f"{self.control_period!r} s)"
+            )
         if self.internal_force not in INTERNAL_FORCE_STRATEGIES:
             raise ValueError(
                 f"internal_force={self.internal_force!r}; valid: {INTERNAL_FORCE_STRATEGIES}"
@@ -268,11 +284,18 @@ def internal_force(f_motion: np.ndarray, params: ObjectControllerParams, null=No
 
 
 def control_law(
-    q, v, reference, params: ObjectControllerParams, object_state=None, rolling_origin=None
+    q,
+    v,
+    reference,
+    params: ObjectControllerParams,
+    object_state=None,
+    rolling_origin=None,
+    wrench_feedforward=None,
 ):
     """One tick: (tau (4), x_hat (6), f_command (4), lambda). ``reference`` has 3 or 6 entries;
     ``rolling_origin`` = (q_0, theta_0) selects the rolling-contact estimate and grasp map (see
-    :func:`estimate_object_state`, :func:`estimated_grasp_map`), None the fixed contacts of G(0)."""
+    :func:`estimate_object_state`, :func:`estimated_grasp_map`), None the fixed contacts of G(0).
+    ``wrench_feedforward`` (3, the frame of x_o) is added to u before the internal-force QP."""
     geometry = params.geometry
     if object_state is None:
         x_hat, j_h = estimate_object_state(q, v, geometry, rolling_origin, with_jacobian=True)
@@ -297,6 +320,8 @@ def control_law(
     wrench = u.copy()
     if params.gravity_feedforward and geometry.gravity_in_plane != 0.0:
         wrench += object_level_gravity(x_hat[:3], 0.0, geometry)  # N(x_o_hat), eq. (1)
+    if wrench_feedforward is not None:
+        wrench += np.asarray(wrench_feedforward, dtype=float)
     c, s = math.cos(x_hat[2]), math.sin(x_hat[2])
     body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
     f_motion = g_pinv @ body
@@ -310,7 +335,8 @@ class ObjectStateFeedback(LeafSystem):
     """Discrete object-level state feedback (see the module docstring).
 
     Input ports: ``hand_state`` (q, v: 8), ``reference`` (3 or 6, ``params.reference_size``), and
-    ``object_state`` (6, only with ``params.use_object_sensor``). Output ports (all held for the
+    ``object_state`` (6, only with ``params.use_object_sensor``), ``wrench_feedforward`` (3, only
+    with ``params.wrench_feedforward``). Output ports (all held for the
     control period): ``joint_torque`` (4), ``object_estimate`` (6), ``contact_force_command`` (4),
     ``internal_force`` (1).
     """
@@ -323,6 +349,9 @@ class ObjectStateFeedback(LeafSystem):
         self._object_state = None
         if params.use_object_sensor:
             self._object_state = self.DeclareVectorInputPort("object_state", 6)
+        self._wrench_feedforward = None
+        if params.wrench_feedforward:
+            self._wrench_feedforward = self.DeclareVectorInputPort("wrench_feedforward", 3)
         self._groups = (
             self.DeclareDiscreteState(4),
             self.DeclareDiscreteState(6),
@@ -337,7 +366,9 @@ class ObjectStateFeedback(LeafSystem):
             self.DeclareStateOutputPort(name, group)
         # (q_0, theta_0) of the first tick: the origin of the rolling-contact estimate.
         self._origin = self.DeclareDiscreteState(5)
-        self.DeclarePeriodicDiscreteUpdateEvent(params.control_period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            params.control_period, params.control_offset, self._update
+        )
         # The first command must exist before the first tick is held.
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
 
@@ -354,6 +385,9 @@ class ObjectStateFeedback(LeafSystem):
     def _write(self, context, discrete_state, origin):
         hand = self._hand_state.Eval(context)
         object_state = None if self._object_state is None else self._object_state.Eval(context)
+        feedforward = None
+        if self._wrench_feedforward is not None:
+            feedforward = self._wrench_feedforward.Eval(context)
         tau, x_hat, f_command, lam = control_law(
             hand[:4],
             hand[4:],
@@ -361,6 +395,7 @@ class ObjectStateFeedback(LeafSystem):
             self.params,
             object_state,
             origin if self.params.rolling_contacts else None,
+            feedforward,
         )
         for group, value in zip(self._groups, (tau, x_hat, f_command, [lam]), strict=True):
             discrete_state.get_mutable_vector(group).SetFromVector(value)

@@ -178,6 +178,52 @@ def test_bad_parameters_are_refused():
         ObjectControllerParams(gain=GAIN, reference_size=4)
     with pytest.raises(ValueError, match="control_period"):
         ObjectControllerParams(gain=GAIN, control_period=0.0)
+    with pytest.raises(
+        ValueError, match=r"control_offset=0\.001 s must lie in \[0, control_period"
+    ):
+        ObjectControllerParams(gain=GAIN, control_offset=1e-3)
+
+
+def test_wrench_feedforward_adds_to_u_before_the_cone_qp():
+    """A feed-forward wrench w moves the commanded contact forces by G^+ R^T w; a tangential load
+    the nominal squeeze cannot hold in the cones makes the QP raise the squeeze until it can."""
+    x_o = XO_EQ + np.array([0.001, 0.0, 0.1])
+    hand_state = np.concatenate([inverse_kinematics(x_o), np.zeros(4)])
+    reference = np.concatenate([x_o, np.zeros(3)])
+    wrench = np.array([0.2, -1.5, 0.0])  # N, N, N m in the hand frame: mostly along the faces
+    results = {}
+    for strategy in ("fixed", "cone_qp"):
+        params = ObjectControllerParams(
+            gain=GAIN, internal_force=strategy, rolling_contacts=False, wrench_feedforward=True
+        )
+        outputs = {}
+        for name, feedforward in (("without", np.zeros(3)), ("with", wrench)):
+            system = ObjectStateFeedback(params)
+            context = system.CreateDefaultContext()
+            system.GetInputPort("hand_state").FixValue(context, hand_state)
+            system.GetInputPort("reference").FixValue(context, reference)
+            system.GetInputPort("wrench_feedforward").FixValue(context, feedforward)
+            Simulator(system, context).Initialize()
+            outputs[name] = {
+                port: system.GetOutputPort(port).Eval(context).copy()
+                for port in ("contact_force_command", "internal_force")
+            }
+        results[strategy] = (params, outputs)
+    params, fixed = results["fixed"]
+    loaded = fixed["with"]["contact_force_command"]
+    c, s = math.cos(x_o[2]), math.sin(x_o[2])
+    body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
+    np.testing.assert_allclose(
+        loaded - fixed["without"]["contact_force_command"], G_HAT_PINV @ body, atol=1e-9
+    )
+    params, cone = results["cone_qp"]
+    assert cone["with"]["internal_force"][0] > 5 * cone["without"]["internal_force"][0]
+    mu_c = params.cone_margin * params.friction
+    f = cone["with"]["contact_force_command"]
+    for i in range(2):
+        assert abs(f[2 * i]) <= mu_c * f[2 * i + 1] + 1e-9
+    # ... and only as far as needed: one tangential constraint is active.
+    assert min(mu_c * f[2 * i + 1] - abs(f[2 * i]) for i in range(2)) == pytest.approx(0, abs=1e-9)
 
 
 def test_ports_and_rate():
@@ -190,3 +236,9 @@ def test_ports_and_rate():
     attribute = system.GetUniquePeriodicDiscreteUpdateAttribute()
     assert attribute.period_sec() == pytest.approx(1e-3)
     assert attribute.offset_sec() == 0.0
+    assert not system.HasInputPort("wrench_feedforward")
+    shifted = ObjectStateFeedback(
+        ObjectControllerParams(gain=GAIN, control_offset=5e-4, wrench_feedforward=True)
+    )
+    assert shifted.GetInputPort("wrench_feedforward").size() == 3
+    assert shifted.GetUniquePeriodicDiscreteUpdateAttribute().offset_sec() == pytest.approx(5e-4)
