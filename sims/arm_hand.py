@@ -13,15 +13,19 @@ in that palm frame (the hand's plane moves with the wrist).
   ``ArmComputedTorque`` turns ``a + w`` into the arm's torques on the combined plant.
 * Hand: ``hand.controller = "scenario"``, the paper's object-level state feedback
   (``systems.object_controller.ObjectStateFeedback``, eqs. 3 and 15) plus
-  ``MountedGravityCompensation``; or ``"stand_in"``, the object-level PID
+  ``MountedHandCompensation``: the inverse dynamics of the fingers and the object relative to the
+  palm under gravity and the arm's motion (``hand.base_compensation = "commanded"``: the arm's
+  acceleration a + w), on the fingers directly and on the object as a wrench the controller adds
+  to u before its internal-force QP; or ``"stand_in"``, the object-level PID
   ``systems.mounted_hand.ObjectPDStandIn`` through the same torque map. :func:`run_arm_hand`
   runs every controller of ``ArmHandParams.controllers``.
 * The hand plane starts level (gravity normal to it, A.3) and the task keeps the gripper's
   orientation.
 
-The object-level model of the paper assumes a fixed hand base. Here the base accelerates; the
-resulting inertial force on the object is an unmodelled disturbance. :func:`run_arm_hand` measures
-what it costs by running the same hand task with the arm still and comparing the tracking errors.
+The object-level model of the paper assumes a fixed hand base. Here the base accelerates at up to
+~1 g; without the compensation the inertial loads on the fingers and the object are unmodelled
+and the paper's controller loses the object (``base_compensation = "none"``). :func:`run_arm_hand`
+measures what the moving base costs by running the same hand task with the arm still.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ from systems.acceleration_plant import HeldDisturbance
 from systems.contact_monitor import FIELDS_PER_CONTACT, FingertipContactMonitor
 from systems.mounted_hand import (
     ArmComputedTorque,
-    MountedGravityCompensation,
+    MountedHandCompensation,
     ObjectPDGains,
     ObjectPDStandIn,
     PoseTrajectorySource,
@@ -72,6 +76,7 @@ from systems.object_controller import ObjectStateFeedback
 from systems.viability_filter import TaskSpaceQPParams, TaskSpaceViabilityQP, ViabilityFilterParams
 
 HAND_CONTROLLERS = ("scenario", "stand_in")
+BASE_COMPENSATIONS = ("commanded", "none")
 
 # Contact counts as "kept" while both fingertips touch; the first instants settle the squeeze.
 SETTLE_TIME = 0.05  # s
@@ -143,9 +148,26 @@ class HandTaskParams:
     # (systems.object_controller.ObjectControllerParams: a larger squeeze turns contact-location
     # errors into moments its D-region-limited gains resist only weakly).
     scenario_normal_force: float = 0.2
-    tracking_tolerance: float = 0.005  # m: "grasp kept" needs the final error below this
-    # Point contact as in sims.hand_closed_loop.ClosedLoopConfig: N/m and SAP relaxation time (s).
-    contact_stiffness: float = 1e4
+    # "Grasp kept" needs both contacts throughout and the final errors below these (m, degrees).
+    tracking_tolerance: float = 0.005
+    rotation_tolerance_deg: float = 2.0
+    # What the scenario controller is told of the moving base (systems.mounted_hand.
+    # MountedHandCompensation): "commanded" the arm's acceleration a + w as its torque loop
+    # imposes it (an ideal palm accelerometer); "none" gravity and velocity terms only, the
+    # fixed-base design (A.3). (The plant's measured accelerations diverge: they contain the
+    # hand's own reaction on the wrist one step late, docs/demo.md.)
+    base_compensation: str = "commanded"
+    # Phase of the scenario controller's 1 kHz ticks, s: half a plant step after the plant and
+    # the arm's QP, so its command answers an arm acceleration step in the same plant step (at 0
+    # it answers one step late and the contacts slide for ~2 ms after some QP ticks).
+    scenario_control_offset: float = 5e-4
+    # Point contact, N/m, and SAP's relaxation time (s). Stiffer than the fixed-base closed loop's
+    # 1e4 N/m (sims.hand_closed_loop.ClosedLoopConfig): the squeeze here rises to ~5 N against
+    # the wrist's accelerations, and a soft fingertip sinks in (0.5 mm at 1e4 N/m) and rolls on a
+    # smaller radius than the controller's rolling estimate assumes; the moment error that
+    # leaves, squeeze times a fraction of a millimetre, turns the object by ~10 degrees against
+    # the gain's weak rotational stiffness (1.3e-3 N m/rad). At 1e5 N/m: ~1 degree (docs/demo.md).
+    contact_stiffness: float = 1e5
     contact_dissipation: float = 0.05
 
     def __post_init__(self) -> None:
@@ -157,12 +179,23 @@ class HandTaskParams:
             "squeeze",
             "scenario_normal_force",
             "tracking_tolerance",
+            "rotation_tolerance_deg",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"hand.{name} = {value} must be finite and > 0")
         if self.start < 0.0:
             raise ValueError(f"hand.start = {self.start} must be >= 0")
+        if not (0.0 <= self.scenario_control_offset < self.control_period):
+            raise ValueError(
+                f"hand.scenario_control_offset = {self.scenario_control_offset} s must lie in "
+                f"[0, control_period = {self.control_period} s)"
+            )
+        if self.base_compensation not in BASE_COMPENSATIONS:
+            raise ValueError(
+                f"hand.base_compensation = {self.base_compensation!r}; valid: "
+                f"{', '.join(BASE_COMPENSATIONS)}"
+            )
         if self.controller not in HAND_CONTROLLERS:
             raise ValueError(
                 f"hand.controller = {self.controller!r}; valid: {', '.join(HAND_CONTROLLERS)}"
@@ -270,7 +303,7 @@ class ArmHandHandles:
     w_max: np.ndarray
     capped_joints: list[str]
     qp: TaskSpaceViabilityQP
-    hand_controller: ObjectPDStandIn
+    hand_controller: ObjectPDStandIn | ObjectStateFeedback
     state_log: object
     contact_log: object
     reference_log: object
@@ -281,8 +314,12 @@ class ArmHandHandles:
     visualizer: object = None
 
 
-def _add_hand_controller(builder, plant, hand_handles, geometry, hand, reference, gain_dir):
-    """The hand's object controller; returns ``(controller, port of the 4 joint torques)``."""
+def _add_hand_controller(
+    builder, plant, hand_handles, geometry, hand, reference, gain_dir, arm_velocity_indices
+):
+    """The hand's object controller; returns ``(controller, port of the 4 joint torques,
+    MountedHandCompensation or None)``. The compensation's ``base_acceleration`` input (with
+    ``hand.base_compensation`` != "none") is left for the caller to connect."""
     if hand.controller == "stand_in":
         m_eq = object_level_terms(XO_EQ, geometry=geometry).M
         controller = builder.AddSystem(
@@ -298,7 +335,7 @@ def _add_hand_controller(builder, plant, hand_handles, geometry, hand, reference
         controller.set_name("object_pd_stand_in")
         builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
         builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-        return controller, controller.GetOutputPort("hand_actuation")
+        return controller, controller.GetOutputPort("hand_actuation"), None
 
     from sims.hand_closed_loop import controller_gain, controller_params
 
@@ -308,8 +345,10 @@ def _add_hand_controller(builder, plant, hand_handles, geometry, hand, reference
     params = controller_params(
         gain,
         control_period=hand.control_period,
+        control_offset=hand.scenario_control_offset,
         gravity_feedforward=False,
         normal_force=hand.scenario_normal_force,
+        wrench_feedforward=True,
     )
     controller = builder.AddSystem(ObjectStateFeedback(params))
     controller.set_name(f"object_state_feedback_{hand.gain}")
@@ -321,15 +360,27 @@ def _add_hand_controller(builder, plant, hand_handles, geometry, hand, reference
     builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
     builder.Connect(hand_state.get_output_port(), controller.GetInputPort("hand_state"))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-    gravity = builder.AddSystem(
-        MountedGravityCompensation(plant, hand_handles, geometry, hand.control_period)
+    compensation = builder.AddSystem(
+        MountedHandCompensation(
+            plant,
+            hand_handles,
+            arm_velocity_indices,
+            base_acceleration=hand.base_compensation != "none",
+        )
     )
-    builder.Connect(plant.get_state_output_port(), gravity.get_input_port())
+    compensation.set_name("mounted_hand_compensation")
+    builder.Connect(plant.get_state_output_port(), compensation.GetInputPort("state"))
+    builder.Connect(
+        controller.GetOutputPort("object_estimate"), compensation.GetInputPort("object_estimate")
+    )
+    builder.Connect(
+        compensation.GetOutputPort("object_wrench"), controller.GetInputPort("wrench_feedforward")
+    )
     total = builder.AddSystem(Adder(2, 4))
     total.set_name("hand_torque")
     builder.Connect(controller.GetOutputPort("joint_torque"), total.get_input_port(0))
-    builder.Connect(gravity.get_output_port(), total.get_input_port(1))
-    return controller, total.get_output_port()
+    builder.Connect(compensation.GetOutputPort("finger_torque"), total.get_input_port(1))
+    return controller, total.get_output_port(), compensation
 
 
 def build_arm_hand_diagram(
@@ -427,9 +478,19 @@ def build_arm_hand_diagram(
 
     reference = builder.AddSystem(TrajectorySource(object_reference(hand), 1))
     reference.set_name("object_reference")
-    controller, hand_torque_port = _add_hand_controller(
-        builder, plant, hand_handles, geometry, hand, reference, gain_dir
+    controller, hand_torque_port, compensation = _add_hand_controller(
+        builder, plant, hand_handles, geometry, hand, reference, gain_dir, bax.velocity_indices
     )
+    if compensation is not None and hand.base_compensation == "commanded":
+        # The palm's acceleration as the arm's torque loop imposes it, a + w (an ideal palm
+        # accelerometer without the multibody gap; it is what ArmComputedTorque realizes).
+        arm_acceleration = builder.AddSystem(Adder(2, baxter.NUM_ARM_JOINTS))
+        arm_acceleration.set_name("arm_acceleration")
+        builder.Connect(qp.GetOutputPort("acceleration"), arm_acceleration.get_input_port(0))
+        builder.Connect(held.GetOutputPort("disturbance"), arm_acceleration.get_input_port(1))
+        builder.Connect(
+            arm_acceleration.get_output_port(), compensation.GetInputPort("base_acceleration")
+        )
 
     _check_actuator_order(plant, bax, hand_handles)
     mux = builder.AddSystem(Multiplexer([baxter.NUM_ARM_JOINTS, 4]))
@@ -590,7 +651,10 @@ def hand_metrics(run: ArmHandRun) -> dict:
         "max_cone_ratio": float(ratio[:, after].max()),  # |f_t| / (mu f_n); <= 1 inside the cone
         "max_normal_force": float(fn.max()),
         "grasp_kept": bool(
-            run.failure is None and both[after].all() and final_error < params.tracking_tolerance
+            run.failure is None
+            and both[after].all()
+            and final_error < params.tracking_tolerance
+            and abs(math.degrees(error[2, -1])) < params.rotation_tolerance_deg
         ),
         "simulated_time_s": float(run.t[-1]),
     }
@@ -684,7 +748,17 @@ def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
         ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
         ax.plot(run.t, np.fmax(ratio[0], ratio[1]), styles[n % 4], color=f"C{n}", lw=1, label=name)
     ax.axhline(1.0, color="k", ls="--", lw=0.8)
-    ax.set_ylabel("max_i |f_t| / (mu f_n) (cone: <= 1)")
+    margins = {
+        run.handles.hand_controller.params.cone_margin
+        for run in runs.values()
+        if isinstance(run.handles.hand_controller, ObjectStateFeedback)
+    }
+    for margin in margins:
+        # The scenario controller's internal-force QP keeps its commanded forces inside
+        # cone_margin * mu: a ratio at this line is the squeeze raised just enough.
+        ax.axhline(margin, color="C0", ls=":", lw=0.8)
+        ax.text(0.0, margin + 0.02, "scenario's commanded cone", color="C0", fontsize=7)
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
     ax.set_xlabel("t [s]")
     axes[0].set_title("Object in the hand frame; contact forces against the friction cones")
     fig.tight_layout()

@@ -740,10 +740,12 @@ def stage_arm_hand(ctx: StageContext) -> Section:
         "with the robust bounds and a velocity-sign disturbance; the hand, welded to the left "
         "gripper with its plane level, moves the object by the paper's 40 mm / 11 degrees. Hand "
         "controllers: 'scenario' is the paper's object-level state feedback (eqs. 3, 15; "
-        "systems/object_controller.py) with mounted gravity compensation, 'stand_in' an "
-        "object-level PID through the same torque map (50 rad/s). Each runs with the arm moving "
-        "and with the arm still; the difference is what the object-level model's fixed-base "
-        "assumption costs (docs/demo.md).",
+        "systems/object_controller.py) plus what the moving wrist adds to the hand's dynamics "
+        "(systems/mounted_hand.py: gravity in the turning plane and the arm's acceleration a + w, "
+        "on the fingers directly and on the object as a wrench its internal-force QP raises the "
+        "squeeze against), 'stand_in' an object-level PID through the same torque map "
+        "(50 rad/s). Each runs with the arm moving and with the arm still; the difference is "
+        "what the object-level model's fixed-base assumption costs (docs/demo.md).",
     )
     if "scenario_gain" in result:
         section.text += f"\n\nScenario controller gain: {result['scenario_gain']}."

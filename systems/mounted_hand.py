@@ -11,8 +11,9 @@ welded to Baxter's wrist, in one MultibodyPlant with the arm.
   ``tau = J_h^T G_hat^+ u + J_h^T N_G lambda``, with a constant squeeze ``lambda`` and gravity
   compensation (the hand's plane turns with the wrist, so gravity has an in-plane component that
   changes with the arm's pose).
-* :class:`MountedGravityCompensation`: the torques that cancel gravity on the fingers and the
-  object of a hand whose plane turns with the wrist (added to ``ObjectStateFeedback``'s output).
+* :class:`MountedHandCompensation`: what the moving wrist adds to the hand's dynamics (gravity in
+  a plane that turns with the wrist, the base's acceleration and velocity terms): torques on the
+  fingers, and a wrench for ``ObjectStateFeedback`` to add on the object.
 
 All controllers are discrete (periodic update, state output port), so a command is held for its
 period, and each model-based system owns its plant context.
@@ -27,7 +28,7 @@ from pydrake.common.value import Value
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from models.hand import HandGeometry, HandHandles
 from synthesis.hand_dynamics import control_torques
@@ -202,44 +203,101 @@ class PoseTrajectorySource(LeafSystem):
         output.set_value(self._trajectory(context.get_time()))
 
 
-class MountedGravityCompensation(LeafSystem):
-    """Joint torques that cancel gravity on a hand whose plane turns with the wrist: on the fingers
-    directly, and on the object through eq. (3)'s map (the wrench ``-g_object`` as
-    ``J_h^T G_hat^+ (-g_object)``). Gravity in the hand frame changes with the arm's pose, which
-    the object-level controllers (designed for a fixed base, A.3) do not model. Held every
-    ``period``.
+class MountedHandCompensation(LeafSystem):
+    """What a hand on a moving wrist needs beyond the fixed-base object-level model (A.3): the
+    generalized forces that keep the fingers and the object at rest relative to the palm while
+    the arm moves, from the combined plant's inverse dynamics
 
-    Input: ``state`` (the combined plant's q then v). Output: ``gravity_torque`` (4).
+        tau_id = M(q) [a_arm; 0; 0] + C(q, v) v - g(q)     (rows: arm, fingers, object),
+
+    evaluated with the object's coordinates taken from the controller's estimate (the hand has
+    no object sensor) and ``a_arm`` the arm's acceleration (``base_acceleration``; zero when the
+    port is not declared: gravity and velocity terms only). The finger rows are torques the
+    fingers add directly (``finger_torque``); the object rows are the wrench (hand frame: f_x,
+    f_y, m_z, the object's planar-joint coordinates) the contacts must add (``object_wrench``),
+    which ``ObjectStateFeedback`` adds to its u before the internal-force QP, so the squeeze is
+    raised against the base's inertial load instead of bypassing the cones.
+
+    Both outputs are computed from the inputs when evaluated (no state, like Drake's
+    ``InverseDynamics``): the plant samples them once per step.
+
+    Inputs: ``state`` (the combined plant's q then v), ``object_estimate`` (x, y, theta and rates
+    in the hand frame: 6), ``base_acceleration`` (the arm's generalized accelerations, in
+    ``arm_velocity_indices`` order; with ``base_acceleration=True``). Outputs: ``finger_torque``
+    (4), ``object_wrench`` (3).
     """
 
-    def __init__(self, plant: MultibodyPlant, hand: HandHandles, geometry: HandGeometry, period):
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        hand: HandHandles,
+        arm_velocity_indices,
+        *,
+        base_acceleration: bool = True,
+    ):
         super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("MountedHandCompensation needs a finalized MultibodyPlant")
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
-        self._geometry = geometry
-        self._nq = plant.num_positions()
-        self._finger_q = np.array([j.position_start() for j in hand.finger_joints])
+        self._forces = MultibodyForces(plant)
+        self._nq, self._nv = plant.num_positions(), plant.num_velocities()
+        self._arm_v = np.asarray(arm_velocity_indices, dtype=int)
         self._finger_v = np.array([j.velocity_start() for j in hand.finger_joints])
         self._object_q = hand.object_joint.position_start() + np.arange(3)
         self._object_v = hand.object_joint.velocity_start() + np.arange(3)
-        self._state_port = self.DeclareVectorInputPort("state", self._nq + plant.num_velocities())
-        torque = self.DeclareDiscreteState(4)
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period("gravity compensation period", period),
-            offset_sec=0.0,
-            update=self._update,
+        self._state_port = self.DeclareVectorInputPort("state", self._nq + self._nv)
+        self._estimate_port = self.DeclareVectorInputPort("object_estimate", 6)
+        self._acceleration_port = None
+        if base_acceleration:
+            self._acceleration_port = self.DeclareVectorInputPort(
+                "base_acceleration", self._arm_v.size
+            )
+        cache = self.DeclareCacheEntry(
+            "inverse_dynamics",
+            ValueProducer(
+                allocate=lambda: Value(np.zeros(self._nv)), calc=self._calc_inverse_dynamics
+            ),
+            {self.all_input_ports_ticket()},
         )
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self.DeclareStateOutputPort("gravity_torque", torque)
-
-    def torques(self, x: np.ndarray) -> np.ndarray:
-        self._plant.SetPositionsAndVelocities(self._plant_context, x)
-        gravity = self._plant.CalcGravityGeneralizedForces(self._plant_context)
-        q = x[: self._nq]
-        on_object = control_torques(
-            q[self._finger_q], q[self._object_q], -gravity[self._object_v], 0.0, self._geometry
+        self.DeclareVectorOutputPort(
+            "finger_torque",
+            4,
+            lambda context, out: out.SetFromVector(cache.Eval(context)[self._finger_v]),
+            {cache.ticket()},
         )
-        return on_object - gravity[self._finger_v]
+        self.DeclareVectorOutputPort(
+            "object_wrench",
+            3,
+            lambda context, out: out.SetFromVector(cache.Eval(context)[self._object_v]),
+            {cache.ticket()},
+        )
 
-    def _update(self, context, discrete_state) -> None:
-        discrete_state.set_value(0, self.torques(self._state_port.Eval(context)))
+    def generalized_forces(self, x, object_estimate, base_acceleration=None) -> np.ndarray:
+        """tau_id (all plant velocities) at plant state ``x`` with the object's coordinates
+        replaced by ``object_estimate``."""
+        x = np.array(x, dtype=float)
+        estimate = np.asarray(object_estimate, dtype=float)
+        if not (np.isfinite(x).all() and np.isfinite(estimate).all()):
+            raise RuntimeError(
+                f"MountedHandCompensation: non-finite state or object estimate {estimate}"
+            )
+        x[self._object_q] = estimate[:3]
+        x[self._nq + self._object_v] = estimate[3:]
+        plant, ctx = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(ctx, x)
+        vdot = np.zeros(self._nv)
+        if base_acceleration is not None:
+            vdot[self._arm_v] = base_acceleration
+        plant.CalcForceElementsContribution(ctx, self._forces)
+        return plant.CalcInverseDynamics(ctx, vdot, self._forces)
+
+    def _calc_inverse_dynamics(self, context, cache_value) -> None:
+        acceleration = None
+        if self._acceleration_port is not None:
+            acceleration = self._acceleration_port.Eval(context)
+        cache_value.set_value(
+            self.generalized_forces(
+                self._state_port.Eval(context), self._estimate_port.Eval(context), acceleration
+            )
+        )

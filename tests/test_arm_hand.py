@@ -3,6 +3,7 @@ grasp (sims/arm_hand.py)."""
 
 import numpy as np
 import pytest
+from pydrake.multibody.tree import MultibodyForces
 
 from models import baxter
 from models.hand import Q_EQ, XO_EQ
@@ -11,6 +12,7 @@ from sims.arm_hand import (
     arm_metrics,
     build_arm_hand_diagram,
     hand_metrics,
+    palm_acceleration,
     simulate_arm_hand,
 )
 from synthesis.hand_dynamics import control_torques
@@ -38,6 +40,91 @@ def test_scenario_controller_holds_the_object_with_the_arm_still():
     assert metrics["max_cone_ratio"] < 1.0
     assert metrics["max_position_error_mm"] < 5.0
     assert arm_metrics(run)["max_position_violation"] == 0.0
+
+
+def _scenario_run(base_compensation: str, duration: float = 1.5):
+    params = ArmHandParams(duration=duration)
+    params.hand.controller = "scenario"
+    params.hand.gain = "nominal"
+    params.hand.base_compensation = base_compensation
+    diagram, handles = build_arm_hand_diagram(params)
+    return simulate_arm_hand(diagram, handles, params.duration)
+
+
+def test_scenario_controller_keeps_the_grasp_with_the_arm_moving():
+    """With the wrist's acceleration fed forward (MountedHandCompensation), the paper's state
+    feedback keeps both contacts, the cones and the object on its reference while the arm runs
+    its disturbed path, and the arm keeps its bounds."""
+    run = _scenario_run("commanded")
+    assert run.failure is None
+    metrics = hand_metrics(run)
+    assert metrics["both_contacts_fraction"] == 1.0
+    assert metrics["max_cone_ratio"] < 0.9  # never at the cone's edge: no sliding
+    assert metrics["max_position_error_mm"] < 2.0
+    assert abs(metrics["final_rotation_error_deg"]) < 1.0
+    assert metrics["max_normal_force"] > 1.0  # the squeeze rose against the base's load
+    arm = arm_metrics(run)
+    assert arm["max_position_violation"] == 0.0 and arm["max_velocity_violation"] <= 1e-9
+    assert palm_acceleration(run)["max_in_plane_acceleration"] > 5.0  # the base really moves
+
+
+def test_without_the_base_feedforward_the_scenario_controller_loses_the_object():
+    """The fixed-base design (gravity and velocity terms only) on the same disturbed path."""
+    metrics = hand_metrics(_scenario_run("none"))
+    assert not metrics["grasp_kept"]
+    assert metrics["max_position_error_mm"] > 20.0
+
+
+def test_compensation_is_the_inverse_dynamics_at_the_estimated_object_pose():
+    """Object rows: with the arm at rest, the wrench the contacts must add to give the object the
+    palm's acceleration, m a_object (hand frame, from Drake's kinematics, not its inverse
+    dynamics), minus gravity; finger rows: inverse dynamics of the fingers. The object's pose is
+    the estimate's, not the plant's."""
+    from systems.mounted_hand import MountedHandCompensation
+
+    params = ArmHandParams(duration=0.1)
+    params.hand.controller = "scenario"
+    params.hand.gain = "nominal"
+    _, handles = build_arm_hand_diagram(params)
+    plant, hand = handles.plant, handles.hand
+    arm_v = handles.baxter.velocity_indices
+    compensation = MountedHandCompensation(plant, hand, arm_v)
+    rng = np.random.default_rng(7)
+    context = plant.CreateDefaultContext()
+    object_q = hand.object_joint.position_start() + np.arange(3)
+    for _ in range(5):
+        a_arm = rng.uniform(-3.0, 3.0, arm_v.size)
+        estimate = np.concatenate([XO_EQ + rng.uniform(-0.003, 0.003, 3), np.zeros(3)])
+        x = plant.GetPositionsAndVelocities(context).copy()
+        x[object_q] = estimate[:3] + 0.01  # the plant's own object pose must not be used
+        tau = compensation.generalized_forces(x, estimate, a_arm)
+
+        x[object_q] = estimate[:3]
+        plant.SetPositionsAndVelocities(context, x)
+        vdot = np.zeros(plant.num_velocities())
+        vdot[arm_v] = a_arm
+        body = hand.object_body
+        accelerations = plant.CalcSpatialAccelerationsFromVdot(context, vdot)
+        a_WB = accelerations[body.index()]
+        X_WB = body.EvalPoseInWorld(context)
+        p_BoBcm_W = X_WB.rotation() @ body.CalcCenterOfMassInBodyFrame(context)
+        a_WBcm = a_WB.Shift(p_BoBcm_W, np.zeros(3)).translational()  # at rest: omega = 0
+        R_WH = handles.palm.CalcPoseInWorld(context).rotation()
+        mass = body.get_mass(context)
+        gravity = plant.gravity_field().gravity_vector()
+        expected_force = R_WH.inverse() @ (mass * (a_WBcm - gravity))
+        np.testing.assert_allclose(
+            tau[hand.object_joint.velocity_start() + np.arange(2)],
+            expected_force[:2],
+            rtol=1e-9,
+            atol=1e-9,
+        )
+        forces = MultibodyForces(plant)
+        plant.CalcForceElementsContribution(context, forces)
+        finger_v = [j.velocity_start() for j in hand.finger_joints]
+        reference = plant.CalcInverseDynamics(context, vdot, forces)
+        np.testing.assert_allclose(tau[finger_v], reference[finger_v], rtol=1e-12, atol=1e-12)
+        assert np.abs(tau[finger_v]).max() > 0.01  # the fingers' own inertial load is not small
 
 
 def test_one_plant_holds_arm_hand_and_object(moving_run):
@@ -92,6 +179,10 @@ def test_bad_parameters_are_named():
         ArmHandParams().arm.__class__(amplitude=[0.1, 0.2])
     with pytest.raises(ValueError, match="telepathy"):
         ArmHandParams(controllers=["telepathy"])
+    with pytest.raises(ValueError, match=r"hand\.base_compensation = 'measured'"):
+        ArmHandParams().hand.__class__(base_compensation="measured")
+    with pytest.raises(ValueError, match=r"hand\.scenario_control_offset = 0\.002 s"):
+        ArmHandParams().hand.__class__(scenario_control_offset=2e-3)
 
 
 def test_hand_plane_starts_level(moving_run):

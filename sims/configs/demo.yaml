@@ -93,7 +93,10 @@ arm_hand:
     squeeze: 14.142135623730951
     scenario_normal_force: 0.2
     tracking_tolerance: 0.005
-    contact_stiffness: 10000.0
+    rotation_tolerance_deg: 2.0
+    base_compensation: commanded
+    scenario_control_offset: 0.0005
+    contact_stiffness: 100000.0
     contact_dissipation: 0.05
   controllers: [scenario, stand_in]
 closed_loop:
