@@ -38,9 +38,11 @@ def run(args) -> int:
     out = output_dir(args.out, "arm_hand")
     meshcat = start_meshcat() if args.meshcat else None
     if args.controller is not None:
-        params.hand.controller = args.controller
+        params.controllers = [args.controller]
     if args.gain is not None:
         params.hand.gain = args.gain
+    if args.base_compensation is not None:
+        params.hand.base_compensation = args.base_compensation
     params.hand.__post_init__()
     result = run_arm_hand(
         params, out, meshcat, baseline=not args.no_baseline, gain_dir=Path(args.out)
@@ -58,6 +60,8 @@ def run(args) -> int:
 
 
 def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
+    from sims.arm_hand import BASE_COMPENSATIONS, HAND_CONTROLLERS
+
     parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds (6)")
     parser.add_argument("--config", type=Path, default=None, help="ArmHandParams as YAML")
@@ -67,15 +71,23 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--controller",
-        choices=("scenario", "stand_in"),
+        choices=HAND_CONTROLLERS,
         default=None,
-        help="hand controller: the paper's state feedback (default) or the stand-in PID",
+        help="run only this hand controller: the paper's state feedback or the stand-in PID "
+        "(default: both, as ArmHandParams.controllers)",
     )
     parser.add_argument(
         "--gain",
         choices=("opt", "feas", "delta", "nominal"),
         default=None,
         help="gain of the scenario controller (feas; synthesized gains are cached under --out)",
+    )
+    parser.add_argument(
+        "--base-compensation",
+        choices=BASE_COMPENSATIONS,
+        default=None,
+        help="what the scenario controller is told of the moving wrist: the arm's acceleration "
+        "a + w (commanded, default) or nothing beyond gravity (none: the fixed-base design)",
     )
     add_output_args(parser)
     parser.set_defaults(run=run)

@@ -213,8 +213,17 @@ def test_cli_writes_metrics_and_figures(tmp_path, capsys):
     )
     assert status == 0
     payload = json.loads(capsys.readouterr().out)
+    assert list(payload["runs"]) == ["stand_in, arm moving"]  # --controller picks the one run
     run = payload["runs"]["stand_in, arm moving"]
     assert run["completed"] and run["arm"]["max_position_violation"] == 0.0
     for figure in payload["figures"]:
         assert (tmp_path / "arm_hand" / figure.split("/")[-1]).stat().st_size > 1000
     assert main(["arm-hand", "--duration", "-1", "--out", str(tmp_path)]) == 2
+    argv = ["arm-hand", "--base-compensation", "none", "--controller", "scenario", "--gain"]
+    status = main(
+        [*argv, "nominal", "--duration", "0.05", "--no-baseline", "--json", "--out", str(tmp_path)]
+    )
+    assert status == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["params"]["hand"]["base_compensation"] == "none"
+    assert list(payload["runs"]) == ["scenario, arm moving"]
