@@ -466,7 +466,9 @@ def build_arm_hand_diagram(
     builder.Connect(arm_state.get_output_port(), qp.GetInputPort("state"))
 
     held = builder.AddSystem(
-        HeldDisturbance(disturbance.injected_fraction * w_max, arm.dt, disturbance.kind, 0)
+        HeldDisturbance(
+            disturbance.injected_fraction * w_max, arm.dt, disturbance.kind, disturbance.seed
+        )
     )
     held.set_name(f"disturbance_{disturbance.kind}")
     builder.Connect(arm_state.get_output_port(), held.GetInputPort("state"))

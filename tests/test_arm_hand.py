@@ -185,6 +185,21 @@ def test_bad_parameters_are_named():
         ArmHandParams().hand.__class__(scenario_control_offset=2e-3)
 
 
+def test_random_disturbance_follows_its_seed():
+    """arm.disturbance.seed reaches the arm's disturbance source (it was once fixed at 0)."""
+    from sims.viability_arm import DisturbanceParams
+
+    final = []
+    for seed in (0, 0, 1):
+        params = ArmHandParams(duration=0.1, controllers=["stand_in"])
+        params.hand.controller = "stand_in"
+        params.arm.disturbance = DisturbanceParams(kind="random", seed=seed, injected_fraction=0.7)
+        diagram, handles = build_arm_hand_diagram(params)
+        final.append(simulate_arm_hand(diagram, handles, params.duration).q_arm[:, -1])
+    np.testing.assert_array_equal(final[0], final[1])
+    assert np.abs(final[0] - final[2]).max() > 1e-6
+
+
 def test_hand_plane_starts_level(moving_run):
     """Gravity is normal to the hand plane at the start (A.3): the palm's z axis points up."""
     plant = moving_run.handles.plant
