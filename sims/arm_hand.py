@@ -148,7 +148,8 @@ class HandTaskParams:
     # (systems.object_controller.ObjectControllerParams: a larger squeeze turns contact-location
     # errors into moments its D-region-limited gains resist only weakly).
     scenario_normal_force: float = 0.2
-    # "Grasp kept" needs both contacts throughout and the final errors below these (m, degrees).
+    # "Grasp kept": no stop, both contacts throughout, final position error below
+    # tracking_tolerance (m); "rotation tracked": final rotation error below the second (degrees).
     tracking_tolerance: float = 0.005
     rotation_tolerance_deg: float = 2.0
     # What the scenario controller is told of the moving base (systems.mounted_hand.
@@ -653,10 +654,10 @@ def hand_metrics(run: ArmHandRun) -> dict:
         "max_cone_ratio": float(ratio[:, after].max()),  # |f_t| / (mu f_n); <= 1 inside the cone
         "max_normal_force": float(fn.max()),
         "grasp_kept": bool(
-            run.failure is None
-            and both[after].all()
-            and final_error < params.tracking_tolerance
-            and abs(math.degrees(error[2, -1])) < params.rotation_tolerance_deg
+            run.failure is None and both[after].all() and final_error < params.tracking_tolerance
+        ),
+        "rotation_tracked": bool(
+            run.failure is None and abs(math.degrees(error[2, -1])) < params.rotation_tolerance_deg
         ),
         "simulated_time_s": float(run.t[-1]),
     }
@@ -891,7 +892,8 @@ def format_summary(result: dict) -> str:
             f"    hand: RMS err {h['rms_position_error_mm']:.2f} mm / "
             f"{h['rms_rotation_error_deg']:.2f} deg, final {h['final_position_error_mm']:.2f} mm, "
             f"both contacts {100 * h['both_contacts_fraction']:.1f} %, max |f_t|/(mu f_n) "
-            f"{h['max_cone_ratio']:.2f}, grasp kept: {h['grasp_kept']}; palm in-plane accel. "
+            f"{h['max_cone_ratio']:.2f}, grasp kept: {h['grasp_kept']}, rotation tracked: "
+            f"{h['rotation_tracked']}; palm in-plane accel. "
             f"{p['max_in_plane_acceleration']:.2f} m/s^2; real-time factor "
             f"{entry['realtime_factor']:.2f}"
         )

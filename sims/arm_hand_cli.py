@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from sims.common import (
@@ -44,6 +45,13 @@ def run(args) -> int:
     if args.base_compensation is not None:
         params.hand.base_compensation = args.base_compensation
     params.hand.__post_init__()
+    if args.disturbance is not None or args.seed is not None:
+        disturbance = params.arm.disturbance
+        params.arm.disturbance = dataclasses.replace(
+            disturbance,
+            kind=disturbance.kind if args.disturbance is None else args.disturbance,
+            seed=disturbance.seed if args.seed is None else args.seed,
+        )
     result = run_arm_hand(
         params, out, meshcat, baseline=not args.no_baseline, gain_dir=Path(args.out)
     )
@@ -61,6 +69,7 @@ def run(args) -> int:
 
 def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
     from sims.arm_hand import BASE_COMPENSATIONS, HAND_CONTROLLERS
+    from synthesis.viability import DISTURBANCES
 
     parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds (6)")
@@ -89,6 +98,13 @@ def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
         help="what the scenario controller is told of the moving wrist: the arm's acceleration "
         "a + w (commanded, default) or nothing beyond gravity (none: the fixed-base design)",
     )
+    parser.add_argument(
+        "--disturbance",
+        choices=DISTURBANCES,
+        default=None,
+        help="the arm's acceleration disturbance (sign: the velocity-sign adversary, default)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed of --disturbance random")
     add_output_args(parser)
     parser.set_defaults(run=run)
     return parser

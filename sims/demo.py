@@ -762,6 +762,7 @@ def stage_arm_hand(ctx: StageContext) -> Section:
                 _fmt(h["rms_rotation_error_deg"], 3),
                 _fmt(h["max_cone_ratio"], 3),
                 _fmt(h["grasp_kept"]),
+                _fmt(h["rotation_tracked"]),
                 _fmt(palm["max_in_plane_acceleration"], 3),
             ]
         )
@@ -776,6 +777,7 @@ def stage_arm_hand(ctx: StageContext) -> Section:
                 "object RMS error [deg]",
                 "max |f_t| / (mu f_n)",
                 "grasp kept",
+                "rotation tracked",
                 "palm in-plane accel. [m/s^2]",
             ],
             rows,

@@ -241,4 +241,11 @@ def test_cli_writes_metrics_and_figures(tmp_path, capsys):
     assert status == 0
     payload = json.loads(capsys.readouterr().out)
     assert payload["params"]["hand"]["base_compensation"] == "none"
+    assert payload["params"]["arm"]["disturbance"]["kind"] == "sign"
+    argv = ["arm-hand", "--controller", "stand_in", "--disturbance", "random", "--seed", "3"]
+    assert (
+        main([*argv, "--duration", "0.05", "--no-baseline", "--json", "--out", str(tmp_path)]) == 0
+    )
+    disturbance = json.loads(capsys.readouterr().out)["params"]["arm"]["disturbance"]
+    assert (disturbance["kind"], disturbance["seed"]) == ("random", 3)
     assert list(payload["runs"]) == ["scenario, arm moving"]
