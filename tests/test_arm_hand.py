@@ -28,7 +28,7 @@ def moving_run():
 
 def test_scenario_controller_holds_the_object_with_the_arm_still():
     """The paper's state feedback (issue 6's ObjectStateFeedback, nominal gain inside the D-region)
-    on the mounted hand, plus the mounted gravity compensation."""
+    on the mounted hand, plus MountedHandCompensation."""
     params = ArmHandParams(duration=1.0)
     params.hand.controller = "scenario"
     params.hand.gain = "nominal"
