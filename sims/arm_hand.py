@@ -126,8 +126,8 @@ class HandTaskParams:
     between ``start`` and ``start + move_duration``; the paper's move is 40 mm and ~11 degrees."""
 
     # "scenario": the paper's object-level state feedback (systems.object_controller, eqs. 3 and
-    # 15) with the gain named by ``gain`` plus MountedHandCompensation (gravity, base motion); "stand_in": the
-    # object-level PID of systems.mounted_hand.ObjectPDStandIn.
+    # 15) with the gain named by ``gain``, plus MountedHandCompensation (gravity, base motion);
+    # "stand_in": the object-level PID of systems.mounted_hand.ObjectPDStandIn.
     controller: str = "scenario"
     # Gain of the scenario controller: "opt" | "feas" | "delta" (synthesized, cached under
     # <out>/gains) or "nominal" (sims.hand_closed_loop.nominal_gain, inside the paper's D-region).
