@@ -316,11 +316,19 @@ class ArmHandHandles:
 
 
 def _add_hand_controller(
-    builder, plant, hand_handles, geometry, hand, reference, gain_dir, arm_velocity_indices
+    builder,
+    plant,
+    hand_handles,
+    geometry,
+    hand,
+    reference,
+    gain_dir,
+    arm_velocity_indices,
+    arm_acceleration_port,
 ):
-    """The hand's object controller; returns ``(controller, port of the 4 joint torques,
-    MountedHandCompensation or None)``. The compensation's ``base_acceleration`` input (with
-    ``hand.base_compensation`` != "none") is left for the caller to connect."""
+    """The hand's object controller; returns ``(controller, port of the 4 joint torques)``.
+    ``arm_acceleration_port`` (the arm's a + w) feeds the scenario controller's
+    MountedHandCompensation when ``hand.base_compensation`` is "commanded"."""
     if hand.controller == "stand_in":
         m_eq = object_level_terms(XO_EQ, geometry=geometry).M
         controller = builder.AddSystem(
@@ -336,7 +344,7 @@ def _add_hand_controller(
         controller.set_name("object_pd_stand_in")
         builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
         builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-        return controller, controller.GetOutputPort("hand_actuation"), None
+        return controller, controller.GetOutputPort("hand_actuation")
 
     from sims.hand_closed_loop import controller_gain, controller_params
 
@@ -381,7 +389,9 @@ def _add_hand_controller(
     total.set_name("hand_torque")
     builder.Connect(controller.GetOutputPort("joint_torque"), total.get_input_port(0))
     builder.Connect(compensation.GetOutputPort("finger_torque"), total.get_input_port(1))
-    return controller, total.get_output_port(), compensation
+    if hand.base_compensation == "commanded":
+        builder.Connect(arm_acceleration_port, compensation.GetInputPort("base_acceleration"))
+    return controller, total.get_output_port()
 
 
 def build_arm_hand_diagram(
@@ -481,19 +491,23 @@ def build_arm_hand_diagram(
 
     reference = builder.AddSystem(TrajectorySource(object_reference(hand), 1))
     reference.set_name("object_reference")
-    controller, hand_torque_port, compensation = _add_hand_controller(
-        builder, plant, hand_handles, geometry, hand, reference, gain_dir, bax.velocity_indices
+    # The palm's acceleration as the arm's torque loop imposes it, a + w (an ideal palm
+    # accelerometer without the multibody gap; it is what ArmComputedTorque realizes).
+    arm_acceleration = builder.AddSystem(Adder(2, baxter.NUM_ARM_JOINTS))
+    arm_acceleration.set_name("arm_acceleration")
+    builder.Connect(qp.GetOutputPort("acceleration"), arm_acceleration.get_input_port(0))
+    builder.Connect(held.GetOutputPort("disturbance"), arm_acceleration.get_input_port(1))
+    controller, hand_torque_port = _add_hand_controller(
+        builder,
+        plant,
+        hand_handles,
+        geometry,
+        hand,
+        reference,
+        gain_dir,
+        bax.velocity_indices,
+        arm_acceleration.get_output_port(),
     )
-    if compensation is not None and hand.base_compensation == "commanded":
-        # The palm's acceleration as the arm's torque loop imposes it, a + w (an ideal palm
-        # accelerometer without the multibody gap; it is what ArmComputedTorque realizes).
-        arm_acceleration = builder.AddSystem(Adder(2, baxter.NUM_ARM_JOINTS))
-        arm_acceleration.set_name("arm_acceleration")
-        builder.Connect(qp.GetOutputPort("acceleration"), arm_acceleration.get_input_port(0))
-        builder.Connect(held.GetOutputPort("disturbance"), arm_acceleration.get_input_port(1))
-        builder.Connect(
-            arm_acceleration.get_output_port(), compensation.GetInputPort("base_acceleration")
-        )
 
     _check_actuator_order(plant, bax, hand_handles)
     mux = builder.AddSystem(Multiplexer([baxter.NUM_ARM_JOINTS, 4]))
