@@ -89,6 +89,8 @@ class DisturbanceParams:
             raise ValueError(f"disturbance ratio = {self.ratio} must be in [0, 1)")
         if not (math.isfinite(self.injected_fraction) and 0.0 <= self.injected_fraction <= 1.0):
             raise ValueError(f"injected_fraction = {self.injected_fraction} must be in [0, 1]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"disturbance seed = {self.seed!r} must be an integer >= 0")
 
     def w_max(self, limits: JointLimits, dt: float) -> tuple[np.ndarray, list[str]]:
         """Per-joint ``w_max`` and the names of the joints whose ratio was capped."""

@@ -173,6 +173,8 @@ def test_cli_json_run(tmp_path, capsys):
 def test_bad_choices_are_clear_errors():
     with pytest.raises(ValueError, match="disturbance"):
         arm.DisturbanceParams(kind="gaussian")
+    with pytest.raises(ValueError, match=r"disturbance seed = -1 must be an integer >= 0"):
+        arm.DisturbanceParams(kind="random", seed=-1)
     with pytest.raises(ValueError, match="plant"):
         arm.run_arm_joint(arm.ArmJointParams(duration=0.1), ["robust"], ["rigid"], _tmp())
     with pytest.raises(ValueError, match="side"):
