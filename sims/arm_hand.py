@@ -80,6 +80,8 @@ BASE_COMPENSATIONS = ("commanded", "none")
 
 # Contact counts as "kept" while both fingertips touch; the first instants settle the squeeze.
 SETTLE_TIME = 0.05  # s
+# A contact force with |f_t| >= SLIDING_RATIO mu f_n counts as sliding (Coulomb: at the edge).
+SLIDING_RATIO = 0.99
 
 
 # ------------------------------------------------------------------------------------------------
@@ -666,6 +668,8 @@ def hand_metrics(run: ArmHandRun) -> dict:
         "final_rotation_error_deg": float(np.degrees(error[2, -1])),
         "both_contacts_fraction": float(both[after].mean()),
         "max_cone_ratio": float(ratio[:, after].max()),  # |f_t| / (mu f_n); <= 1 inside the cone
+        # Samples at which a contact slides (its force on the cone's edge, within 1 %).
+        "sliding_fraction": float((ratio[:, after] >= SLIDING_RATIO).any(axis=0).mean()),
         "max_normal_force": float(fn.max()),
         "grasp_kept": bool(
             run.failure is None and both[after].all() and final_error < params.tracking_tolerance
@@ -906,7 +910,8 @@ def format_summary(result: dict) -> str:
             f"    hand: RMS err {h['rms_position_error_mm']:.2f} mm / "
             f"{h['rms_rotation_error_deg']:.2f} deg, final {h['final_position_error_mm']:.2f} mm, "
             f"both contacts {100 * h['both_contacts_fraction']:.1f} %, max |f_t|/(mu f_n) "
-            f"{h['max_cone_ratio']:.2f}, grasp kept: {h['grasp_kept']}, rotation tracked: "
+            f"{h['max_cone_ratio']:.2f} (sliding at {100 * h['sliding_fraction']:.2f} % of the "
+            f"samples), grasp kept: {h['grasp_kept']}, rotation tracked: "
             f"{h['rotation_tracked']}; palm in-plane accel. "
             f"{p['max_in_plane_acceleration']:.2f} m/s^2; real-time factor "
             f"{entry['realtime_factor']:.2f}"

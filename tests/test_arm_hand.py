@@ -60,6 +60,7 @@ def test_scenario_controller_keeps_the_grasp_with_the_arm_moving():
     metrics = hand_metrics(run)
     assert metrics["both_contacts_fraction"] == 1.0
     assert metrics["max_cone_ratio"] < 0.9  # never at the cone's edge: no sliding
+    assert metrics["sliding_fraction"] == 0.0
     assert metrics["max_position_error_mm"] < 2.0
     assert abs(metrics["final_rotation_error_deg"]) < 1.0
     assert metrics["max_normal_force"] > 1.0  # the squeeze rose against the base's load
@@ -72,6 +73,7 @@ def test_without_the_base_feedforward_the_scenario_controller_loses_the_object()
     """The fixed-base design (gravity and velocity terms only) on the same disturbed path."""
     metrics = hand_metrics(_scenario_run("none"))
     assert not metrics["grasp_kept"]
+    assert metrics["sliding_fraction"] > 0.01
     assert metrics["max_position_error_mm"] > 20.0
 
 
