@@ -22,6 +22,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import pydrake
 from pydrake.multibody.parsing import Parser
 
 MODELS_DIR = Path(__file__).resolve().parent
@@ -61,7 +62,6 @@ def _use_offline_drake_models_placeholder() -> None:
     if not _downloads_forbidden() or os.environ.get("TEST_TMPDIR"):
         # Downloads allowed (Drake fetches lazily, only on use), or a cache is already chosen.
         return
-    import pydrake
 
     spec_file = Path(pydrake.__file__).parent / "share/drake/multibody/parsing/drake_models.json"
     spec = json.loads(spec_file.read_text())

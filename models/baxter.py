@@ -31,8 +31,7 @@ import numpy as np
 import yaml
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
-
-from models import MODELS_DIR, example_robot_data_dir, make_parser
+from robust_dexterity.models import MODELS_DIR, example_robot_data_dir, make_parser
 
 URDF_RELATIVE_PATH = "robots/baxter_description/urdf/baxter.urdf"
 LIMITS_YAML = MODELS_DIR / "baxter_limits.yaml"
@@ -173,13 +172,22 @@ def load_acceleration_limits(path: Path = LIMITS_YAML) -> AccelerationLimits:
     return AccelerationLimits(np.tile(values, len(ARM_SIDES)), str(data.get("source", "")))
 
 
-def baxter_arm_limits(path: Path = LIMITS_YAML):
-    """``synthesis.viability.JointLimits`` of the 14 arm joints: q and v from the URDF, a_max from
-    the YAML config."""
-    from synthesis.viability import JointLimits
+@dataclasses.dataclass(frozen=True)
+class ArmLimits:
+    """Position [rad], velocity [rad/s] and acceleration [rad/s^2] limits of the 14 arm joints
+    (``ARM_JOINT_NAMES`` order): plain data; ``synthesis.viability.JointLimits.from_limits`` makes
+    the validated limits of the filter from it."""
 
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+
+
+def baxter_arm_limits(path: Path = LIMITS_YAML) -> ArmLimits:
+    """The limits of the 14 arm joints: q and v from the URDF, a_max from the YAML config."""
     urdf = urdf_arm_joint_limits()
-    return JointLimits(
+    return ArmLimits(
         q_min=urdf.q_min.copy(),
         q_max=urdf.q_max.copy(),
         v_max=urdf.v_max.copy(),

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg
+import yaml
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import PlanarJoint
-
-from models import MODELS_DIR, make_parser, package_url
+from pydrake.multibody.tree import JacobianWrtVariable, PlanarJoint
+from robust_dexterity.models import MODELS_DIR, make_parser, package_url
 
 # Operating points of the paper, SI units (Sec. IV-B and IV-D).
 Q_EQ = np.array([0.9250, 1.1170, 0.9250, 1.0647])  # rad, IC1 = design equilibrium
@@ -189,7 +189,6 @@ def load_hand_geometry(source: str | Path) -> HandGeometry:
     ``fingertip_radius: 0.004`` or ``gravity_in_plane: 9.81``; unknown keys are an error.
     Note: changing the radius alone keeps the default bases; use ``HandGeometry.solved`` to
     re-solve the IC1/IC2 grasp equations for another radius."""
-    import yaml
 
     text = Path(source).read_text() if isinstance(source, Path) else source
     data = yaml.safe_load(text) or {}
@@ -454,7 +453,6 @@ def plant_contact_jacobian(plant, context, handles: HandHandles, theta: float, g
     material points of the distal links one fingertip radius from the centres, towards the object)
     w.r.t. the finger joint rates, in the object-fixed contact components of eq. (30) (object
     angle ``theta``). The plant-side twin of ``synthesis.hand_dynamics.hand_jacobian``."""
-    from pydrake.multibody.tree import JacobianWrtVariable
 
     geometry = HandGeometry() if geometry is None else geometry
     c, s = math.cos(theta), math.sin(theta)

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.multibody.tree import RevoluteJoint, RotationalInertia, SpatialInertia
-
-from models import make_parser, package_url
+from robust_dexterity.models import make_parser, package_url
 
 DOUBLE_PENDULUM_SDF = "double_pendulum.sdf"
 

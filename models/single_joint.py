@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 from pydrake.multibody.plant import MultibodyPlant
-
-from models import make_parser, package_url
+from robust_dexterity.models import make_parser, package_url
 
 SINGLE_JOINT_URL = package_url("single_joint.sdf")
 TIP_FRAME = "tip"  # the link's free end, an end-effector frame for task-space tests

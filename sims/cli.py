@@ -13,18 +13,30 @@ import sys
 # (module, one-line help). Modules are imported only when their command runs, so `rdex --help`
 # stays fast and one broken group cannot hide the others.
 COMMAND_GROUPS: dict[str, tuple[str, str]] = {
-    "viability": ("sims.viability_cli", "robust viability filter: single joint and Baxter arm"),
-    "demo": ("sims.demo_cli", "run every study and write its figures and tables under --out"),
-    "hand": ("sims.hand_cli", "planar two-finger hand: model info, Meshcat view, closed-loop sims"),
+    "viability": (
+        "robust_dexterity.sims.viability.cli",
+        "robust viability filter: single joint and Baxter arm",
+    ),
+    "demo": (
+        "robust_dexterity.sims.demo.cli",
+        "run every study and write its figures and tables under --out",
+    ),
+    "hand": (
+        "robust_dexterity.sims.hand.cli",
+        "planar two-finger hand: model info, Meshcat view, closed-loop sims",
+    ),
     "arm-hand": (
-        "sims.arm_hand_cli",
+        "robust_dexterity.sims.arm_hand.cli",
         "Baxter carrying the two-finger hand: both guarantees at once",
     ),
     "kernel": (
-        "sims.kernel_cli",
+        "robust_dexterity.sims.kernels.cli",
         "viability kernels under torque limits: pendulum and double pendulum",
     ),
-    "synth": ("sims.synth_cli", "scenario LMI synthesis of the object-level controllers"),
+    "synth": (
+        "robust_dexterity.sims.hand.synth_cli",
+        "scenario LMI synthesis of the object-level controllers",
+    ),
 }
 
 

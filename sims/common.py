@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydrake.geometry import Meshcat
 
 DEFAULT_OUT = Path("out")
 
@@ -70,7 +71,6 @@ def write_json(path: Path, payload: Any) -> Path:
 
 def start_meshcat():
     """A Drake Meshcat server; prints its URL so a user can open it in a browser."""
-    from pydrake.geometry import Meshcat
 
     meshcat = Meshcat()
     print(f"Meshcat is live at {meshcat.web_url()}", file=sys.stderr, flush=True)

@@ -12,7 +12,9 @@ import os
 import time
 from pathlib import Path
 
-from sims.browser import IMAGE_CHECK_ID
+# The element whose data-loaded/data-total attributes the report's script sets once every image
+# has loaded or failed: a browser test reads it (tests/browser.py).
+IMAGE_CHECK_ID = "rdex-image-check"
 
 
 @dataclasses.dataclass

@@ -24,8 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from synthesis.dregion import (
+from robust_dexterity.synthesis.dregion import (
     DEFAULT_CHUNK,
     REGION_LMIS,
     LMISolution,

@@ -19,12 +19,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-
-from synthesis.constraint_generation import solve_constraint_generation
-from synthesis.dregion import (
+from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
+from robust_dexterity.synthesis.dregion import (
     REGION_LMIS,
     DRegion,
     ProgramSpec,
@@ -34,13 +32,15 @@ from synthesis.dregion import (
     pole_region_margins,
     verify_solution,
 )
-from synthesis.scenario_bounds import (
+from robust_dexterity.synthesis.scenario_bounds import (
     clopper_pearson_upper,
     margin,
     optimality_level,
     sample_size,
     wait_and_judge_epsilon,
 )
+from robust_dexterity.synthesis.scenarios import DELTA_GRID_SIZE, delta_grid, sample_scenarios
+from scipy.linalg import matrix_balance
 
 CONTROLLERS = ("delta", "feas", "opt")
 GAIN_FORMAT = 1
@@ -105,7 +105,7 @@ class ControllerGains:
         return self.metadata["spec_hash"]
 
 
-def _check_name(name: str) -> str:
+def check_controller_name(name: str) -> str:
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
     return name
@@ -114,7 +114,6 @@ def _check_name(name: str) -> str:
 def model_fingerprint() -> str:
     """Hash of the hand model's linearisations on the Delta grid and a few fixed Xi samples: a gain
     file made for another model no longer matches."""
-    from synthesis.scenarios import delta_grid, sample_scenarios
 
     grid = delta_grid()
     probe = sample_scenarios("xi", 8, seed=987_654)
@@ -139,11 +138,9 @@ def spec_hash(name: str, config: SynthesisConfig, fingerprint: str) -> str:
 
 def required_samples(name: str, config: SynthesisConfig) -> dict:
     """N and the guarantee parameters of each controller, before any truncation by ``samples``."""
-    _check_name(name)
+    check_controller_name(name)
     d = n_decision(N_STATE, N_INPUT)
     if name == "delta":
-        from synthesis.scenarios import DELTA_GRID_SIZE
-
         return {"N": DELTA_GRID_SIZE, "n_decision": d, "margin": 0.0, "epsilon_a_priori": None}
     if name == "feas":
         return {
@@ -168,14 +165,12 @@ def required_samples(name: str, config: SynthesisConfig) -> dict:
 
 def balancing_scaling(A: np.ndarray) -> np.ndarray:
     """Diagonal T (powers of 2, so exact) balancing the mean of A (LAPACK gebal, no permutation)."""
-    from scipy.linalg import matrix_balance
 
     _, T = matrix_balance(np.abs(A).mean(axis=0), permute=False, separate=True)
     return np.asarray(T[0], dtype=float)
 
 
 def scenarios_for(name: str, config: SynthesisConfig, n: int, *, progress: bool = False):
-    from synthesis.scenarios import delta_grid, sample_scenarios
 
     if name == "delta":
         return delta_grid(n)
@@ -191,7 +186,7 @@ def synthesize(
     sampling_progress: bool = False,
 ) -> ControllerGains:
     """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata."""
-    _check_name(name)
+    check_controller_name(name)
     fingerprint = model_fingerprint() if fingerprint is None else fingerprint
     need = required_samples(name, config)
     n = need["N"] if (name == "delta" or config.samples is None) else config.samples
@@ -249,78 +244,6 @@ def synthesize(
     return ControllerGains(name, gain, sol.P, sol.Y, sol.gamma, metadata, scaling)
 
 
-def gains_path(out_dir: Path | str, name: str) -> Path:
-    return Path(out_dir, "gains", f"{_check_name(name)}.json")
-
-
-def save_gains(gains: ControllerGains, out_dir: Path | str) -> Path:
-    from sims.common import write_json  # plain JSON plumbing only
-
-    payload = {
-        "name": gains.name,
-        "gain": gains.gain,
-        "P": gains.P,
-        "Y": gains.Y,
-        "gamma": gains.gamma,
-        "state_scaling": gains.state_scaling,
-        "metadata": gains.metadata,
-    }
-    return write_json(gains_path(out_dir, gains.name), payload)
-
-
-def load_gains(path: Path | str, expected_hash: str | None = None) -> ControllerGains:
-    """Reads a gain file; raises ValueError when it is malformed or (if ``expected_hash`` is given)
-    was made for another spec or model."""
-    path = Path(path)
-    try:
-        payload = json.loads(path.read_text())
-        meta = payload["metadata"]
-        gains = ControllerGains(
-            name=payload["name"],
-            gain=np.array(payload["gain"], dtype=float),
-            P=np.array(payload["P"], dtype=float),
-            Y=np.array(payload["Y"], dtype=float),
-            gamma=float(payload["gamma"]),
-            metadata=meta,
-            state_scaling=np.array(payload["state_scaling"], dtype=float),
-        )
-    except (OSError, KeyError, TypeError, json.JSONDecodeError) as err:
-        raise ValueError(f"gain file {path} is not a valid gain file: {err}") from err
-    if gains.gain.shape != (N_INPUT, N_STATE) or not np.isfinite(gains.gain).all():
-        raise ValueError(f"gain file {path}: gain has shape {gains.gain.shape}, expected (3, 6)")
-    if expected_hash is not None and meta.get("spec_hash") != expected_hash:
-        raise ValueError(
-            f"gain file {path} was made for spec {meta.get('spec_hash')} (model "
-            f"{meta.get('model_fingerprint')}), but the current spec is {expected_hash}: "
-            "re-run `rdex synth` (or load_or_synthesize) to regenerate it"
-        )
-    return gains
-
-
-def load_or_synthesize(
-    controller_name: str,
-    out_dir: Path | str = "out",
-    config: SynthesisConfig = SynthesisConfig(),
-    *,
-    force: bool = False,
-    progress: Callable[[dict], None] | None = None,
-) -> ControllerGains:
-    """The gains of one controller: from ``<out_dir>/gains/<name>.json`` when its spec hash matches
-    the current configuration and hand model, otherwise synthesized and saved there."""
-    _check_name(controller_name)
-    fingerprint = model_fingerprint()
-    expected = spec_hash(controller_name, config, fingerprint)
-    path = gains_path(out_dir, controller_name)
-    if path.exists() and not force:
-        try:
-            return load_gains(path, expected)
-        except ValueError:
-            pass  # stale or foreign: regenerate below
-    gains = synthesize(controller_name, config, fingerprint=fingerprint, progress=progress)
-    save_gains(gains, out_dir)
-    return gains
-
-
 # ---- validation on fresh samples -----------------------------------------------------------------
 
 
@@ -367,7 +290,6 @@ def validate_gains(
 
 
 def validation_batch(n: int, seed: int = VALIDATION_SEED, *, progress: bool = False):
-    from synthesis.scenarios import sample_scenarios
 
     return sample_scenarios("xi", n, seed=seed, progress=progress)
 

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.solvers import ClarabelSolver, CsdpSolver, MathematicalProgram, MosekSolver, ScsSolver
 
 REGION_LMIS = ("decay", "disk", "sector")
 REGION_LABELS = {
@@ -316,7 +317,6 @@ def lmi_coefficients(
 
 def make_solver(name: str):
     """A Drake solver by name: clarabel (default), scs, csdp or mosek (when licensed)."""
-    from pydrake.solvers import ClarabelSolver, CsdpSolver, MosekSolver, ScsSolver
 
     classes = {
         "clarabel": ClarabelSolver,
@@ -352,7 +352,6 @@ def solve_region_program(
     ``RegionInfeasibleError`` naming the failing region when the optimum has gamma >= 0 (so (21)
     cannot hold), unless ``require_region`` is False.
     """
-    from pydrake.solvers import MathematicalProgram
 
     spec = ProgramSpec() if spec is None else spec
     A, B = check_batch(A, B)

@@ -51,9 +51,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.hand import FINGER_MIRRORED, OUTWARD_NORMALS, HandGeometry
-from synthesis.grasp import G_HAT_PINV, N_G_HAT, check_delta, grasp_map
+from robust_dexterity.models.hand import FINGER_MIRRORED, OUTWARD_NORMALS, XO_EQ, HandGeometry
+from robust_dexterity.synthesis.grasp import G_HAT_PINV, N_G_HAT, check_delta, grasp_map
 
 DEFAULT_GEOMETRY = HandGeometry()
 
@@ -498,7 +497,6 @@ def linearize(
     V = f(x*, tau*) + A (x_eq - x*) with x_eq = [XO_EQ, 0] by default, so that, with
     x_tilde = x - x_eq, x_tilde_dot ~= A x_tilde + B u + V (eq. 9, tau_eq = tau*).
     """
-    from models.hand import XO_EQ
 
     inverse_kinematics(xi.x_o, xi.delta, geometry)  # every point must be a grasp
     n = len(xi)

@@ -27,6 +27,8 @@ from collections.abc import Callable, Sequence
 from typing import ClassVar
 
 import numpy as np
+from mpmath import iv
+from pydrake.symbolic import Expression, ExpressionKind, MakeVectorVariable
 
 _TWO_PI = 2.0 * math.pi
 _FOUR_EPS = 4.0 * float(np.finfo(float).eps)
@@ -253,7 +255,6 @@ def iabs(x: Interval) -> Interval:
 
 def mp_interval(lo: float, hi: float | None = None):
     """An mpmath ``iv.mpf`` interval (directed rounding), for re-checking certificates."""
-    from mpmath import iv
 
     return iv.mpf([lo, lo if hi is None else hi])
 
@@ -323,7 +324,6 @@ class ExpressionCompiler:
         return name
 
     def _visit(self, expr) -> str:
-        from pydrake.symbolic import Expression, ExpressionKind
 
         if isinstance(expr, int | float):
             return repr(float(expr))
@@ -386,7 +386,6 @@ class PlantIntervalDynamics:
     """
 
     def __init__(self, plant):
-        from pydrake.symbolic import MakeVectorVariable
 
         if plant.num_velocities() != plant.num_positions():
             raise ValueError(

@@ -28,10 +28,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import linprog, minimize_scalar
-
-from synthesis.intervals import (
+from mpmath import iv
+from pydrake.multibody.plant import MultibodyPlant
+from robust_dexterity.models.pendulums import add_simple_pendulum
+from robust_dexterity.synthesis.intervals import (
     Interval,
     PlantIntervalDynamics,
     inner_acceleration_bounds_1dof,
@@ -39,7 +39,7 @@ from synthesis.intervals import (
     inverse_mass_bound,
     mp_interval,
 )
-from synthesis.viability import (
+from robust_dexterity.synthesis.viability import (
     KERNEL_TOLERANCE,
     JointLimits,
     acceleration_bounds,
@@ -47,6 +47,8 @@ from synthesis.viability import (
     is_viable,
     upper_bound_terms,
 )
+from scipy.integrate import solve_ivp
+from scipy.optimize import linprog, minimize_scalar
 
 GRAVITY = 9.81
 THESIS_LENGTH = 1.5  # Sec. 3.4 as printed
@@ -117,9 +119,6 @@ class PendulumParameters:
 def pendulum_dynamics(params: PendulumParameters) -> PlantIntervalDynamics:
     """The pendulum as a Drake ``MultibodyPlant`` and its interval dynamics (compiled once per
     parameter set and cached)."""
-    from pydrake.multibody.plant import MultibodyPlant
-
-    from models.pendulums import add_simple_pendulum
 
     plant = MultibodyPlant(0.0)
     add_simple_pendulum(
@@ -524,7 +523,6 @@ def verify_certified_kernel_mpmath(kernel: CertifiedPendulumKernel, stride: int 
     numpy engine): every ``a_k`` is below mpmath's enclosure of ``(tau_max + m g l sin q)/(m l^2)``
     on its cell, and the knots satisfy ``w_k^2 <= w_{k+1}^2 + 2 a_k (q_{k+1} - q_k)``.
     ``stride`` checks every stride-th cell (all by default)."""
-    from mpmath import iv
 
     p = kernel.params
     mgl = iv.mpf(p.mass) * iv.mpf(p.gravity) * iv.mpf(p.length)

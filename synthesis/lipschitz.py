@@ -31,16 +31,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.hand import HandGeometry
-from synthesis.grasp import DELTA_RANGE
-from synthesis.hand_dynamics import (
+from robust_dexterity.models.hand import HandGeometry
+from robust_dexterity.synthesis.grasp import DELTA_RANGE
+from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
     OperatingPoints,
     equilibrium_torques,
     linearize,
 )
-from synthesis.scenarios import (
+from robust_dexterity.synthesis.scenarios import (
     NORMAL_FORCE_RANGE,
     PAPER_INPUT_SCALE,
     PAPER_STATE_SCALE,

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 from scipy.special import gammaln, logsumexp
+from scipy.stats import beta as beta_dist
 from scipy.stats import binom
 
 MAX_SAMPLES = 10**8
@@ -160,6 +161,5 @@ def clopper_pearson_upper(failures: int, trials: int, confidence: float = 0.99) 
     _check_unit("confidence", confidence)
     if failures == trials:
         return 1.0
-    from scipy.stats import beta as beta_dist
 
     return float(beta_dist.ppf(confidence, failures + 1, trials - failures))

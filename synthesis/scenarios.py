@@ -28,10 +28,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.hand import XO_EQ, HandGeometry
-from synthesis.grasp import DELTA_RANGE, check_delta
-from synthesis.hand_dynamics import (
+from robust_dexterity.models.hand import XO_EQ, HandGeometry
+from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
+from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
     OperatingPoints,
     equilibrium_torques,

@@ -63,6 +63,12 @@ class JointLimits:
     v_max: np.ndarray
     a_max: np.ndarray
 
+    @classmethod
+    def from_limits(cls, limits) -> JointLimits:
+        """The validated limits of any object with ``q_min``, ``q_max``, ``v_max``, ``a_max``
+        (for example ``models.baxter.ArmLimits``)."""
+        return cls(limits.q_min, limits.q_max, limits.v_max, limits.a_max)
+
     def __post_init__(self) -> None:
         names = ("q_min", "q_max", "v_max", "a_max")
         arrays = [_as_float_array(n, getattr(self, n)) for n in names]

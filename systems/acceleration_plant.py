@@ -21,9 +21,8 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem
-
-from synthesis.viability import DISTURBANCES, disturbance
-from systems.plant_checks import require_one_actuator_per_velocity
+from robust_dexterity.synthesis.viability import DISTURBANCES, disturbance
+from robust_dexterity.systems.plant_checks import require_one_actuator_per_velocity
 
 
 def _check_period(dt: float) -> float:

@@ -29,9 +29,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
-
-from models.hand import HandGeometry, HandHandles
-from synthesis.hand_dynamics import control_torques
+from robust_dexterity.models.hand import HandGeometry, HandHandles
+from robust_dexterity.synthesis.hand_dynamics import control_torques
 
 
 def _check_period(name: str, value: float) -> float:

@@ -54,10 +54,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
-
-from models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
-from synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
-from synthesis.hand_dynamics import (
+from robust_dexterity.models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
+from robust_dexterity.synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
+from robust_dexterity.synthesis.hand_dynamics import (
     fingertip_centres,
     hand_jacobian,
     object_level_gravity,

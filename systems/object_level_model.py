@@ -25,11 +25,11 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.primitives import FirstOrderTaylorApproximation
 from pydrake.systems.scalar_conversion import TemplateSystem
-
-from models.hand import OUTWARD_NORMALS, XO_EQ, HandGeometry, add_hand_and_object
-from synthesis.grasp import G_HAT_PINV, check_delta
-from synthesis.hand_dynamics import (
+from robust_dexterity.models.hand import OUTWARD_NORMALS, XO_EQ, HandGeometry, add_hand_and_object
+from robust_dexterity.synthesis.grasp import G_HAT_PINV, check_delta
+from robust_dexterity.synthesis.hand_dynamics import (
     contact_points,
     equilibrium_torques,
     hand_jacobian,
@@ -211,7 +211,6 @@ ObjectLevelModel = ObjectLevelModel_[None]
 def linearize_object_level_model(system, x_o_star=None, x_o_dot_star=None):
     """(A, B, f0) of Drake's FirstOrderTaylorApproximation at (x*, u = 0) (default x* = the
     system's operating point at rest)."""
-    from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
     x_o = system.x_o_star if x_o_star is None else np.asarray(x_o_star, dtype=float)
     x_o_dot = np.zeros(3) if x_o_dot_star is None else np.asarray(x_o_dot_star, dtype=float)

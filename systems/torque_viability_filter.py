@@ -16,10 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
-
-from synthesis.kernels import CertifiedInvariantSet, torque_aware_bounds
-from synthesis.viability import check_discrete_time_condition
-from systems.plant_checks import require_one_actuator_per_velocity
+from robust_dexterity.synthesis.kernels import CertifiedInvariantSet, torque_aware_bounds
+from robust_dexterity.synthesis.viability import check_discrete_time_condition
+from robust_dexterity.systems.plant_checks import require_one_actuator_per_velocity
 
 
 class TorqueViabilityFilter(LeafSystem):

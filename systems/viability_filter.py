@@ -20,8 +20,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.solvers import MathematicalProgram, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
-
-from synthesis.viability import (
+from robust_dexterity.synthesis.viability import (
     METHODS,
     JointLimits,
     _disturbance_bound,

@@ -5,3 +5,26 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Meshcat stays available; any other network access by Drake (model downloads) is refused.
 os.environ.setdefault("DRAKE_ALLOW_NETWORK", "meshcat")
+
+import pytest
+from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
+from robust_dexterity.synthesis.controllers import ControllerGains
+from robust_dexterity.synthesis.dregion import ProgramSpec, solve_region_program
+
+
+@pytest.fixture(scope="module")
+def fixture_gains():
+    """A small solved region program packed as controller gains, with its (A, B) batch."""
+    A, B = spring_damper_batch(20, seed=4)
+    sol = solve_region_program(A, B, ProgramSpec())
+    meta = {
+        "spec_hash": "abc123",
+        "N": 20,
+        "support_count": 3,
+        "epsilon_a_priori": 0.5,
+        "epsilon_a_posteriori": 0.4,
+        "beta": 1e-3,
+        "solver": "clarabel",
+        "seed": 4,
+    }
+    return ControllerGains("feas", sol.gain, sol.P, sol.Y, sol.gamma, meta), (A, B)

@@ -1,0 +1,114 @@
+"""Benchmark of the closed-loop hand simulation (``rdex`` does not run this; ``python -m
+sims.bench_hand_sim [--quick]`` or ``pytest -m bench -s``). Numbers are printed, never asserted.
+
+Measured in one run, on this machine:
+
+1. the closed loop of ``sims.hand_closed_loop`` (SAP plant at 1 ms, the Python controller at 1 kHz,
+   the contact monitor and the logs): real-time factor, target >= 1 (``TARGET_REAL_TIME_FACTOR``);
+2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
+3. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
+   (no Python in the loop), whose real-time factor bounds what any controller can reach;
+4. one controller tick (``control_law``) in microseconds, the Python cost per control period.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+from robust_dexterity.models.hand import Q_EQ, XO_EQ, add_hand_and_object, set_hand_state
+from robust_dexterity.sims.common import bench_main
+from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.gains import controller_params, nominal_gain
+from robust_dexterity.synthesis.hand_dynamics import equilibrium_torques, inverse_kinematics
+from robust_dexterity.systems.object_controller import control_law
+
+TARGET_REAL_TIME_FACTOR = 1.0
+
+
+def _plant_only_rtf(duration: float) -> float:
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(
+            time_step=1e-3, discrete_contact_approximation="sap", contact_model="point"
+        ),
+        builder,
+    )
+    hand = add_hand_and_object(plant)
+    plant.Finalize()
+    tau = equilibrium_torques(XO_EQ, 0.0, 0.2)
+    source = builder.AddSystem(ConstantVectorSource(tau))
+    builder.Connect(source.get_output_port(), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    set_hand_state(
+        plant, plant.GetMyMutableContextFromRoot(context), hand, inverse_kinematics(XO_EQ), XO_EQ
+    )
+    simulator = Simulator(diagram, context)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return duration / (time.perf_counter() - start)
+
+
+def run(quick: bool = False) -> dict:
+
+    duration = 2.0 if quick else 6.0
+    params = controller_params(nominal_gain())
+    result = run_closed_loop(ClosedLoopConfig(ic=1, duration=duration), params)
+    slower = run_closed_loop(
+        ClosedLoopConfig(ic=1, duration=duration),
+        controller_params(nominal_gain(), control_period=2e-3),
+    )
+    baseline = _plant_only_rtf(duration)
+    reference = np.concatenate([XO_EQ, np.zeros(3)])
+    origin = (Q_EQ, 0.0)
+    ticks = 500 if quick else 2000
+    start = time.perf_counter()
+    for _ in range(ticks):
+        control_law(Q_EQ, np.zeros(4), reference, params, None, origin)
+    tick_us = 1e6 * (time.perf_counter() - start) / ticks
+    rtf = result.metrics["real_time_factor"]
+    return {
+        "closed_loop": {
+            "simulated_s": duration,
+            "real_time_factor": rtf,
+            "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
+            "meets_target": float(rtf >= TARGET_REAL_TIME_FACTOR),
+        },
+        "closed_loop_500Hz_controller": {
+            "real_time_factor": slower.metrics["real_time_factor"],
+            "over_1kHz": slower.metrics["real_time_factor"] / rtf,
+        },
+        "baseline_plant_only": {
+            "real_time_factor": baseline,
+            "closed_loop_over_baseline": rtf / baseline,
+        },
+        "controller_tick": {"microseconds": tick_us, "share_of_1ms_period": tick_us / 1000.0},
+    }
+
+
+def print_report(results: dict) -> None:
+    for section, values in results.items():
+        print(section)
+        for key, value in values.items():
+            print(f"  {key}: {value:.4g}")
+
+
+def main(argv=None) -> int:
+    return bench_main(
+        __doc__.splitlines()[0],
+        run,
+        print_report,
+        argv,
+        quick_help="2 s instead of 6 s of simulation",
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,163 @@
+"""Benchmark: the exact scenario program by constraint generation against the direct solve.
+
+The programs are solved on perturbed mass-spring-dampers (``synthesis.benchmark_systems``, 6 states,
+3 inputs, feasible for the paper's D-region at every size), because at the paper's region the hand
+model's Xi program has a common gain only for few scenarios (N = 112, C^Xi_feas: yes; N >= 1000: no,
+docs/synthesis.md). The hand's sampler, which the controllers use, is timed separately. Each stage runs in a fresh process so its peak resident memory
+is its own.
+
+* direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run);
+* constraint generation alone at N = 16607, 111714 and 10^6, sampling timed separately.
+
+Targets on 2 cores: N = 111714 in <= 15 s, N = 10^6 in <= 60 s, peak memory <= 1 GB.
+Run: ``python -m sims.bench_scenario [--sizes ...] [--json]`` or ``pytest -m bench``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import multiprocessing
+import resource
+import sys
+import time
+
+from robust_dexterity.sims.common import print_json
+from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
+from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
+from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_region_program
+from robust_dexterity.synthesis.scenarios import sample_scenarios
+
+COMPARE_SIZES = (111, 1000)
+CG_SIZES = (16607, 111714, 1_000_000)
+
+
+def _batch(n: int, seed: int = 21):
+
+    t0 = time.perf_counter()
+    A, B = spring_damper_batch(n, seed=seed, spread=0.35)
+    return A, B, time.perf_counter() - t0
+
+
+def _sample_hand(n: int) -> dict:
+
+    t0 = time.perf_counter()
+    batch = sample_scenarios("xi", n, seed=0)
+    out = {"stage": "hand-sampler", "N": n, "time_s": time.perf_counter() - t0}
+    out["acceptance_rate"] = batch.acceptance_rate
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
+def _stage(kind: str, n: int, support: bool) -> dict:
+    """One measurement in this (fresh) process."""
+
+    if kind == "sample":
+        return _sample_hand(n)
+    spec = ProgramSpec(region=DRegion())
+    A, B, sampling = _batch(n)
+    out = {"stage": kind, "N": n, "sampling_s": sampling}
+    t0 = time.perf_counter()
+    if kind == "direct":
+        sol = solve_region_program(A, B, spec)
+        out.update(time_s=time.perf_counter() - t0, gamma=sol.gamma, solver_s=sol.solve_time)
+    else:
+        res = solve_constraint_generation(A, B, spec, find_support=support)
+        out.update(
+            time_s=time.perf_counter() - t0 - res.support_time,
+            support_time_s=res.support_time if support else None,
+            support=int(res.support.size) if support else None,
+            gamma=res.solution.gamma,
+            certificate=res.certificate,
+            rounds=res.rounds,
+            full_passes=res.full_passes,
+            working_set=int(res.working_set.size),
+            solver_s=res.solve_time,
+        )
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
+def run_stage(kind: str, n: int, support: bool = False) -> dict:
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+        return pool.submit(_stage, kind, n, support).result()
+
+
+def run(
+    compare_sizes=COMPARE_SIZES,
+    cg_sizes=CG_SIZES,
+    *,
+    support_up_to: int = 111714,
+    hand_sizes=(),
+    echo=print,
+) -> dict:
+    rows = []
+    for n in compare_sizes:
+        direct = run_stage("direct", n)
+        cg = run_stage("cg", n)
+        rel = abs(cg["gamma"] - direct["gamma"]) / abs(direct["gamma"])
+        row = {
+            "N": n,
+            "direct": direct,
+            "cg": cg,
+            "speedup": direct["time_s"] / cg["time_s"],
+            "gamma_rel_diff": rel,
+        }
+        rows.append(row)
+        echo(
+            f"N={n}: direct {direct['time_s']:.1f} s ({direct['peak_rss_mb']:.0f} MB), "
+            f"constraint generation {cg['time_s']:.1f} s ({cg['peak_rss_mb']:.0f} MB): "
+            f"{row['speedup']:.1f}x faster, gamma rel. diff {rel:.1e}"
+        )
+    full = []
+    for n in cg_sizes:
+        res = run_stage("cg", n, support=n <= support_up_to)
+        full.append(res)
+        extra = (
+            f", support verification {res['support_time_s']:.1f} s ({res['support']} scenarios)"
+            if res["support_time_s"] is not None
+            else ""
+        )
+        echo(
+            f"N={n}: constraint generation "
+            f"{res['time_s']:.1f} s in {res['rounds']} rounds ({res['full_passes']} full passes, "
+            f"working set {res['working_set']}, solver {res['solver_s']:.1f} s), certificate "
+            f"{res['certificate']:.1e}, peak RSS {res['peak_rss_mb']:.0f} MB{extra}"
+        )
+    sampler = []
+    for n in hand_sizes:
+        res = run_stage("sample", n)
+        sampler.append(res)
+        echo(
+            f"hand sampler, N={n}: {res['time_s']:.1f} s, acceptance {res['acceptance_rate']:.3f}, "
+            f"peak RSS {res['peak_rss_mb']:.0f} MB"
+        )
+    return {"compare": rows, "constraint_generation": full, "hand_sampler": sampler}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--compare", type=int, nargs="*", default=list(COMPARE_SIZES))
+    parser.add_argument("--sizes", type=int, nargs="*", default=list(CG_SIZES))
+    parser.add_argument("--support-up-to", type=int, default=111714)
+    parser.add_argument(
+        "--hand-sizes", type=int, nargs="*", default=[111714, 1_000_000], help="hand sampler sizes"
+    )
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    echo = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    result = run(
+        args.compare,
+        args.sizes,
+        support_up_to=args.support_up_to,
+        hand_sizes=args.hand_sizes,
+        echo=echo,
+    )
+    if args.json:
+        print_json(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,313 @@
+"""Figures of the closed loop (paper Figs. 2-6): tracking, the stroboscopic view with friction
+cones, the closed-loop poles along the runs against the D-region, and ``run_figures``, which runs
+both initial conditions for every controller and draws them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+from robust_dexterity.models.hand import OUTWARD_NORMALS
+from robust_dexterity.sims.common import output_dir, write_json
+from robust_dexterity.sims.hand.closed_loop import (
+    ClosedLoopConfig,
+    ClosedLoopResult,
+    run_closed_loop,
+)
+from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
+from robust_dexterity.sims.hand.scene import draw_hand
+from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles
+from robust_dexterity.synthesis.hand_dynamics import (
+    OperatingPoints,
+    fingertip_centres,
+    inverse_kinematics,
+    linearize,
+    object_acceleration,
+    object_level_terms,
+)
+from robust_dexterity.systems.object_controller import control_law
+
+COLORS = {"delta": "C3", "feas": "C0", "opt": "C2", "nominal": "C7"}
+
+
+STYLES = {"delta": "--", "feas": "--", "opt": "-", "nominal": ":"}
+
+
+LABELS = {
+    "delta": r"$C^\Delta$",
+    "feas": r"$C^\Xi_{feas}$",
+    "opt": r"$C^\Xi_{opt}$",
+    "nominal": "nominal PD",
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def tracking_figure(results: dict, path, title: str):
+    """x, y, theta of the object against the reference (paper Figs. 2, 3)."""
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    scale, units = (1e3, 1e3, 180 / math.pi), ("x (mm)", "y (mm)", "theta (deg)")
+    reference_drawn = False
+    for name, result in results.items():
+        for k, ax in enumerate(axes):
+            if not reference_drawn:
+                ax.plot(
+                    result.times, result.reference[:, k] * scale[k], "k-", lw=1.5, label="reference"
+                )
+            ax.plot(
+                result.times,
+                result.object_pose[:, k] * scale[k],
+                STYLES[name],
+                color=COLORS[name],
+                label=LABELS[name],
+            )
+            ax.set_ylabel(units[k])
+            ax.grid(True, alpha=0.3)
+        reference_drawn = True
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def stroboscopic_figure(result: ClosedLoopResult, path, title: str, n_frames: int = 7):
+    """Object, fingers, contact forces and friction cones at evenly spaced times (paper Fig. 4)."""
+
+    plt = _plt()
+    geometry = result.config.geometry
+    mu = geometry.friction
+    fig, ax = plt.subplots(figsize=(7, 6))
+    # Frames over the move and the second after it (the object is at rest later).
+    last = int(np.searchsorted(result.times, result.config.move_end + 1.0))
+    last = min(len(result.times) - 1, max(last, 1))
+    frames = np.linspace(0, last, n_frames).astype(int)
+    force_scale = 10.0 / max(1e-9, float(result.contact[:, :, 0].max()))  # mm per N
+
+    for j, k in enumerate(frames):
+        shade = 0.25 + 0.75 * j / max(1, n_frames - 1)
+        q, pose = result.joint_angles[k], result.object_pose[k]
+        draw_hand(ax, q, pose, geometry, color=(shade, 0.1, 0.1))
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        rot = np.array([[c, -s], [s, c]])
+        centres = fingertip_centres(q, geometry)
+        for i in range(2):
+            point = (centres[i] - geometry.fingertip_radius * rot @ OUTWARD_NORMALS[i]) * 1e3
+            inward = -rot @ OUTWARD_NORMALS[i]
+            tangent = np.array([-inward[1], inward[0]])
+            length = 12.0
+            for side in (-1, 1):
+                edge = (inward + side * mu * tangent) / math.hypot(1, mu) * length
+                ax.plot(
+                    [point[0], point[0] + edge[0]],
+                    [point[1], point[1] + edge[1]],
+                    color="0.6",
+                    lw=0.8,
+                )
+            force = result.contact[k, i, 4:6] * force_scale
+            ax.annotate(
+                "",
+                xy=point + force,
+                xytext=point,
+                arrowprops={"arrowstyle": "->", "color": "g", "lw": 1.2},
+            )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(
+        title + f"\n(green: contact forces, {force_scale:.0f} mm/N; grey: friction cones mu = {mu})"
+    )
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def trajectory_poles(result: ClosedLoopResult, gain, stride: float = 0.1) -> np.ndarray:
+    """Closed-loop poles eig(A(xi) - B(xi) L_c) of the design model (``hand_dynamics.linearize``)
+    at operating points xi = (x_o(t), tau(t), delta) sampled along the run (as the paper's Figs. 5,
+    6). Points whose pose admits no grasp are skipped."""
+
+    step = max(1, round(stride / max(1e-9, result.config.log_period)))
+    poles = []
+    for k in range(0, len(result.times), step):
+        try:
+            xi = OperatingPoints(
+                result.object_pose[k], result.torque[k], np.array([result.config.delta])
+            )
+            a, b, _ = linearize(xi, result.config.geometry)
+        except ValueError:
+            continue
+        poles.append(closed_loop_poles(a, b, gain)[0])
+    return np.array(poles).reshape(-1, 6)
+
+
+def implemented_loop_poles(result: ClosedLoopResult, params, stride: float = 0.1) -> np.ndarray:
+    """Poles of the closed loop as implemented, law (3) + (15) re-evaluating J_h, G_hat^+ and the
+    squeeze at every state, on the reduced object-level model of ``synthesis.hand_dynamics`` (fixed
+    contacts, true delta), linearized by central differences at the poses of the run (at rest, the
+    reference at that pose)."""
+
+    delta = result.config.delta
+    fixed = dataclasses.replace(params, rolling_contacts=False)
+
+    def flow(x, reference):
+        terms = object_level_terms(x[:3], x[3:], delta, result.config.geometry)
+        tau = control_law(terms.q, terms.q_dot, reference, fixed)[0]
+        return np.concatenate(
+            [x[3:], object_acceleration(x[:3], x[3:], tau, delta, result.config.geometry)]
+        )
+
+    step = max(1, round(stride / max(1e-9, result.config.log_period)))
+    poles, h = [], 1e-6
+    for k in range(0, len(result.times), step):
+        x = np.concatenate([result.object_pose[k], np.zeros(3)])
+        try:
+            inverse_kinematics(x[:3], delta, result.config.geometry)  # raises: no grasp here
+            jac = np.column_stack(
+                [(flow(x + h * e, x) - flow(x - h * e, x)) / (2 * h) for e in np.eye(6)]
+            )
+        except ValueError:  # no grasp at this pose in the reduced model
+            continue
+        poles.append(np.linalg.eigvals(jac))
+    return np.array(poles).reshape(-1, 6)
+
+
+def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: dict | None = None):
+    """Closed-loop poles along the trajectory with the D-region shaded (paper Figs. 5, 6): the
+    design model's (tau held, as the paper) and, when given, the implemented law's."""
+
+    plt = _plt()
+    region = DRegion() if region is None else region
+    panels = [("design model (tau held): A(xi) - B(xi) L_c", pole_sets)]
+    if implemented:
+        panels.append(("law (3) as implemented, reduced model", implemented))
+    fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 5), squeeze=False)
+    angles = np.linspace(-region.theta, region.theta, 100)
+    arc = -region.r * np.exp(1j * angles)
+    corner = region.alpha * math.tan(region.theta)
+    boundary = np.concatenate(
+        [[complex(-region.alpha, corner)], arc[::-1], [complex(-region.alpha, -corner)]]
+    )
+    for ax, (subtitle, sets) in zip(axes[0], panels, strict=True):
+        ax.fill(
+            boundary.real,
+            boundary.imag,
+            color="0.85",
+            label=f"D-region (alpha {region.alpha}, theta {region.theta_deg} deg, r {region.r})",
+        )
+        for name, poles in sets.items():
+            if poles.size:
+                ax.plot(
+                    poles.real.ravel(),
+                    poles.imag.ravel(),
+                    ".",
+                    ms=3,
+                    color=COLORS[name],
+                    label=LABELS[name],
+                )
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel("Re s (1/s)")
+        ax.set_ylabel("Im s (1/s)")
+        ax.set_title(subtitle, fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run_figures(
+    out_dir="out",
+    *,
+    duration: float = 6.0,
+    controllers=GAIN_SOURCES,
+    progress=True,
+    synthesis=None,
+) -> dict:
+    """Figs. 2-6 for every controller whose gain is available, plus the metrics table."""
+
+    out = output_dir(Path(out_dir), "hand")
+    gains, skipped = {}, {}
+    for name in controllers:
+        try:
+            gains[name] = controller_gain(name, out_dir, synthesis)[0]
+        except (RuntimeError, ValueError) as err:  # synthesis failure: report, draw the others
+            skipped[name] = str(err)
+    runs = [(ic, name) for ic in (1, 2) for name in gains]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(runs), desc="closed-loop runs", unit="run")
+    results = {1: {}, 2: {}}
+    for ic, name in runs:
+        results[ic][name] = run_closed_loop(
+            ClosedLoopConfig(ic=ic, duration=duration), controller_params(gains[name])
+        )
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    figures, metrics = {}, {}
+    for ic, fig_no in ((1, 2), (2, 3)):
+        if results[ic]:
+            figures[f"fig{fig_no}"] = tracking_figure(
+                results[ic],
+                out / f"closed_loop_tracking_ic{ic}.png",
+                f"IC{ic}: object pose against the reference (paper Fig. {fig_no})",
+            )
+            pole_sets = {name: trajectory_poles(r, gains[name]) for name, r in results[ic].items()}
+            implemented = {
+                name: implemented_loop_poles(r, controller_params(gains[name]))
+                for name, r in results[ic].items()
+            }
+            figures[f"fig{fig_no + 3}"] = poles_figure(
+                pole_sets,
+                out / f"closed_loop_poles_ic{ic}.png",
+                f"IC{ic}: closed-loop poles along the trajectory (paper Fig. {fig_no + 3})",
+                region=None if synthesis is None else synthesis.region,
+                implemented=implemented,
+            )
+            for name in pole_sets:
+                entry = metrics.setdefault(name, {})
+                for label, poles in (
+                    ("design", pole_sets[name]),
+                    ("implemented", implemented[name]),
+                ):
+                    entry[f"ic{ic}_{label}_max_pole_real"] = (
+                        float(poles.real.max()) if poles.size else None
+                    )
+        for name, r in results[ic].items():
+            metrics.setdefault(name, {})[f"ic{ic}"] = r.metrics
+    # Fig. 4 shows C^Xi_opt; without it, the other Xi design, then whatever ran.
+    strobe = next((n for n in ("opt", "feas") if n in results[2]), next(iter(results[2]), None))
+    if strobe is not None:
+        figures["fig4"] = stroboscopic_figure(
+            results[2][strobe],
+            out / "closed_loop_strobe_ic2.png",
+            f"IC2, {LABELS[strobe]}: stroboscopic view (paper Fig. 4)",
+        )
+    summary = {
+        "figures": figures,
+        "metrics": metrics,
+        "skipped_controllers": skipped,
+        "strobe_controller": strobe,
+    }
+    write_json(out / "closed_loop_metrics.json", summary)
+    return summary

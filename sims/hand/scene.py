@@ -1,0 +1,184 @@
+"""The planar two-finger hand as a scene (paper Sec. II and IV): its facts at the design
+equilibrium (``hand_info``), its drawing, the grasp path from IC1 to IC2 and the Meshcat scene."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder
+from robust_dexterity.models.hand import (
+    FINGER_MIRRORED,
+    Q_EQ,
+    Q_IC2,
+    XO_EQ,
+    XO_IC2,
+    HandGeometry,
+    add_hand_and_object,
+)
+from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
+from robust_dexterity.synthesis.hand_dynamics import (
+    OperatingPoints,
+    equilibrium_torques,
+    inverse_kinematics,
+    linearize,
+    object_level_terms,
+)
+from robust_dexterity.synthesis.lipschitz import (
+    PAPER_L_XI,
+    estimate_lipschitz,
+    lemma1_constraint_constants,
+    lemma1_lipschitz,
+)
+from robust_dexterity.synthesis.scenarios import (
+    F_N_NOMINAL,
+    NORMAL_FORCE_RANGE,
+    POSE_BOX,
+    Q_BOX,
+    Y_RANGE,
+    delta_grid,
+    sample_scenarios,
+)
+
+
+def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000, seed: int = 0):
+    """Geometry, G, J_h, M and the linearization at the design equilibrium, the uncertainty sets,
+    the Xi acceptance rate and the Lipschitz constants, as one JSON-able dict."""
+
+    geometry = HandGeometry()
+    terms = object_level_terms(XO_EQ)
+    grid = delta_grid()
+    tau_eq = equilibrium_torques(XO_EQ, 0.0, F_N_NOMINAL)
+    (a,), (b,), (v,) = linearize(OperatingPoints(XO_EQ, tau_eq, 0.0))
+    xi = sample_scenarios("xi", acceptance_samples, seed)
+    lipschitz = {
+        units: estimate_lipschitz(lipschitz_samples, seed, units) for units in ("paper", "SI")
+    }
+    theta = math.radians(30.0)  # the paper's D-region angle (Sec. IV-C)
+    paper = lipschitz["paper"]
+    return {
+        "geometry": geometry,
+        "masses_kg": {
+            "links": geometry.link_masses,
+            "object": geometry.object_mass,
+            "object_izz": geometry.object_inertia,
+        },
+        "grasps": {"q_eq": Q_EQ, "x_o_eq": XO_EQ, "q_ic2": Q_IC2, "x_o_ic2": XO_IC2},
+        "grasp_map_G0": G_HAT,
+        "grasp_pinv_G0": G_HAT_PINV,
+        "grasp_null_space_G0": N_G_HAT[:, 0],
+        "at_equilibrium": {
+            "J_h": terms.J_h,
+            "M_object_level": terms.M,
+            "tau_eq": tau_eq,
+            "squeeze_normal_force_N": F_N_NOMINAL,
+            "A": a,
+            "B": b,
+            "V": v,
+            "eig_A_real_imag": [[e.real, e.imag] for e in np.linalg.eigvals(a)],
+        },
+        "sets": {
+            "Delta_m": DELTA_RANGE,
+            "delta_grid_points": len(grid),
+            "q_box_rad": np.stack(Q_BOX, axis=-1),
+            "object_y_m": Y_RANGE,
+            "pose_proposal_box": np.stack(POSE_BOX, axis=-1),
+            "normal_force_N": NORMAL_FORCE_RANGE,
+            "xi_acceptance_rate": xi.acceptance_rate,
+            "xi_acceptance_samples": acceptance_samples,
+        },
+        "lipschitz": {
+            units: {
+                "L_A": est.L_A,
+                "L_A_tilde": est.L_A_tilde,
+                "L_B": est.L_B,
+                "samples": est.n_samples,
+                "safety_factor": est.safety_factor,
+            }
+            for units, est in lipschitz.items()
+        },
+        "lemma1_paper_units_mu1_theta30": {
+            "L": lemma1_lipschitz(paper.L_A_tilde, paper.L_B, 1.0, theta),
+            "L_1_L_2_L_3": lemma1_constraint_constants(paper.L_A_tilde, paper.L_B, 1.0, theta),
+        },
+        "paper_L_xi": PAPER_L_XI,
+    }
+
+
+def grasp_path(n_frames: int = 60):
+    """Object poses and grasps from IC1 to IC2 (straight line in x_o), for the replay."""
+
+    s = np.linspace(0.0, 1.0, n_frames)[:, None]
+    x_o = (1 - s) * XO_EQ + s * XO_IC2
+    return x_o, inverse_kinematics(x_o)
+
+
+def draw_hand(ax, q, x_o, geometry=None, *, color="C3", label=None):
+    """Draws both fingers, fingertip discs and the object (mm) on a matplotlib axis."""
+    import matplotlib.patches as patches
+
+    geometry = HandGeometry() if geometry is None else geometry
+    for i in range(2):
+        base = np.array(geometry.bases[i])
+        qa, qb = q[2 * i], q[2 * i + 1]
+        sign = -1.0 if FINGER_MIRRORED[i] else 1.0
+        l1, l2 = geometry.links[i]
+        elbow = base + l1 * np.array([sign * np.cos(qa), np.sin(qa)])
+        tip = elbow + l2 * np.array([sign * np.cos(qa + qb), np.sin(qa + qb)])
+        pts = np.array([base, elbow, tip]) * 1e3
+        ax.plot(
+            pts[:, 0], pts[:, 1], "-o", color=color, lw=2, ms=3, label=label if i == 0 else None
+        )
+        ax.add_patch(
+            patches.Circle(tip * 1e3, geometry.fingertip_radius * 1e3, fill=False, color=color)
+        )
+    w, h = 2 * geometry.r0 * 1e3, geometry.object_height * 1e3
+    corners = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2
+    c, s = math.cos(x_o[2]), math.sin(x_o[2])
+    rot = np.array([[c, -s], [s, c]])
+    ax.add_patch(
+        patches.Polygon(
+            corners @ rot.T + np.array(x_o[:2]) * 1e3,
+            closed=True,
+            fill=False,
+            color="k",
+        )
+    )
+
+
+def write_grasp_figure(path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_hand(ax, Q_EQ, XO_EQ, color="C3", label="IC1 = (q_eq, x_o,eq)")
+    draw_hand(ax, Q_IC2, XO_IC2, color="C0", label="IC2")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title("Planar two-finger hand: the paper's two grasps")
+    ax.legend(loc="upper right", fontsize="small")
+    ax.grid(True, alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def build_hand_scene(meshcat=None):
+    """Diagram with the hand plant and scene graph (and a Meshcat visualizer when given)."""
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    handles = add_hand_and_object(plant)
+    plant.Finalize()
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    diagram = builder.Build()
+    return diagram, plant, handles, visualizer

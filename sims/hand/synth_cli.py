@@ -1,0 +1,217 @@
+"""``rdex synth``: scenario LMI synthesis of the object-level controllers (paper Sec. III, IV-A/C).
+
+Synthesizes C^Delta, C^Xi_feas and/or C^Xi_opt exactly over all their scenarios (constraint generation),
+verifies them, saves gains + metadata to ``<out>/gains/<name>.json`` (reused while the spec is
+unchanged), and optionally validates them on fresh samples of Xi with a pole plot.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+from robust_dexterity.sims.common import add_output_args, output_dir, print_json, write_json
+from robust_dexterity.sims.hand.gains import gains_path, load_or_synthesize
+from robust_dexterity.synthesis.controllers import (
+    CONTROLLERS,
+    SynthesisConfig,
+    region_outline,
+    required_samples,
+    validate_gains,
+    validation_batch,
+)
+from robust_dexterity.synthesis.dregion import DRegion
+from robust_dexterity.synthesis.scenario_bounds import sample_size, sample_size_optimality
+
+
+def register(subparsers, name: str, help_text: str) -> None:
+
+    parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--controller", choices=(*CONTROLLERS, "all"), default="all", help="which controller (all)"
+    )
+    parser.add_argument("--epsilon", type=float, default=None, help="Theorem 1 level (0.5)")
+    parser.add_argument("--beta", type=float, default=None, help="Theorem 1 confidence (1e-3)")
+    parser.add_argument(
+        "--samples", type=int, default=None, help="override N for feas/opt (a truncated run)"
+    )
+    parser.add_argument("--solver", default="clarabel", help="clarabel, scs, csdp or mosek")
+    parser.add_argument(
+        "--alpha", type=float, default=None, help="decay rate of the D-region (0.5)"
+    )
+    parser.add_argument("--theta", type=float, default=None, help="sector half-angle, deg (30)")
+    parser.add_argument("--r", type=float, default=None, help="disk radius of the D-region (7)")
+    parser.add_argument("--mu", type=float, default=None, help="normalisation bound mu of (27) (1)")
+    parser.add_argument("--seed", type=int, default=0, help="sampling seed of the Xi scenarios (0)")
+    parser.add_argument(
+        "--validate",
+        type=int,
+        default=0,
+        metavar="N",
+        help="validate on N fresh Xi samples (independent seed) and plot the poles (0: skip)",
+    )
+    parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_output_args(parser)
+    parser.set_defaults(run=run)
+
+
+def config_from_args(args):
+
+    default = SynthesisConfig()
+    region = DRegion(
+        alpha=default.region.alpha if args.alpha is None else args.alpha,
+        theta_deg=default.region.theta_deg if args.theta is None else args.theta,
+        r=default.region.r if args.r is None else args.r,
+    )
+    changes = {"region": region, "samples": args.samples, "seed": args.seed, "solver": args.solver}
+    if args.epsilon is not None:
+        changes["epsilon"] = args.epsilon
+    if args.beta is not None:
+        changes["beta"] = args.beta
+    if args.mu is not None:
+        changes["mu"] = args.mu
+    return replace(default, **changes)
+
+
+def _progress_bar(name: str, enabled: bool):
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(desc=f"synth {name}", unit="round", file=sys.stderr, leave=False)
+
+    def update(entry: dict) -> None:
+        bar.set_postfix(
+            working=entry["working_set"],
+            gamma=f"{entry['gamma']:.4g}",
+            viol=f"{entry['max_violation']:.2g}",
+        )
+        bar.update(1)
+
+    return update, bar.close
+
+
+def plot_poles(results: list[dict], region, path, max_points: int = 20000):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outline = region_outline(region)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.fill(outline.real, outline.imag, color="0.85", label="D-region", zorder=0)
+    colors = {"delta": "tab:red", "feas": "tab:blue", "opt": "tab:green"}
+    for res in results:
+        poles = res["poles"].ravel()
+        if poles.size > max_points:  # a fixed random subset: a stride would skip conjugates
+            pick = np.random.default_rng(0).choice(poles.size, max_points, replace=False)
+            poles = poles[pick]
+        ax.scatter(
+            poles.real,
+            poles.imag,
+            s=2,
+            alpha=0.4,
+            color=colors.get(res["controller"]),
+            label=f"{res['controller']} ({res['samples']} samples)",
+        )
+    lim = 1.3 * max(region.r, max(float(np.abs(r["poles"]).max()) for r in results))
+    ax.set_xlim(-lim, max(1.0, 0.2 * lim))
+    ax.set_ylim(-0.8 * lim, 0.8 * lim)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("Re s")
+    ax.set_ylabel("Im s")
+    ax.set_title("closed-loop poles of A - B L_c over fresh samples of Xi")
+    ax.legend(loc="upper left", fontsize=8, markerscale=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def sample_size_line(name: str, need: dict) -> str:
+    """The formula's N beside the paper's, with the reading used."""
+
+    d = need["n_decision"]
+    if name == "feas":
+        eps, beta = need["epsilon_a_priori"], need["beta"]
+        return (
+            f"Theorem 1, eq. (25): eps={eps}, beta={beta}, d={d} -> N={need['N']} "
+            f"(d={d - 1} without gamma: {sample_size(eps, beta, d - 1)}; the paper prints 111)"
+        )
+    args = (need["epsilon_optimality"], need["beta"], need["lipschitz"], need["n_xi"])
+    return (
+        f"Theorem 2, eq. (29), reading L={args[2]}, eps={args[0]}, beta={args[1]}, n_xi={args[3]}: "
+        f"d={d} -> N={need['N']}, d={d - 1} -> N={sample_size_optimality(*args, d - 1)} "
+        f"(the paper prints 111714), margin={need['margin']:.4g}"
+    )
+
+
+def run(args) -> int:
+
+    config = config_from_args(args)
+    names = CONTROLLERS if args.controller == "all" else (args.controller,)
+    out = output_dir(args.out)
+    report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
+    for name in names:
+        if name == "delta":
+            continue
+        need = required_samples(name, config)
+        report["sample_sizes"][name] = need
+        if not args.json:
+            print(sample_size_line(name, need))
+    gains = {}
+    failed = []
+    for name in names:
+        update, close = _progress_bar(name, not args.no_progress)
+        t0 = time.perf_counter()
+        try:
+            g = load_or_synthesize(name, out, config, force=args.force, progress=update)
+        except (ValueError, RuntimeError) as err:
+            if len(names) == 1:
+                raise
+            # With several controllers, one infeasible program does not hide the others.
+            failed.append(name)
+            report["controllers"][name] = {"error": str(err)}
+            print(f"rdex synth: {name}: error: {err}", file=sys.stderr)
+            continue
+        finally:
+            close()
+        gains[name] = g
+        meta = dict(g.metadata)
+        meta["wall_time_s"] = time.perf_counter() - t0
+        meta["gain"] = g.gain
+        meta["file"] = gains_path(out, name)
+        report["controllers"][name] = meta
+        if not args.json:
+            print(
+                f"{name}: N={meta['N']} (required {meta['N_required']}), gamma*={meta['gamma']:.5g}, "
+                f"support {meta['support_count']}, eps a priori {meta['epsilon_a_priori']}, "
+                f"a posteriori {meta['epsilon_a_posteriori']}, "
+                f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
+            )
+    if args.validate and gains:
+        batch = validation_batch(args.validate, progress=not args.no_progress)
+        results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
+        figure = plot_poles(results, config.region, out / "synth_poles.png")
+        report["validation"] = [{k: v for k, v in r.items() if k != "poles"} for r in results]
+        report["validation_figure"] = figure
+        if not args.json:
+            for r in report["validation"]:
+                print(
+                    f"validate {r['controller']}: LMI violated {r['lmi_violation_rate']:.4g} "
+                    f"(CP {r['confidence']:.0%} upper {r['lmi_violation_upper']:.4g}), left region "
+                    f"{r['region_exit_rate']:.4g} (upper {r['region_exit_upper']:.4g}); "
+                    f"eps a priori {r['epsilon_a_priori']}, a posteriori {r['epsilon_a_posteriori']}"
+                )
+            print(f"figure: {figure}")
+    report["report_file"] = write_json(out / "synth_report.json", report)
+    if args.json:
+        print_json(report)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("run through `rdex synth ...`")

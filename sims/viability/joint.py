@@ -1,0 +1,592 @@
+"""The single-joint study of thesis Section 2.4.1 (Figs. 2.6-2.11) and the state-space figures
+(Figs. 2.1, 2.4, 2.5).
+
+One joint (q in [-2, 2] rad, v_max 5 rad/s, a_max 10 rad/s^2, dt 0.1 s) always asks for the
+largest acceleration toward its upper bound; the filter (naive, viability or robust bounds) cuts it
+to ``ub`` and a disturbance in ``[-w_max, w_max]`` (uniform random, constant ``+w_max``, or
+``w_max sign(v)``) is added, held over each period.
+
+The study runs as a Drake diagram (constant request -> :class:`RobustViabilityFilter` -> the ideal
+acceleration plant ``q'' = a + w``, with a :class:`HeldDisturbance`); every step of the diagram is
+checked against the exact double-integrator step and the bounds (``diagram_step_consistency``).
+:func:`simulate_loop` is the same study as a plain numpy loop, for fast checks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from robust_dexterity.models.single_joint import add_single_joint
+from robust_dexterity.sims.common import save_replay
+
+# The same violation table as the Baxter studies (one line per method).
+from robust_dexterity.sims.viability.arm import format_table
+from robust_dexterity.synthesis.viability import (
+    DISTURBANCES,
+    METHODS,
+    JointLimits,
+    acceleration_bounds,
+    check_discrete_time_condition,
+    disturbance,
+    is_viable,
+    max_position_within_step,
+    min_position_within_step,
+    step_double_integrator,
+    upper_bound_terms,
+)
+from robust_dexterity.systems.acceleration_plant import (
+    HeldDisturbance,
+    IdealAccelerationPlant,
+    InverseDynamicsTorque,
+)
+from robust_dexterity.systems.viability_filter import RobustViabilityFilter, ViabilityFilterParams
+
+STUDY_DISTURBANCES = ("random", "max", "sign")  # Figs. 2.6-2.7, 2.8-2.9, 2.10-2.11
+# Position/velocity excesses below this are rounding, not violations (rad, rad/s).
+VIOLATION_TOLERANCE = 1e-9
+
+
+@dataclass
+class JointStudyParams:
+    """Section 2.4.1: one joint pushed toward its upper bound."""
+
+    q_min: float = -2.0  # rad
+    q_max: float = 2.0  # rad
+    v_max: float = 5.0  # rad/s
+    a_max: float = 10.0  # rad/s^2 (the thesis' value in Sec. 2.3.3 and its code)
+    dt: float = 0.1  # s, control period
+    w_ratio: float = 1.0 / 3.0  # w_max = w_ratio a_max, the largest (2.14) admits
+    steps: int = 100  # 10 s
+    q0: float = 0.0
+    v0: float = 0.0
+    seed: int = 0  # for the random disturbance
+
+    def __post_init__(self) -> None:
+        if int(self.steps) != self.steps or self.steps < 1:
+            raise ValueError(f"steps = {self.steps} must be a positive integer")
+        if not (0.0 <= self.w_ratio < 1.0):
+            raise ValueError(f"w_ratio = {self.w_ratio} must be in [0, 1)")
+        limits = self.limits  # validates the limits
+        if not bool(is_viable(self.q0, self.v0, limits, self.w_max)):
+            raise ValueError(
+                f"initial state (q0, v0) = ({self.q0}, {self.v0}) is outside the robust kernel"
+            )
+
+    @property
+    def limits(self) -> JointLimits:
+        return JointLimits(self.q_min, self.q_max, self.v_max, self.a_max)
+
+    @property
+    def w_max(self) -> float:
+        return self.w_ratio * self.a_max
+
+
+@dataclass
+class JointRun:
+    """One simulated run; arrays over control steps (``q``, ``v``: steps + 1 samples)."""
+
+    method: str
+    disturbance: str
+    plant: str  # "ideal" or "multibody"
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray  # command held over step k
+    w: np.ndarray  # disturbance held over step k
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+# ------------------------------------------------------------------------------------------------
+# Simulation: the numpy loop and the Drake diagram
+# ------------------------------------------------------------------------------------------------
+
+
+def simulate_loop(params: JointStudyParams, method: str, kind: str) -> JointRun:
+    """The ideal discrete-time double integrator stepped in numpy."""
+    limits, dt, w_max = params.limits, params.dt, params.w_max
+    rng = np.random.default_rng(params.seed)
+    n = int(params.steps)
+    q, v = np.zeros(n + 1), np.zeros(n + 1)
+    a, w, lb, ub = (np.zeros(n) for _ in range(4))
+    q[0], v[0] = params.q0, params.v0
+    for k in range(n):
+        low, high = acceleration_bounds(q[k], v[k], limits, dt, w_max, method)
+        lb[k], ub[k] = low[0], high[0]
+        a[k] = ub[k]  # the largest admissible acceleration toward the upper bound
+        w[k] = disturbance(kind, w_max, np.array([v[k]]), rng)[0]
+        q[k + 1], v[k + 1] = step_double_integrator(q[k], v[k], a[k] + w[k], dt)
+    return JointRun(method, kind, "ideal", dt * np.arange(n + 1), q, v, a, w, lb, ub)
+
+
+PLANTS = ("ideal", "multibody")
+
+
+@dataclass
+class JointDiagramHandles:
+    filter: object
+    plant: object
+    disturbance: object
+    state_log: object
+    command_log: object
+    bounds_log: object
+    disturbance_log: object
+    plant_kind: str
+
+
+def _add_plant(builder, params: JointStudyParams, plant_kind: str, meshcat):
+    """The joint: ``(state output, acceleration input, disturbance input, plant system)``.
+
+    ``ideal``: ``q'' = a + w`` (``IdealAccelerationPlant``). ``multibody``: the one-link
+    ``MultibodyPlant`` of ``models/single_joint.sdf`` (continuous), driven by the
+    inverse-dynamics torque ``M (a + w)`` held over the period (``InverseDynamicsTorque``); the link
+    turns about the vertical, so neither gravity nor Coriolis terms act and the held torque gives
+    exactly the held acceleration.
+    """
+
+    if plant_kind == "ideal":
+        plant = builder.AddNamedSystem(
+            "joint", IdealAccelerationPlant(1, q0=params.q0, v0=params.v0)
+        )
+        return (
+            plant.GetOutputPort("state"),
+            plant.GetInputPort("acceleration"),
+            plant.GetInputPort("disturbance"),
+            plant,
+        )
+
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    add_single_joint(plant)
+    plant.Finalize()
+    plant.SetDefaultPositions([params.q0])
+    joint = plant.GetJointByName("joint")
+    joint.set_default_angle(params.q0)
+    torque = builder.AddNamedSystem("inverse_dynamics", InverseDynamicsTorque(plant, params.dt))
+    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
+    builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    return (
+        plant.get_state_output_port(),
+        torque.GetInputPort("acceleration"),
+        torque.GetInputPort("disturbance"),
+        plant,
+    )
+
+
+def build_joint_diagram(
+    params: JointStudyParams, method: str, kind: str, plant_kind: str = "ideal", meshcat=None
+):
+    """Constant request a_max -> RobustViabilityFilter -> the joint (ideal or multibody), with
+    the held disturbance. Returns ``(diagram, handles)``; the logs sample every control period.
+    """
+
+    if plant_kind not in PLANTS:
+        raise ValueError(f"plant = {plant_kind!r}; valid: {', '.join(PLANTS)}")
+    builder = DiagramBuilder()
+    dt = params.dt
+    filt = builder.AddNamedSystem(
+        "viability_filter",
+        RobustViabilityFilter(ViabilityFilterParams(params.limits, dt, params.w_max, method)),
+    )
+    # Asking for a_max means "the largest admissible acceleration": the filter returns ub.
+    request = builder.AddNamedSystem("request", ConstantVectorSource([params.a_max]))
+    push = builder.AddNamedSystem(
+        "disturbance", HeldDisturbance([params.w_max], dt, kind, seed=params.seed)
+    )
+    state, acceleration_in, disturbance_in, plant = _add_plant(builder, params, plant_kind, meshcat)
+    builder.Connect(request.get_output_port(), filt.GetInputPort("desired_acceleration"))
+    builder.Connect(state, filt.GetInputPort("state"))
+    builder.Connect(state, push.GetInputPort("state"))
+    builder.Connect(filt.GetOutputPort("acceleration"), acceleration_in)
+    builder.Connect(push.GetOutputPort("disturbance"), disturbance_in)
+    handles = JointDiagramHandles(
+        filter=filt,
+        plant=plant,
+        disturbance=push,
+        state_log=LogVectorOutput(state, builder, dt),
+        command_log=LogVectorOutput(filt.GetOutputPort("acceleration"), builder, dt),
+        bounds_log=LogVectorOutput(filt.GetOutputPort("bounds"), builder, dt),
+        disturbance_log=LogVectorOutput(push.GetOutputPort("disturbance"), builder, dt),
+        plant_kind=plant_kind,
+    )
+    return builder.Build(), handles
+
+
+def simulate_diagram(
+    params: JointStudyParams,
+    method: str,
+    kind: str,
+    plant_kind: str = "ideal",
+    meshcat=None,
+    replay: Path | None = None,
+) -> JointRun:
+    """Runs :func:`build_joint_diagram`. Both plants are continuous and integrated by fixed-step
+    RK2 with the control period as step: exact for an acceleration constant over each period.
+    With ``meshcat`` (multibody only) the run is recorded and, with ``replay``, saved as a
+    self-contained HTML file."""
+
+    diagram, handles = build_joint_diagram(params, method, kind, plant_kind, meshcat)
+    simulator = Simulator(diagram)
+    ResetIntegratorFromFlags(simulator, "runge_kutta2", params.dt)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    if plant_kind == "multibody":
+        plant_context = handles.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+        handles.plant.SetPositionsAndVelocities(plant_context, [params.q0, params.v0])
+    simulator.Initialize()
+    recording = meshcat is not None and plant_kind == "multibody"
+    if recording:
+        meshcat.StartRecording(set_visualizations_while_recording=True)
+    n = int(params.steps)
+    simulator.AdvanceTo(n * params.dt)
+    if recording:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        if replay is not None:
+            save_replay(meshcat, replay)
+    context = simulator.get_context()
+
+    def data(logger):
+        return logger.FindLog(context).data()
+
+    # A periodic log at t_k is written before the discrete updates at t_k, so column k + 1 of the
+    # command, bounds and disturbance logs is what was held over step k.
+    x = data(handles.state_log)
+    a, bounds, w = (
+        data(handles.command_log),
+        data(handles.bounds_log),
+        data(handles.disturbance_log),
+    )
+    return JointRun(
+        method,
+        kind,
+        plant_kind,
+        params.dt * np.arange(n + 1),
+        q=x[0, : n + 1],
+        v=x[1, : n + 1],
+        a=a[0, 1 : n + 1],
+        w=w[0, 1 : n + 1],
+        lb=bounds[0, 1 : n + 1],
+        ub=bounds[1, 1 : n + 1],
+    )
+
+
+def step_consistency(run: JointRun, params: JointStudyParams) -> float:
+    """Largest per-step difference between the diagram and the math it implements: the plant's
+    next state vs the exact double-integrator step from its state with its held ``a + w``, and
+    the filter's bounds vs :func:`acceleration_bounds` at its state.
+
+    (Whole trajectories of diagram and numpy loop need not agree: the velocity-sign disturbance
+    and the naive bounds are discontinuous, so an ulp of integration rounding at v = 0 can send
+    them different ways.)
+    """
+    q_next, v_next = step_double_integrator(run.q[:-1], run.v[:-1], run.a + run.w, params.dt)
+    lb, ub = acceleration_bounds(
+        run.q[:-1], run.v[:-1], params.limits, params.dt, params.w_max, run.method
+    )
+    return float(
+        max(
+            np.max(np.abs(q_next - run.q[1:])),
+            np.max(np.abs(v_next - run.v[1:])),
+            np.max(np.abs(lb - run.lb)),
+            np.max(np.abs(ub - run.ub)),
+            np.max(np.abs(run.a - run.ub)),
+        )
+    )
+
+
+def violation_metrics(run: JointRun, params: JointStudyParams) -> dict:
+    """Largest position violation at any instant (exact within each step), largest velocity
+    violation, and the number of control steps with either."""
+    limits, dt = params.limits, params.dt
+    q, v, total = run.q[:-1], run.v[:-1], run.a + run.w
+    high = max_position_within_step(q, v, total, dt)
+    low = min_position_within_step(q, v, total, dt)
+    position = np.maximum(np.maximum(high - limits.q_max, limits.q_min - low), 0.0)
+    speed = np.maximum(np.abs(run.v[:-1]), np.abs(run.v[1:]))  # velocity is linear in a step
+    velocity = np.maximum(speed - limits.v_max, 0.0)
+    violating = (position > VIOLATION_TOLERANCE) | (velocity > VIOLATION_TOLERANCE)
+    return {
+        "max_position_violation": float(position.max()),
+        "max_velocity_violation": float(velocity.max()),
+        "steps_in_violation": int(violating.sum()),
+        "steps": int(total.size),
+        "worst_joint": None,
+        "max_position": float(run.q.max()),
+    }
+
+
+# ------------------------------------------------------------------------------------------------
+# Figures
+# ------------------------------------------------------------------------------------------------
+
+METHOD_STYLE = {
+    "naive": dict(color="tab:red", label="naive (1.2)"),
+    "viability": dict(color="tab:orange", label="viability (Del Prete 2018)"),
+    "robust": dict(color="tab:blue", label="robust (Alg. 3-4)"),
+}
+DISTURBANCE_TITLE = {
+    "random": "uniform random w in [-w_max, w_max] (Figs. 2.6, 2.7)",
+    "max": "constant w = +w_max (Figs. 2.8, 2.9)",
+    "sign": "w = w_max sign(v) (Figs. 2.10, 2.11)",
+    "min": "constant w = -w_max",
+}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def kernel_boundary(limits: JointLimits, w_max: float, samples: int = 400):
+    """The robust kernel's boundary (2.5)-(2.7) as a closed polyline ``(q, v)``."""
+    q = np.linspace(limits.q_min[0], limits.q_max[0], samples)
+    braking = 2.0 * (limits.a_max[0] - w_max)
+    v_up = np.minimum(limits.v_max[0], np.sqrt(braking * (limits.q_max[0] - q)))
+    v_down = -np.minimum(limits.v_max[0], np.sqrt(braking * (q - limits.q_min[0])))
+    return np.concatenate([q, q[::-1], q[:1]]), np.concatenate([v_up, v_down[::-1], v_up[:1]])
+
+
+def plot_time(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -> Path:
+    """Position, velocity and command over time for each method (Figs. 2.6-2.11)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    first = next(iter(runs.values()))
+    kind = first.disturbance
+    for method, run in runs.items():
+        style = METHOD_STYLE[method]
+        axes[0].plot(run.t, run.q, **style)
+        axes[1].plot(run.t, run.v, **style)
+        axes[2].step(run.t[:-1], run.a, where="post", color=style["color"], label=style["label"])
+    for ax, bound, name in (
+        (axes[0], (params.q_min, params.q_max), "q [rad]"),
+        (axes[1], (-params.v_max, params.v_max), "v [rad/s]"),
+        (axes[2], (-params.a_max, params.a_max), "command u = ub [rad/s^2]"),
+    ):
+        for b in bound:
+            ax.axhline(b, color="k", linestyle="--", linewidth=0.8)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right", fontsize=8)
+    axes[2].set_xlabel("t [s]")
+    fig.suptitle(
+        f"Single joint toward q_max, {DISTURBANCE_TITLE[kind]}, w_max = {params.w_max:.3g}\n"
+        f"{PLANT_TITLE[first.plant]}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_state_space(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -> Path:
+    """Trajectories in (q, v) with the nominal and robust kernel boundaries."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    limits = params.limits
+    for w, style in ((0.0, ":"), (params.w_max, "-")):
+        qb, vb = kernel_boundary(limits, w)
+        ax.plot(qb, vb, color="k", linestyle=style, linewidth=1, label=f"kernel, w_max = {w:.3g}")
+    first = next(iter(runs.values()))
+    for method, run in runs.items():
+        ax.plot(run.q, run.v, marker=".", markersize=3, linewidth=0.8, **METHOD_STYLE[method])
+    ax.set_xlabel("q [rad]")
+    ax.set_ylabel("v [rad/s]")
+    ax.set_title(f"State space, {DISTURBANCE_TITLE[first.disturbance]}\n{PLANT_TITLE[first.plant]}")
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_kernels_fig_2_1(path: Path) -> Path:
+    """Fig. 2.1: the kernel without disturbance and with w = a_max / 3 (q in [-0.5, 0.5],
+    v_max 10, a_max 5)."""
+    plt = _pyplot()
+    limits = JointLimits(-0.5, 0.5, 10.0, 5.0)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    for w, style, label in ((0.0, "--", "w = 0"), (5.0 / 3.0, "-", "w = a_max / 3")):
+        qb, vb = kernel_boundary(limits, w)
+        ax.plot(qb, vb, style, label=label)
+    ax.axhline(10.0, color="grey", linewidth=0.8)
+    ax.axhline(-10.0, color="grey", linewidth=0.8)
+    ax.set_xlabel("q [rad]")
+    ax.set_ylabel("v [rad/s]")
+    ax.set_title("Fig. 2.1: viability kernel, q in [-0.5, 0.5], v_max 10, a_max 5")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+REGION_NAMES = (
+    "0 unreachable (outside X)",
+    "1 not viable",
+    "2 position (2.33)",
+    "3 velocity (2.45)",
+    "4 a_max",
+    "5 viability (2.46)",
+)
+
+
+def region_map(limits: JointLimits, dt: float, w_max: float, samples: int = 301):
+    """Which upper bound dominates at each state (Figs. 2.4, 2.5): region index per grid cell."""
+    q = np.linspace(limits.q_min[0] - 0.1, limits.q_max[0] + 0.1, samples)
+    v = np.linspace(-1.25 * limits.v_max[0], 1.25 * limits.v_max[0], samples)
+    Q, V = np.meshgrid(q, v)
+    terms = upper_bound_terms(Q, V, limits, dt, w_max)
+    stacked = np.stack([terms.position, terms.velocity, terms.actuator, terms.viability])
+    region = 2 + np.argmin(stacked, axis=0)
+    region = np.where(is_viable(Q, V, limits, w_max), region, 1)
+    feasible = (Q >= limits.q_min) & (Q <= limits.q_max) & (np.abs(V) <= limits.v_max)
+    return q, v, np.where(feasible, region, 0)
+
+
+def plot_region_maps(path: Path) -> Path:
+    """Figs. 2.4 and 2.5: q in [-0.5, 0.5], v_max 2, a_max 10, dt 0.1; w = 0 and w = a_max / 3
+    (the caption's "w = v_max / 3" is a typo for a_max / 3)."""
+    plt = _pyplot()
+    from matplotlib.colors import ListedColormap
+
+    limits = JointLimits(-0.5, 0.5, 2.0, 10.0)
+    colors = ListedColormap(["#dddddd", "#888888", "#4c72b0", "#55a868", "#c44e52", "#dd8452"])
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    for ax, w, title in (
+        (axes[0], 0.0, "Fig. 2.4: w = 0"),
+        (axes[1], 10.0 / 3, "Fig. 2.5: w = a_max/3"),
+    ):
+        check_discrete_time_condition(limits, 0.1, w)
+        q, v, region = region_map(limits, 0.1, w)
+        ax.pcolormesh(q, v, region, cmap=colors, vmin=-0.5, vmax=5.5, shading="nearest")
+        ax.set_title(title)
+        ax.set_xlabel("q [rad]")
+    axes[0].set_ylabel("v [rad/s]")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colors(i)) for i in range(6)]
+    fig.legend(handles, REGION_NAMES, loc="lower center", ncol=6, fontsize=8)
+    fig.suptitle("Which acceleration upper bound dominates (q in [-0.5, 0.5], v_max 2, a_max 10)")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------------------------
+# The study
+# ------------------------------------------------------------------------------------------------
+
+
+def run_study(
+    params: JointStudyParams | None = None,
+    methods=METHODS,
+    disturbances=STUDY_DISTURBANCES,
+    out_dir: Path | None = None,
+    figures: bool = True,
+    progress: bool = False,
+    plants=PLANTS,
+    meshcat=None,
+) -> dict:
+    """Every method under every disturbance on each plant, as Drake diagrams, each step checked
+    against the exact double integrator and the bounds.
+
+    Returns ``tables[plant][disturbance][method]`` (violation metrics), the largest per-step
+    inconsistency per plant, and the figure (and, with ``meshcat``, replay) paths.
+    """
+    params = params or JointStudyParams()
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"method = {m!r}; valid: {', '.join(METHODS)}")
+    for d in disturbances:
+        if d not in DISTURBANCES:
+            raise ValueError(f"disturbance = {d!r}; valid: {', '.join(DISTURBANCES)}")
+    for plant in plants:
+        if plant not in PLANTS:
+            raise ValueError(f"plant = {plant!r}; valid: {', '.join(PLANTS)}")
+    check_discrete_time_condition(params.limits, params.dt, params.w_max)
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+    tables: dict[str, dict[str, dict[str, dict]]] = {}
+    runs: dict[str, dict[str, dict[str, JointRun]]] = {}
+    consistency: dict[str, float] = {}
+    replays: list[Path] = []
+    cases = [(p, d, m) for p in plants for d in disturbances for m in methods]
+    iterator = cases
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(cases, desc="single joint", file=sys.stderr, leave=False)
+    for plant, kind, method in iterator:
+        replay = None
+        if meshcat is not None and plant == "multibody" and out_dir is not None:
+            replay = out_dir / f"joint_{kind}_{method}_replay.html"
+            meshcat.Delete()
+            meshcat.DeleteRecording()
+        run = simulate_diagram(params, method, kind, plant, meshcat, replay)
+        if replay is not None:
+            replays.append(replay)
+        consistency[plant] = max(consistency.get(plant, 0.0), step_consistency(run, params))
+        runs.setdefault(plant, {}).setdefault(kind, {})[method] = run
+        tables.setdefault(plant, {}).setdefault(kind, {})[method] = violation_metrics(run, params)
+    result = {
+        "scenario": "single_joint",
+        "params": {**dataclasses.asdict(params), "w_max": params.w_max},
+        "tables": tables,
+        "diagram_step_consistency": consistency,
+        "figures": [],
+        "replays": replays,
+    }
+    if figures and out_dir is not None:
+        for plant, by_kind in runs.items():
+            for kind, by_method in by_kind.items():
+                result["figures"].append(
+                    plot_time(by_method, params, out_dir / f"joint_{plant}_time_{kind}.png")
+                )
+                result["figures"].append(
+                    plot_state_space(
+                        by_method, params, out_dir / f"joint_{plant}_state_space_{kind}.png"
+                    )
+                )
+        result["figures"].append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
+        result["figures"].append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
+    return result
+
+
+PLANT_TITLE = {
+    "ideal": "ideal plant q'' = a + w",
+    "multibody": "one-link MultibodyPlant, held inverse-dynamics torque",
+}
+
+
+def print_tables(result: dict, file=None) -> None:
+    file = file or sys.stdout
+    p = result["params"]
+    for plant, by_kind in result["tables"].items():
+        for kind, rows in by_kind.items():
+            title = (
+                f"single joint, {PLANT_TITLE[plant]}, disturbance {kind}, w_max = "
+                f"{p['w_max']:.4g} (q in [{p['q_min']}, {p['q_max']}], v_max {p['v_max']}, "
+                f"a_max {p['a_max']}, dt {p['dt']}, {p['steps']} steps)"
+            )
+            print(format_table(title, rows), file=file)
+        print(
+            f"  {plant}: Drake diagram vs the exact double integrator and the bounds, per step: "
+            f"max |difference| = {result['diagram_step_consistency'][plant]:.2e}",
+            file=file,
+        )

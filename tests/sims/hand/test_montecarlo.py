@@ -1,0 +1,66 @@
+"""Monte Carlo campaign: reproducible draws, and the Dask cluster gives the process pool's results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from robust_dexterity.sims.hand.gains import nominal_gain
+from robust_dexterity.sims.hand.montecarlo import draw_cases, run_monte_carlo
+
+GAINS = {"nominal": nominal_gain()}
+
+
+def test_draws_are_reproducible_and_inside_the_sets():
+    first = draw_cases(5, seed=7, controllers=("a", "b"), duration=1.0)
+    again = draw_cases(8, seed=7, controllers=("a", "b"), duration=1.0)
+    assert first == again[:10]  # nested: more runs do not change the first ones
+    assert len({c.delta for c in first}) == 5
+    for case in first:
+        assert -0.004 <= case.delta <= 0.005
+        assert 0.0365 <= case.initial_pose[1] <= 0.0665
+    with pytest.raises(ValueError, match="runs"):
+        draw_cases(0, seed=0, controllers=("a",), duration=1.0)
+
+
+def test_dask_local_cluster_equals_process_pool():
+    from distributed import Client, LocalCluster
+
+    kwargs = {"seed": 3, "duration": 0.4, "progress": False}
+    local = run_monte_carlo(2, GAINS, workers=2, **kwargs)
+    with (
+        LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster,
+        Client(cluster) as client,
+    ):
+        remote = run_monte_carlo(2, GAINS, client=client, **kwargs)
+    assert local["backend"] == "process_pool" and remote["backend"] == "dask"
+    assert local["rows"] == remote["rows"]
+    assert [r["index"] for r in local["rows"]] == [0, 1]
+    assert all(r["completed"] for r in local["rows"])
+    assert np.isfinite([r["rms_position_error_mm"] for r in local["rows"]]).all()
+
+
+def test_cli_montecarlo_json(tmp_path, capsys):
+    import json
+
+    from robust_dexterity.sims.cli import main
+
+    argv = ["hand", "montecarlo", "--runs", "1", "--controllers", "nominal", "--workers", "1"]
+    assert main([*argv, "--duration", "0.3", "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["backend"] == "serial"
+    assert report["summary"]["nominal"]["runs"] == 1
+    assert (tmp_path / "hand" / "montecarlo.json").exists()
+
+
+def test_scheduler_address_on_loopback_equals_serial_run():
+    """The `--scheduler ADDRESS` path: a TCP scheduler on 127.0.0.1 (in-process workers)."""
+    from distributed import LocalCluster
+
+    kwargs = {"seed": 1, "duration": 0.3, "progress": False}
+    with LocalCluster(
+        n_workers=1, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = run_monte_carlo(1, GAINS, scheduler=cluster.scheduler_address, **kwargs)
+    serial = run_monte_carlo(1, GAINS, workers=1, **kwargs)
+    assert remote["scheduler"].startswith("tcp://127.0.0.1:")
+    assert remote["rows"] == serial["rows"]

@@ -1,0 +1,86 @@
+"""Constraint generation solves the exact scenario program: same optimum as the direct solve,
+verified support scenarios, a certificate over all N. Hand-independent (mass-spring-dampers)."""
+
+import numpy as np
+import pytest
+from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
+from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
+from robust_dexterity.synthesis.dregion import (
+    DRegion,
+    ProgramSpec,
+    RegionInfeasibleError,
+    lmi_max_eigenvalues,
+    solve_region_program,
+    verify_solution,
+)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return spring_damper_batch(150, seed=11, spread=0.35)
+
+
+@pytest.fixture(scope="module")
+def cg60(batch):
+    A, B = batch
+    return solve_constraint_generation(A[:60], B[:60], ProgramSpec(), n_initial=10)
+
+
+@pytest.mark.parametrize("n", [60, 150])
+def test_equals_the_direct_solve(batch, n):
+    A, B = batch[0][:n], batch[1][:n]
+    direct = solve_region_program(A, B, ProgramSpec())
+    cg = solve_constraint_generation(A, B, ProgramSpec(), n_initial=10, find_support=False)
+    assert cg.solution.gamma == pytest.approx(direct.gamma, rel=1e-6)
+    assert cg.working_set.size < n  # the point: the SDP never held all scenarios
+    verify_solution(A, B, cg.solution, ProgramSpec())
+
+
+def test_certificate_is_the_largest_lmi_eigenvalue_over_all_scenarios(batch, cg60):
+    A, B = batch[0][:60], batch[1][:60]
+    sol = cg60.solution
+    lam = lmi_max_eigenvalues(A, B, sol.P, sol.Y, DRegion()) - sol.gamma
+    assert cg60.certificate == pytest.approx(lam.max(), abs=1e-12)
+    assert cg60.certificate <= 1e-7
+    assert max(cg60.max_lmi_eigenvalues.values()) == pytest.approx(cg60.certificate, abs=1e-12)
+
+
+def test_support_scenarios_are_verified_by_removal(batch, cg60):
+    A, B = batch[0][:60], batch[1][:60]
+    gamma = cg60.solution.gamma
+    assert 1 <= cg60.support.size <= 40  # at most the 40 decision variables
+    for i, bound in zip(cg60.support[:3], cg60.support_gammas[:3], strict=True):
+        keep = np.arange(60) != i
+        without = solve_region_program(A[keep], B[keep], ProgramSpec())
+        assert without.gamma < gamma - 1e-6 * abs(gamma)
+        assert without.gamma <= bound + 1e-7  # the reported value bounds the optimum from above
+    # A working-set scenario that is not of support can be removed without changing the optimum.
+    others = np.setdiff1d(cg60.working_set, cg60.support)
+    keep = np.arange(60) != others[0]
+    without = solve_region_program(A[keep], B[keep], ProgramSpec())
+    assert without.gamma == pytest.approx(gamma, rel=1e-5)
+
+
+def test_infeasible_region_is_reported_by_name():
+    A, B = spring_damper_batch(20, seed=2)
+    A[:, 0, :] = 0.0
+    A[:, 0, 0] = -0.1
+    B[:, 0, :] = 0.0
+    with pytest.raises(RegionInfeasibleError, match=r"decay half-plane \(17\)"):
+        solve_constraint_generation(A, B, ProgramSpec(), n_initial=5)
+
+
+def test_bad_arguments():
+    A, B = spring_damper_batch(5)
+    with pytest.raises(ValueError, match="add_per_round"):
+        solve_constraint_generation(A, B, add_per_round=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [16607, 111714])
+def test_full_size_programs(n):
+    A, B = spring_damper_batch(n, seed=21, spread=0.35)
+    cg = solve_constraint_generation(A, B, ProgramSpec(), find_support=True)
+    assert cg.certificate <= 1e-7
+    verify_solution(A, B, cg.solution, ProgramSpec())
+    assert cg.support.size >= 1

@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
+from robust_dexterity.synthesis.controllers import (
+    SynthesisConfig,
+    region_outline,
+    required_samples,
+    spec_hash,
+    validate_gains,
+)
+from robust_dexterity.synthesis.dregion import (
+    DRegion,
+    pole_region_margins,
+)
+
+
+def test_required_samples():
+    config = SynthesisConfig()
+    assert required_samples("delta", config)["N"] == 46
+    feas = required_samples("feas", config)
+    assert (feas["N"], feas["n_decision"], feas["epsilon_a_priori"]) == (112, 40, 0.5)
+    opt = required_samples("opt", config)
+    assert opt["N"] == 115231  # d = 40; with the paper's d = 39 it is 111724
+    assert opt["margin"] == pytest.approx(8.0188 * 0.99**0.25)
+    with pytest.raises(ValueError, match="unknown controller"):
+        required_samples("lqr", config)
+
+
+def test_spec_hash_tracks_config_and_model():
+    base = spec_hash("feas", SynthesisConfig(), "model-a")
+    assert base == spec_hash("feas", SynthesisConfig(), "model-a")
+    assert base != spec_hash("opt", SynthesisConfig(), "model-a")
+    assert base != spec_hash("feas", SynthesisConfig(region=DRegion(r=8)), "model-a")
+    assert base != spec_hash("feas", SynthesisConfig(seed=1), "model-a")
+    assert base != spec_hash("feas", SynthesisConfig(), "model-b")
+
+
+def test_validation_rates_and_bounds(fixture_gains):
+    gains, (A, B) = fixture_gains
+    # On its own scenarios the controller violates nothing.
+    own = validate_gains(gains, A, B, DRegion())
+    assert own["lmi_violation_rate"] == 0 and own["region_exit_rate"] == 0
+    assert 0 < own["lmi_violation_upper"] < 0.25
+    # On wider fresh systems some violate; the upper bound sits above the empirical rate.
+    A2, B2 = spring_damper_batch(2000, seed=99, spread=0.6)
+    wide = validate_gains(gains, A2, B2, DRegion())
+    assert 0 < wide["lmi_violation_rate"] <= 1
+    assert wide["lmi_violation_upper"] > wide["lmi_violation_rate"]
+    # Leaving the region implies violating an LMI (the LMIs are sufficient for the region).
+    assert wide["region_exit_rate"] <= wide["lmi_violation_rate"]
+
+
+def test_region_outline_is_the_region_boundary():
+    region = DRegion()
+    outline = region_outline(region)
+    margins = pole_region_margins(outline, region)
+    assert (margins.min(axis=1) > -1e-9).all()  # on the closure
+    assert (np.abs(margins.min(axis=1)) < 1e-9).all()  # and on its boundary
