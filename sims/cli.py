@@ -1,14 +1,21 @@
 """``rdex``: the command line of robust-dexterity.
 
-Each command group lives in its own ``sims`` module exposing ``register(subparsers)``; this file
-only lists them, so ``rdex --help`` shows every command in one place.
+Each command group lives in its study package's ``cli.py`` and exposes ``COMMANDS`` (name ->
+:class:`~robust_dexterity.sims.command.Command`) or, for a group that is one command, ``COMMAND``.
+This file lists the groups, adds the shared flags to every command once, loads each command's
+params (defaults -> ``--config`` -> ``--set`` -> flags) before any work, and turns bad input,
+solver failures and Ctrl-C into one line.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
+import signal
 import sys
+
+from robust_dexterity.sims.command import Command, add_shared_flags, prepare
 
 # (module, one-line help). Modules are imported only when their command runs, so `rdex --help`
 # stays fast and one broken group cannot hide the others.
@@ -39,33 +46,82 @@ COMMAND_GROUPS: dict[str, tuple[str, str]] = {
     ),
 }
 
+# Exit status of a run stopped by Ctrl-C (128 + SIGINT), as a shell reports it.
+INTERRUPTED = 128 + signal.SIGINT
+
+
+def version() -> str:
+    try:
+        return importlib.metadata.version("robust-dexterity")
+    except importlib.metadata.PackageNotFoundError:  # a source tree without installation
+        return "unknown (not installed)"
+
+
+def _add_command(subparsers, name: str, command: Command) -> None:
+    parser = subparsers.add_parser(
+        name, help=command.help, description=command.description or command.help
+    )
+    command.register(parser)
+    add_shared_flags(parser, command)
+
+
+def _register_group(subparsers, name: str, module_name: str, help_text: str) -> None:
+    module = importlib.import_module(module_name)
+    if hasattr(module, "COMMAND"):
+        _add_command(subparsers, name, module.COMMAND)
+        return
+    parser = subparsers.add_parser(
+        name, help=help_text, description=module.__doc__.split("\n\n")[0]
+    )
+    commands = parser.add_subparsers(dest="subcommand", metavar="SUBCOMMAND", required=True)
+    for sub, command in module.COMMANDS.items():
+        _add_command(commands, sub, command)
+
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rdex",
         description="robust-dexterity: scenario LMI in-hand manipulation and robust viability.",
     )
+    parser.add_argument("--version", action="version", version=f"rdex {version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     argv = sys.argv[1:] if argv is None else argv
-    chosen = argv[0] if argv else None
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     for name, (module_name, help_text) in COMMAND_GROUPS.items():
         if name == chosen:
-            importlib.import_module(module_name).register(subparsers, name, help_text)
+            _register_group(subparsers, name, module_name, help_text)
         else:
             subparsers.add_parser(name, help=help_text, add_help=False)
     return parser
 
 
+def _name(args) -> str:
+    sub = getattr(args, "subcommand", None)
+    return f"{args.command} {sub}" if sub else args.command
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
     try:
-        return int(args.run(args) or 0)
+        parser = build_parser(argv)
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("rdex: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    name = _name(args)
+    try:
+        prepare(args, name)  # every layer of params and the output folder, before any work
+        return int(args._command.run(args) or 0)
     except (ValueError, RuntimeError) as err:
         # Bad input and solver failures end with their message, not a traceback.
-        print(f"rdex {args.command}: error: {err}", file=sys.stderr)
+        message = " ".join(str(err).split())
+        print(f"rdex {name}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Files are written atomically (temporary file, then replace): each is as it was or
+        # complete. One line, no traceback.
+        print(f"rdex {name}: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -15,20 +18,6 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 DEFAULT_OUT = Path("out")
-
-
-def add_output_args(parser: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
-    """``--out DIR`` (every command) and ``--json`` (commands that report numbers)."""
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=DEFAULT_OUT,
-        help="folder for figures, tables and replays (default: out/)",
-    )
-    if json_flag:
-        parser.add_argument(
-            "--json", action="store_true", help="print the results as JSON on stdout"
-        )
 
 
 def output_dir(root: Path, *parts: str) -> Path:
@@ -63,9 +52,47 @@ def print_json(payload: Any) -> None:
     sys.stdout.write("\n")
 
 
-def write_json(path: Path, payload: Any) -> Path:
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Writes ``text`` to ``path`` through a temporary file in the same folder and
+    ``os.replace``: a reader (or a Ctrl-C) sees the old file or the complete new one, never a
+    part."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_jsonable(payload), indent=2) + "\n")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as file:
+            file.write(text)
+        # mkstemp makes the file private (0600); give it the mode a plain write would.
+        os.chmod(tmp, path.stat().st_mode & 0o777 if path.exists() else 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_json(path: Path, payload: Any) -> Path:
+    """``payload`` as JSON at ``path``, atomically (:func:`write_text_atomic`)."""
+    return write_text_atomic(Path(path), json.dumps(to_jsonable(payload), indent=2) + "\n")
+
+
+def pyplot():
+    """``matplotlib.pyplot``, imported on first use (matplotlib is a heavy optional import).
+
+    The backend is the user's: no ``matplotlib.use`` here (the Makefile, CI and the tests set
+    ``MPLBACKEND=Agg``; matplotlib picks a non-interactive backend itself without a display)."""
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: Path, *, dpi: int = 120) -> Path:
+    """Saves ``fig`` at ``path`` (folder created) and closes it; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
     return path
 
 
@@ -79,8 +106,7 @@ def start_meshcat():
 
 def save_replay(meshcat, path: Path) -> Path:
     """Writes Meshcat's self-contained replay HTML (renders offline, no network)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml())
+    write_text_atomic(Path(path), meshcat.StaticHtml())
     print(f"replay written to {path}", file=sys.stderr, flush=True)
     return path
 
@@ -109,13 +135,3 @@ def bench_main(description: str, run, print_report, argv=None, *, quick_help: st
     else:
         print_report(results)
     return 0
-
-
-def add_meshcat_args(parser: argparse.ArgumentParser, meshcat_help: str) -> None:
-    """``--meshcat`` (live view, replay HTML saved next to the figures) and ``--no-hold``."""
-    parser.add_argument("--meshcat", action="store_true", help=meshcat_help)
-    parser.add_argument(
-        "--no-hold",
-        action="store_true",
-        help="with --meshcat: exit at the end instead of serving until Ctrl-C",
-    )

@@ -12,6 +12,8 @@ import os
 import time
 from pathlib import Path
 
+from robust_dexterity.sims.common import write_text_atomic
+
 # The element whose data-loaded/data-total attributes the report's script sets once every image
 # has loaded or failed: a browser test reads it (tests/browser.py).
 IMAGE_CHECK_ID = "rdex-image-check"
@@ -130,5 +132,5 @@ def write_report(path: Path, title: str, sections: list[Section], *, intro: str 
             parts.append("</ul>")
     parts.append(_IMAGE_CHECK_SCRIPT)
     parts.append("</body></html>")
-    path.write_text("\n".join(parts))
+    write_text_atomic(path, "\n".join(parts))
     return path

@@ -52,6 +52,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models import baxter
+from robust_dexterity.models.checks import check_finite, check_positive
 from robust_dexterity.models.hand import (
     Q_EQ,
     XO_EQ,
@@ -65,7 +66,7 @@ from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, set_point_c
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.viability.arm import DisturbanceParams
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
-from robust_dexterity.synthesis.viability import JointLimits
+from robust_dexterity.synthesis.viability import METHODS, JointLimits
 from robust_dexterity.systems.acceleration_plant import HeldDisturbance
 from robust_dexterity.systems.contact_monitor import FIELDS_PER_CONTACT, FingertipContactMonitor
 from robust_dexterity.systems.mounted_hand import (
@@ -84,6 +85,8 @@ from robust_dexterity.systems.viability_filter import (
 
 HAND_CONTROLLERS = ("scenario", "stand_in")
 BASE_COMPENSATIONS = ("commanded", "none")
+# Gains of the scenario controller: synthesized (cached under <out>/gains) or the nominal one.
+HAND_GAINS = ("feas", "opt", "delta", "nominal")
 
 # Contact counts as "kept" while both fingertips touch; the first instants settle the squeeze.
 SETTLE_TIME = 0.05  # s
@@ -122,9 +125,9 @@ class ArmMotionParams:
 
     def __post_init__(self) -> None:
         for name in ("dt", "kp", "period", "torque_period"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"arm.{name} = {value} must be finite and > 0")
+            check_positive(f"arm.{name}", getattr(self, name))
+        if self.method not in METHODS:
+            raise ValueError(f"arm.method = {self.method!r}; valid: {', '.join(METHODS)}")
         if len(self.amplitude) != 3:
             raise ValueError(f"arm.amplitude = {self.amplitude} needs 3 entries (x, y, z in m)")
 
@@ -191,11 +194,10 @@ class HandTaskParams:
             "tracking_tolerance",
             "rotation_tolerance_deg",
         ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"hand.{name} = {value} must be finite and > 0")
-        if self.start < 0.0:
-            raise ValueError(f"hand.start = {self.start} must be >= 0")
+            check_positive(f"hand.{name}", getattr(self, name))
+        check_positive("hand.start", self.start, "s", allow_zero=True)
+        if self.gain not in HAND_GAINS:
+            raise ValueError(f"hand.gain = {self.gain!r}; valid: {', '.join(HAND_GAINS)}")
         if not (0.0 <= self.scenario_control_offset < self.control_period):
             raise ValueError(
                 f"hand.scenario_control_offset = {self.scenario_control_offset} s must lie in "
@@ -237,9 +239,8 @@ class ArmHandParams:
                 f"controllers = {self.controllers}; give one or more of {', '.join(HAND_CONTROLLERS)}"
             )
         for name in ("duration", "time_step", "log_period"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} = {value} must be finite and > 0")
+            check_positive(name, getattr(self, name), "s")
+        check_finite("palm_offset", self.palm_offset, "m")
 
 
 # ------------------------------------------------------------------------------------------------

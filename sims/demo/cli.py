@@ -1,43 +1,43 @@
 """``rdex demo``: every study of both sources, end to end, into ``--out`` with ``report.html``.
 
-With no flags it runs on the embedded defaults (equal to ``sims/configs/demo.yaml``): the
+With no flags it runs on the embedded defaults (equal to ``sims/demo/configs/demo.yaml``): the
 scenario-LMI synthesis (reusing cached gains), the hand model and closed-loop simulations, the
 robust viability studies (single joint, Baxter in joint and Cartesian space), the torque-limited
-kernels and Baxter carrying the hand; see ``sims/demo.py``.
+kernels and Baxter carrying the hand; see ``sims/demo/study.py``. Its schema is ``DemoConfig``.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from pydrake.geometry import Meshcat
-from robust_dexterity.sims.common import (
-    add_meshcat_args,
-    add_output_args,
-    keep_meshcat_alive,
-    print_json,
-    start_meshcat,
-)
-from robust_dexterity.sims.demo.study import STAGES, load_config, run_demo
+from robust_dexterity.sims.command import Command, add_flag
+from robust_dexterity.sims.common import keep_meshcat_alive, print_json, start_meshcat
+from robust_dexterity.sims.demo.study import STAGES, DemoConfig, run_demo
 
 
-def _run(args) -> int:
+def register(parser) -> None:
+    parser.add_argument(
+        "--quick", action="store_true", help="shorter simulations and samples (for tests)"
+    )
+    add_flag(
+        parser,
+        "--stages",
+        "stages",
+        nargs="+",
+        metavar="STAGE",
+        help=f"run only these stages (default: all): {' '.join(STAGES)}",
+    )
 
-    config = load_config(args.config)
-    if args.stages:
-        unknown = [s for s in args.stages if s not in STAGES]
-        if unknown:
-            raise ValueError(f"--stages {unknown} unknown; valid: {', '.join(STAGES)}")
-        config.stages = list(args.stages)
+
+def run(args) -> int:
     if args.meshcat:
         meshcat = start_meshcat()
     else:
         # Replays need a Meshcat to record into; without --meshcat nobody is told its URL.
-
         meshcat = Meshcat()
-    result = run_demo(Path(args.out), config, quick=args.quick, meshcat=meshcat)
+    result = run_demo(Path(args.out), args.params, quick=args.quick, meshcat=meshcat)
     lines = [
         f"{o.name:<18} {o.status:<14} {o.seconds:7.1f} s  {o.message}" for o in result.outcomes
     ]
@@ -61,19 +61,12 @@ def _run(args) -> int:
     return result.exit_status
 
 
-def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
-
-    parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
-    add_output_args(parser)
-    parser.add_argument(
-        "--config", type=Path, default=None, help="DemoConfig as YAML (see sims/configs/demo.yaml)"
-    )
-    add_meshcat_args(parser, "live Meshcat; kept up until Ctrl-C at the end")
-    parser.add_argument(
-        "--quick", action="store_true", help="shorter simulations and samples (for tests)"
-    )
-    parser.add_argument(
-        "--stages", nargs="+", default=None, help="run only these stages (default: all)"
-    )
-    parser.set_defaults(run=_run)
-    return parser
+COMMAND = Command(
+    help="run every study and write its figures and tables under --out",
+    description=__doc__.splitlines()[0],
+    schema=DemoConfig,
+    register=register,
+    run=run,
+    meshcat="live Meshcat; kept up until Ctrl-C at the end",
+    uses_gains=True,
+)

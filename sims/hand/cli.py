@@ -1,92 +1,102 @@
 """``rdex hand info | show | sim | figures | montecarlo``: the two-finger hand of the scenario-LMI
 paper (Sec. II and IV) and its closed loop.
 
-Subcommands live in SUBCOMMANDS (name -> (adder, help)); each adder builds its parser and sets
-``args.run``."""
+Each subcommand is a :class:`~robust_dexterity.sims.command.Command` of ``COMMANDS``; its schema
+is in ``params.py``."""
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import math
 import sys
 
 import numpy as np
 from robust_dexterity.models.hand import Q_EQ, XO_EQ, set_hand_state
-from robust_dexterity.sims.common import (
-    add_meshcat_args,
-    add_output_args,
-    keep_meshcat_alive,
-    output_dir,
-    print_json,
-    save_replay,
-    start_meshcat,
-    write_json,
-)
+from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.common import print_json
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
-from robust_dexterity.sims.hand.gains import controller_gain, controller_params
+from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import run_monte_carlo
+from robust_dexterity.sims.hand.params import (
+    HandFiguresParams,
+    HandInfoParams,
+    HandShowParams,
+    HandSimParams,
+    MonteCarloParams,
+)
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
     hand_info,
     write_grasp_figure,
 )
-from robust_dexterity.synthesis.controllers import SynthesisConfig
-from robust_dexterity.synthesis.dregion import DRegion
 
-CONTROLLER_CHOICES = ("delta", "feas", "opt", "nominal")
+CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal
 
 
-def run_sim(args) -> int:
-
-    out = output_dir(args.out, "hand")
-    # Bad input first, before any synthesis runs.
-    config = ClosedLoopConfig(ic=args.ic, delta=args.delta * 1e-3, duration=args.duration)
-    gain, info = controller_gain(args.controller, args.out, _synthesis(args))
-    meshcat = start_meshcat() if args.meshcat else None
-    result = run_closed_loop(config, controller_params(gain), meshcat)
-    stem = f"sim_ic{args.ic}_{args.controller}_delta{args.delta:g}mm"
+def _sim_study(params: HandSimParams, ctx) -> dict:
+    # Bad input was rejected at load (HandSimParams, delta in mm); the gain may be synthesized.
+    config = ClosedLoopConfig(ic=params.ic, delta=params.delta * 1e-3, duration=params.duration)
+    gain, info = controller_gain(params.controller, ctx.root, params.synthesis.synthesis())
+    result = run_closed_loop(config, controller_params(gain), ctx.meshcat)
+    stem = _sim_stem(params)
     payload = {
         "controller": info,
         "gain": np.asarray(gain),
         "metrics": result.metrics,
         "figures": {
             "tracking": tracking_figure(
-                {args.controller: result}, out / f"{stem}_tracking.png", f"IC{args.ic}, {stem}"
+                {params.controller: result},
+                ctx.out / f"{stem}_tracking.png",
+                f"IC{params.ic}, {stem}",
             ),
-            "strobe": stroboscopic_figure(result, out / f"{stem}_strobe.png", stem),
+            "strobe": stroboscopic_figure(result, ctx.out / f"{stem}_strobe.png", stem),
         },
     }
-    if meshcat is not None:
-        payload["replay"] = save_replay(meshcat, out / f"{stem}.html")
-        payload["meshcat_url"] = meshcat.web_url()
-    payload["metrics_file"] = write_json(out / f"{stem}.json", payload)
-    if args.json:
-        print_json(payload)
-    else:
-        m = result.metrics
-        print(
-            f"IC{args.ic} {args.controller} delta={args.delta} mm: RMS error "
+    if ctx.meshcat is not None:
+        payload["meshcat_url"] = ctx.meshcat.web_url()
+    return payload
+
+
+def _sim_stem(params: HandSimParams) -> str:
+    return f"sim_ic{params.ic}_{params.controller}_delta{params.delta:g}mm"
+
+
+def _sim_text(params: HandSimParams):
+    def text(payload: dict) -> str:
+        m = payload["metrics"]
+        return (
+            f"IC{params.ic} {params.controller} delta={params.delta} mm: RMS error "
             f"{m['rms_position_error_mm']:.3f} mm / {m['rms_angle_error_deg']:.3f} deg, final "
             f"{m['final_position_error_mm']:.3f} mm / {m['final_angle_error_deg']:.3f} deg, "
             f"settling {m['settling_time_after_move_s']:.2f} s after the move, max cone ratio "
             f"{m['max_cone_ratio']:.3f}, slip {m['slip_mm']} mm, grasp kept {m['grasp_kept']}, "
             f"real-time factor {m['real_time_factor']:.2f}"
         )
-    if meshcat is not None:
-        keep_meshcat_alive(meshcat, hold=not args.no_hold)
-    return 0
+
+    return text
+
+
+def run_sim(args) -> int:
+    return run_study_command(
+        args,
+        _sim_study,
+        folder="hand",
+        json_name=lambda p, payload: f"{_sim_stem(p)}.json",
+        file_key="metrics_file",
+        replay=lambda p, payload: f"{_sim_stem(p)}.html",
+        text=_sim_text(args.params),
+    )
 
 
 def run_figures_command(args) -> int:
-
+    p: HandFiguresParams = args.params
+    # run_figures writes <out>/hand and reads the gain cache <out>/gains.
     summary = run_figures(
         args.out,
-        duration=args.duration,
-        controllers=tuple(args.controllers),
-        synthesis=_synthesis(args),
+        duration=p.duration,
+        controllers=tuple(p.controllers),
+        synthesis=p.synthesis.synthesis(),
+        progress=not args.no_progress,
     )
     if args.json:
         print_json(summary)
@@ -98,132 +108,105 @@ def run_figures_command(args) -> int:
     return 0
 
 
-def run_montecarlo_command(args) -> int:
-
-    synthesis = _synthesis(args)
-    gains = {name: controller_gain(name, args.out, synthesis)[0] for name in args.controllers}
-    report = run_monte_carlo(
-        args.runs,
+def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
+    synthesis = params.synthesis.synthesis()
+    gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
+    return run_monte_carlo(
+        params.runs,
         gains,
-        seed=args.seed,
-        duration=args.duration,
-        workers=args.workers,
-        scheduler=args.scheduler,
-    )
-    path = write_json(output_dir(args.out, "hand") / "montecarlo.json", report)
-    if args.json:
-        print_json(report)
-    else:
-        for name, s in report["summary"].items():
-            print(
-                f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs, grasp kept "
-                f"{s['grasp_kept_rate']:.0%}, median RMS error {s['median_rms_position_error_mm']:.2f} mm"
-            )
-        print(f"written {path}", file=sys.stderr)
-    return 0
-
-
-def _synthesis(args):
-    """The synthesis configuration: the paper's D-region unless --r / --mu change it."""
-    if args.r is None and args.mu is None:
-        return None
-
-    config = SynthesisConfig()
-    if args.r is not None:
-        config = dataclasses.replace(config, region=dataclasses.replace(config.region, r=args.r))
-    if args.mu is not None:
-        config = dataclasses.replace(config, mu=args.mu)
-    DRegion(config.region.alpha, config.region.theta_deg, config.region.r)  # validates
-    return config
-
-
-def _add_synthesis_args(parser):
-    parser.add_argument(
-        "--r", type=float, default=None, help="D-region disk radius of the synthesis (paper: 7)"
-    )
-    parser.add_argument(
-        "--mu", type=float, default=None, help="normalisation bound mu of the synthesis (1)"
+        seed=params.seed,
+        duration=params.duration,
+        workers=params.workers,
+        scheduler=params.scheduler,
     )
 
 
-def _positive(kind):
-    def parse(text):
-        value = kind(text)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(text)
-        return value
-
-    parse.__name__ = f"positive {kind.__name__}"
-    return parse
+def _montecarlo_text(report: dict) -> str:
+    return "\n".join(
+        f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs, grasp kept "
+        f"{s['grasp_kept_rate']:.0%}, median RMS error {s['median_rms_position_error_mm']:.2f} mm"
+        for name, s in report["summary"].items()
+    )
 
 
-def _add_sim(subparsers, help_text):
-    parser = subparsers.add_parser("sim", help=help_text, description=help_text)
-    add_output_args(parser)
-    _add_synthesis_args(parser)
-    parser.add_argument("--ic", type=int, choices=(1, 2), default=1, help="initial condition (1)")
-    parser.add_argument(
+def run_montecarlo_command(args) -> int:
+    return run_study_command(
+        args,
+        _montecarlo_study,
+        folder="hand",
+        json_name="montecarlo.json",
+        text=_montecarlo_text,
+    )
+
+
+def _add_synthesis_flags(parser) -> None:
+    add_flag(
+        parser,
+        "--r",
+        "synthesis.r",
+        type=float,
+        help="D-region disk radius of the synthesis (paper: 7)",
+    )
+    add_flag(
+        parser,
+        "--mu",
+        "synthesis.mu",
+        type=float,
+        help="normalisation bound mu of the synthesis (1)",
+    )
+
+
+def _register_sim(parser) -> None:
+    _add_synthesis_flags(parser)
+    add_flag(parser, "--ic", "ic", type=int, choices=(1, 2), help="initial condition (1)")
+    add_flag(
+        parser,
         "--controller",
+        "controller",
         choices=CONTROLLER_CHOICES,
-        default="feas",
         help="gain (feas: C^Xi_feas; opt is infeasible at the paper's region, docs/synthesis.md)",
     )
-    parser.add_argument(
-        "--delta", type=float, default=0.0, help="true contact-2 offset in mm, in [-4, 5] (0)"
+    add_flag(
+        parser, "--delta", "delta", type=float, help="true contact-2 offset in mm, in [-4, 5] (0)"
     )
-    parser.add_argument("--duration", type=_positive(float), default=6.0, help="seconds (6)")
-    add_meshcat_args(parser, "live view and replay HTML")
-    parser.set_defaults(run=run_sim)
+    add_flag(parser, "--duration", "duration", type=float, help="seconds (6)")
 
 
-def _add_figures(subparsers, help_text):
-    parser = subparsers.add_parser("figures", help=help_text, description=help_text)
-    add_output_args(parser)
-    _add_synthesis_args(parser)
-    parser.add_argument("--duration", type=_positive(float), default=6.0, help="seconds (6)")
-    parser.add_argument(
+def _register_figures(parser) -> None:
+    _add_synthesis_flags(parser)
+    add_flag(parser, "--duration", "duration", type=float, help="seconds (6)")
+    add_flag(
+        parser,
         "--controllers",
+        "controllers",
         nargs="+",
         choices=CONTROLLER_CHOICES,
-        default=list(CONTROLLER_CHOICES),
         help="controllers to draw (delta feas opt nominal)",
     )
-    parser.set_defaults(run=run_figures_command)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _add_montecarlo(subparsers, help_text):
-    parser = subparsers.add_parser("montecarlo", help=help_text, description=help_text)
-    add_output_args(parser)
-    _add_synthesis_args(parser)
-    parser.add_argument(
-        "--runs", type=_positive(int), default=20, help="draws of (delta, x_o0) (20)"
+def _register_montecarlo(parser) -> None:
+    _add_synthesis_flags(parser)
+    add_flag(parser, "--runs", "runs", type=int, help="draws of (delta, x_o0) (20)")
+    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
+    add_flag(
+        parser,
+        "--scheduler",
+        "scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler ADDRESS (e.g. tcp://host:8786)",
     )
-    parser.add_argument(
-        "--workers", type=_positive(int), default=None, help="processes (default: one per core)"
-    )
-    parser.add_argument(
-        "--scheduler", default=None, help="Dask scheduler ADDRESS (e.g. tcp://host:8786)"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="campaign seed (0)")
-    parser.add_argument("--duration", type=_positive(float), default=4.0, help="seconds (4)")
-    parser.add_argument(
+    add_flag(parser, "--seed", "seed", type=int, help="campaign seed (0)")
+    add_flag(parser, "--duration", "duration", type=float, help="seconds (4)")
+    add_flag(
+        parser,
         "--controllers",
+        "controllers",
         nargs="+",
         choices=CONTROLLER_CHOICES,
-        default=["delta", "feas"],
         help="controllers to compare (delta feas; opt is infeasible at the paper's region)",
     )
-    parser.set_defaults(run=run_montecarlo_command)
-
-
-CLOSED_LOOP_SUBCOMMANDS = {
-    "sim": (_add_sim, "closed-loop contact simulation of one controller (paper Sec. IV-D)"),
-    "figures": (
-        _add_figures,
-        "closed-loop figures: tracking, stroboscopic view, poles (Figs. 2-6)",
-    ),
-    "montecarlo": (_add_montecarlo, "Monte Carlo over delta and initial grasps: success rates"),
-}
 
 
 def _format_info(info) -> str:
@@ -272,24 +255,25 @@ def _format_info(info) -> str:
     return "\n".join(lines)
 
 
+def _info_study(params: HandInfoParams, ctx) -> dict:
+    return hand_info(
+        lipschitz_samples=params.lipschitz_samples,
+        acceptance_samples=params.acceptance_samples,
+        seed=params.seed,
+    )
+
+
 def run_info(args) -> int:
-    info = hand_info(lipschitz_samples=args.lipschitz_samples, seed=args.seed)
-    path = write_json(output_dir(args.out, "hand") / "info.json", info)
-    if args.json:
-        print_json(info)
-    else:
-        print(_format_info(info))
-        print(f"written {path}", file=sys.stderr)
-    return 0
+    def text(info: dict) -> str:
+        return _format_info(info)
+
+    return run_study_command(args, _info_study, folder="hand", json_name="info.json", text=text)
 
 
-def run_show(args) -> int:
-
-    out = output_dir(args.out, "hand")
-    figure = write_grasp_figure(out / "hand_grasps.png")
-    result = {"figure": figure}
-    if args.meshcat:
-        meshcat = start_meshcat()
+def _show_study(params: HandShowParams, ctx) -> dict:
+    result = {"figure": write_grasp_figure(ctx.out / "hand_grasps.png")}
+    meshcat = ctx.meshcat
+    if meshcat is not None:
         # The hand is ~0.2 m across: look down on its plane from close by.
         meshcat.SetCameraPose([-0.02, -0.07, 0.17], [-0.02, 0.01, 0.0])
         diagram, plant, handles, visualizer = build_hand_scene(meshcat)
@@ -306,44 +290,65 @@ def run_show(args) -> int:
         # Leave the live view at the design equilibrium.
         set_hand_state(plant, plant_context, handles, Q_EQ, XO_EQ)
         diagram.ForcedPublish(context)
-        result["replay"] = save_replay(meshcat, out / "hand_show.html")
         result["meshcat_url"] = meshcat.web_url()
-    if args.json:
-        print_json(result)
-    else:
-        print(f"figure written to {figure}")
-    if args.meshcat:
-        keep_meshcat_alive(meshcat, hold=not args.no_hold)
-    return 0
+    return result
 
 
-def _add_info(subparsers, help_text):
-    parser = subparsers.add_parser("info", help=help_text, description=help_text)
-    add_output_args(parser)
-    parser.add_argument(
-        "--lipschitz-samples", type=int, default=2000, help="Xi samples for L_A, L_B (2000)"
+def run_show(args) -> int:
+    return run_study_command(
+        args,
+        _show_study,
+        folder="hand",
+        replay="hand_show.html",
+        text=lambda result: f"figure written to {result['figure']}",
     )
-    parser.add_argument("--seed", type=int, default=0, help="sampler seed (0)")
-    parser.set_defaults(run=run_info)
 
 
-def _add_show(subparsers, help_text):
-    parser = subparsers.add_parser("show", help=help_text, description=help_text)
-    add_output_args(parser)
-    add_meshcat_args(parser, "show in Meshcat and save a replay HTML")
-    parser.set_defaults(run=run_show)
+def _register_info(parser) -> None:
+    add_flag(
+        parser,
+        "--lipschitz-samples",
+        "lipschitz_samples",
+        type=int,
+        help="Xi samples for L_A, L_B (2000)",
+    )
+    add_flag(parser, "--seed", "seed", type=int, help="sampler seed (0)")
 
 
-SUBCOMMANDS = {
-    "info": (_add_info, "geometry, G, J_h, M, the linearization, sets and Lipschitz constants"),
-    "show": (_add_show, "the hand and object at IC1/IC2: figure, Meshcat view and replay HTML"),
-    **CLOSED_LOOP_SUBCOMMANDS,
+COMMANDS = {
+    "info": Command(
+        help="geometry, G, J_h, M, the linearization, sets and Lipschitz constants",
+        schema=HandInfoParams,
+        register=_register_info,
+        run=run_info,
+    ),
+    "show": Command(
+        help="the hand and object at IC1/IC2: figure, Meshcat view and replay HTML",
+        schema=HandShowParams,
+        register=lambda parser: None,
+        run=run_show,
+        meshcat="show in Meshcat and save a replay HTML",
+    ),
+    "sim": Command(
+        help="closed-loop contact simulation of one controller (paper Sec. IV-D)",
+        schema=HandSimParams,
+        register=_register_sim,
+        run=run_sim,
+        meshcat="live view and replay HTML",
+        uses_gains=True,
+    ),
+    "figures": Command(
+        help="closed-loop figures: tracking, stroboscopic view, poles (Figs. 2-6)",
+        schema=HandFiguresParams,
+        register=_register_figures,
+        run=run_figures_command,
+        uses_gains=True,
+    ),
+    "montecarlo": Command(
+        help="Monte Carlo over delta and initial grasps: success rates",
+        schema=MonteCarloParams,
+        register=_register_montecarlo,
+        run=run_montecarlo_command,
+        uses_gains=True,
+    ),
 }
-
-
-def register(subparsers, name: str, help_text: str) -> argparse.ArgumentParser:
-    parser = subparsers.add_parser(name, help=help_text, description=help_text)
-    commands = parser.add_subparsers(dest="subcommand", metavar="SUBCOMMAND", required=True)
-    for add, sub_help in SUBCOMMANDS.values():
-        add(commands, sub_help)
-    return parser

@@ -9,71 +9,57 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
-from robust_dexterity.sims.common import add_output_args, output_dir, print_json, write_json
+from robust_dexterity.sims.command import Command, add_flag
+from robust_dexterity.sims.common import print_json, pyplot, save_figure, write_json
 from robust_dexterity.sims.hand.gains import gains_path, load_or_synthesize
+from robust_dexterity.sims.hand.params import SynthParams
 from robust_dexterity.synthesis.controllers import (
     CONTROLLERS,
-    SynthesisConfig,
     region_outline,
     required_samples,
     validate_gains,
     validation_batch,
 )
-from robust_dexterity.synthesis.dregion import DRegion
+from robust_dexterity.synthesis.dregion import SOLVER_NAMES
 from robust_dexterity.synthesis.scenario_bounds import sample_size, sample_size_optimality
 
 
-def register(subparsers, name: str, help_text: str) -> None:
-
-    parser = subparsers.add_parser(name, help=help_text, description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--controller", choices=(*CONTROLLERS, "all"), default="all", help="which controller (all)"
+def register(parser) -> None:
+    add_flag(
+        parser,
+        "--controller",
+        "controller",
+        choices=(*CONTROLLERS, "all"),
+        help="which controller (all)",
     )
-    parser.add_argument("--epsilon", type=float, default=None, help="Theorem 1 level (0.5)")
-    parser.add_argument("--beta", type=float, default=None, help="Theorem 1 confidence (1e-3)")
-    parser.add_argument(
-        "--samples", type=int, default=None, help="override N for feas/opt (a truncated run)"
-    )
-    parser.add_argument("--solver", default="clarabel", help="clarabel, scs, csdp or mosek")
-    parser.add_argument(
-        "--alpha", type=float, default=None, help="decay rate of the D-region (0.5)"
-    )
-    parser.add_argument("--theta", type=float, default=None, help="sector half-angle, deg (30)")
-    parser.add_argument("--r", type=float, default=None, help="disk radius of the D-region (7)")
-    parser.add_argument("--mu", type=float, default=None, help="normalisation bound mu of (27) (1)")
-    parser.add_argument("--seed", type=int, default=0, help="sampling seed of the Xi scenarios (0)")
-    parser.add_argument(
-        "--validate",
+    add_flag(parser, "--epsilon", "epsilon", type=float, help="Theorem 1 level, in (0, 1) (0.5)")
+    add_flag(parser, "--beta", "beta", type=float, help="Theorem 1 confidence, in (0, 1) (1e-3)")
+    add_flag(
+        parser,
+        "--samples",
+        "samples",
         type=int,
-        default=0,
+        help="override N for feas/opt (a truncated run)",
+    )
+    add_flag(parser, "--solver", "solver", choices=SOLVER_NAMES, help="SDP solver (clarabel)")
+    add_flag(parser, "--alpha", "alpha", type=float, help="decay rate of the D-region (0.5)")
+    add_flag(parser, "--theta", "theta", type=float, help="sector half-angle, deg (30)")
+    add_flag(parser, "--r", "r", type=float, help="disk radius of the D-region (7)")
+    add_flag(parser, "--mu", "mu", type=float, help="normalisation bound mu of (27) (1)")
+    add_flag(parser, "--seed", "seed", type=int, help="sampling seed of the Xi scenarios (0)")
+    add_flag(
+        parser,
+        "--validate",
+        "validate",
+        type=int,
         metavar="N",
         help="validate on N fresh Xi samples (independent seed) and plot the poles (0: skip)",
     )
     parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_output_args(parser)
-    parser.set_defaults(run=run)
-
-
-def config_from_args(args):
-
-    default = SynthesisConfig()
-    region = DRegion(
-        alpha=default.region.alpha if args.alpha is None else args.alpha,
-        theta_deg=default.region.theta_deg if args.theta is None else args.theta,
-        r=default.region.r if args.r is None else args.r,
-    )
-    changes = {"region": region, "samples": args.samples, "seed": args.seed, "solver": args.solver}
-    if args.epsilon is not None:
-        changes["epsilon"] = args.epsilon
-    if args.beta is not None:
-        changes["beta"] = args.beta
-    if args.mu is not None:
-        changes["mu"] = args.mu
-    return replace(default, **changes)
 
 
 def _progress_bar(name: str, enabled: bool):
@@ -95,11 +81,7 @@ def _progress_bar(name: str, enabled: bool):
 
 
 def plot_poles(results: list[dict], region, path, max_points: int = 20000):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     outline = region_outline(region)
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.fill(outline.real, outline.imag, color="0.85", label="D-region", zorder=0)
@@ -126,9 +108,7 @@ def plot_poles(results: list[dict], region, path, max_points: int = 20000):
     ax.set_title("closed-loop poles of A - B L_c over fresh samples of Xi")
     ax.legend(loc="upper left", fontsize=8, markerscale=4)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def sample_size_line(name: str, need: dict) -> str:
@@ -150,10 +130,10 @@ def sample_size_line(name: str, need: dict) -> str:
 
 
 def run(args) -> int:
-
-    config = config_from_args(args)
-    names = CONTROLLERS if args.controller == "all" else (args.controller,)
-    out = output_dir(args.out)
+    params: SynthParams = args.params
+    config = params.config()
+    names = CONTROLLERS if params.controller == "all" else (params.controller,)
+    out = Path(args.out)
     report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
     for name in names:
         if name == "delta":
@@ -192,8 +172,8 @@ def run(args) -> int:
                 f"a posteriori {meta['epsilon_a_posteriori']}, "
                 f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
             )
-    if args.validate and gains:
-        batch = validation_batch(args.validate, progress=not args.no_progress)
+    if params.validate and gains:
+        batch = validation_batch(params.validate, progress=not args.no_progress)
         results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
         figure = plot_poles(results, config.region, out / "synth_poles.png")
         report["validation"] = [{k: v for k, v in r.items() if k != "poles"} for r in results]
@@ -211,6 +191,16 @@ def run(args) -> int:
     if args.json:
         print_json(report)
     return 1 if failed else 0
+
+
+COMMAND = Command(
+    help="scenario LMI synthesis of the object-level controllers",
+    description=__doc__.splitlines()[0],
+    schema=SynthParams,
+    register=register,
+    run=run,
+    uses_gains=True,
+)
 
 
 if __name__ == "__main__":  # pragma: no cover

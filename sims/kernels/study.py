@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from robust_dexterity.models.pendulums import add_double_pendulum, add_simple_pendulum
+from robust_dexterity.sims.kernels.params import METHODS
 from robust_dexterity.sims.kernels.simulate import simulate_torque_limited
 from robust_dexterity.synthesis import kernels as K
 from robust_dexterity.synthesis.intervals import PlantIntervalDynamics
 
-METHODS = ("exact", "bravo", "certified", "all")
 DOUBLE_PENDULUM_BOX = {"q_min": -0.6, "q_max": 0.6, "v_max": 2.0}  # as in double_pendulum.sdf
 DOUBLE_PENDULUM_DT = 1e-3  # s, filter period
 DOUBLE_PENDULUM_TORQUE_DISTURBANCE = 0.05  # N m per joint

@@ -32,6 +32,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 from robust_dexterity.models import baxter
+from robust_dexterity.models.checks import check_count, check_positive, check_range
 from robust_dexterity.sims.common import save_replay
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
@@ -86,12 +87,9 @@ class DisturbanceParams:
     def __post_init__(self) -> None:
         if self.kind not in DISTURBANCES:
             raise ValueError(f"disturbance = {self.kind!r}; valid: {', '.join(DISTURBANCES)}")
-        if not (math.isfinite(self.ratio) and 0.0 <= self.ratio < 1.0):
-            raise ValueError(f"disturbance ratio = {self.ratio} must be in [0, 1)")
-        if not (math.isfinite(self.injected_fraction) and 0.0 <= self.injected_fraction <= 1.0):
-            raise ValueError(f"injected_fraction = {self.injected_fraction} must be in [0, 1]")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"disturbance seed = {self.seed!r} must be an integer >= 0")
+        check_range("disturbance ratio", self.ratio, 0.0, 1.0, open_high=True)
+        check_range("injected_fraction", self.injected_fraction, 0.0, 1.0)
+        check_count("disturbance seed", self.seed, minimum=0)
 
     def w_max(self, limits: JointLimits, dt: float) -> tuple[np.ndarray, list[str]]:
         """Per-joint ``w_max`` and the names of the joints whose ratio was capped."""
@@ -122,13 +120,11 @@ class MultibodyParams:
     torque_period: float | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.time_step) and self.time_step >= 0.0):
-            raise ValueError(f"time_step = {self.time_step} must be >= 0 (0: continuous plant)")
+        check_positive("time_step (0: continuous plant)", self.time_step, "s", allow_zero=True)
         for name in ("max_step", "log_period"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} = {getattr(self, name)} must be > 0")
-        if self.torque_period is not None and not self.torque_period > 0.0:
-            raise ValueError(f"torque_period = {self.torque_period} must be > 0 or None")
+            check_positive(name, getattr(self, name), "s")
+        if self.torque_period is not None:
+            check_positive("torque_period (or None)", self.torque_period, "s")
 
 
 @dataclass
@@ -148,6 +144,7 @@ class ArmJointParams:
 
     def __post_init__(self) -> None:
         _check_positive(self, "duration", "dt", "kp")
+        check_count("target_joint", self.target_joint, minimum=0)
         if not 0 <= self.target_joint < baxter.NUM_ARM_JOINTS:
             raise ValueError(
                 f"target_joint = {self.target_joint}; valid: 0..{baxter.NUM_ARM_JOINTS - 1}"
@@ -182,9 +179,7 @@ class ArmCartesianParams:
 
 def _check_positive(params, *names: str) -> None:
     for name in names:
-        value = getattr(params, name)
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{name} = {value} must be finite and > 0")
+        check_positive(name, getattr(params, name))
 
 
 def _initial_configuration(q0) -> np.ndarray:

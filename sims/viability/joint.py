@@ -25,6 +25,7 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from robust_dexterity.models.checks import check_count, check_finite, check_positive, check_range
 from robust_dexterity.models.single_joint import add_single_joint
 from robust_dexterity.sims.common import save_replay
 
@@ -71,10 +72,13 @@ class JointStudyParams:
     seed: int = 0  # for the random disturbance
 
     def __post_init__(self) -> None:
-        if int(self.steps) != self.steps or self.steps < 1:
+        if isinstance(self.steps, bool) or int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"steps = {self.steps} must be a positive integer")
-        if not (0.0 <= self.w_ratio < 1.0):
-            raise ValueError(f"w_ratio = {self.w_ratio} must be in [0, 1)")
+        check_range("w_ratio", self.w_ratio, 0.0, 1.0, open_high=True)
+        check_positive("dt", self.dt, "s")
+        check_finite("q0", self.q0, "rad")
+        check_finite("v0", self.v0, "rad/s")
+        check_count("seed", self.seed, minimum=0)
         limits = self.limits  # validates the limits
         if not bool(is_viable(self.q0, self.v0, limits, self.w_max)):
             raise ValueError(

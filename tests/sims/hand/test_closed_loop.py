@@ -127,12 +127,12 @@ def test_figures_are_written_with_metrics_per_controller_and_ic(tmp_path):
 def test_cli_figures_with_a_synthesis_region(tmp_path, capsys):
     from robust_dexterity.sims import cli
     from robust_dexterity.sims.cli import main
-    from robust_dexterity.sims.hand.cli import _synthesis
+    from robust_dexterity.sims.command import prepare
 
-    args = cli.build_parser(["hand", "figures", "--r", "300", "--mu", "2"]).parse_args(
-        ["hand", "figures", "--r", "300", "--mu", "2"]
-    )
-    config = _synthesis(args)
+    flags = ["hand", "figures", "--r", "300", "--mu", "2", "--out", str(tmp_path)]
+    args = cli.build_parser(flags).parse_args(flags)
+    prepare(args, "hand figures")  # the flags write into HandFiguresParams before validation
+    config = args.params.synthesis.synthesis()
     assert config.region.r == 300 and config.mu == 2 and config.region.alpha == 0.5
     argv = [
         "hand",

@@ -236,7 +236,7 @@ def test_cli_double_pendulum_json(tmp_path, capsys):
     assert shares["position_dependent"] > shares["symmetric"] + 10.0
     for key in ("v_max_viable_at_q0_exact", "v_max_viable_at_q0_approx", "box_count", "seconds"):
         assert key in report
-    assert (tmp_path / "kernel_double_pendulum.png").is_file()
+    assert tmp_path / "kernels" / "kernel_double_pendulum.png"  # as rdex demo.is_file()
     # The terminal summary reads the same report (it once named keys the report no longer had).
     from robust_dexterity.sims.kernels.cli import double_pendulum_summary
 

@@ -212,7 +212,7 @@ def test_cli_pendulum_json(tmp_path, capsys):
     assert report["worst_gap_percent"] < 0.1
     assert report["box_count"] == 1000
     assert report["certified"]["mpmath_verified"] is True
-    assert (tmp_path / "kernel_pendulum_l2_certified.png").stat().st_size > 10_000
+    assert (tmp_path / "kernels" / "kernel_pendulum_l2_certified.png").stat().st_size > 10_000
 
 
 def test_cli_pendulum_bravo_figure(tmp_path, capsys):
@@ -237,7 +237,7 @@ def test_cli_pendulum_bravo_figure(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["v_max_viable_at_q0_exact"] == 2.0  # l = 1.5 m: the velocity bound binds
     assert report["bravo"][0]["inside_exact"] is True
-    assert (tmp_path / "kernel_pendulum_l1.5_bravo_50.png").is_file()
+    assert (tmp_path / "kernels" / "kernel_pendulum_l1.5_bravo_50.png").is_file()
 
 
 def test_cli_rejects_bad_threshold(capsys):

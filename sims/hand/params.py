@@ -1,0 +1,167 @@
+"""The parameters of the hand commands (``rdex hand ...``, ``rdex synth``), each a validated
+dataclass that ``--config FILE.yaml`` and ``--set`` are read against. Units are the flags' units
+(``delta`` in mm as ``--delta``), so a message names what the user typed."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from robust_dexterity.models.checks import check_count, check_positive, check_range
+from robust_dexterity.sims.hand.gains import GAIN_SOURCES
+from robust_dexterity.synthesis.controllers import CONTROLLERS, SynthesisConfig
+from robust_dexterity.synthesis.dregion import SOLVER_NAMES, DRegion
+from robust_dexterity.synthesis.grasp import DELTA_RANGE
+
+DELTA_RANGE_MM = tuple(1e3 * d for d in DELTA_RANGE)  # (-4, 5) mm, Sec. IV-B
+
+
+def _check_controllers(name: str, controllers, valid=GAIN_SOURCES) -> None:
+    bad = [c for c in controllers if c not in valid]
+    if bad or not controllers:
+        raise ValueError(f"{name} = {list(controllers)}; give one or more of {', '.join(valid)}")
+
+
+@dataclass
+class RegionOverride:
+    """The synthesis' D-region disk and normalisation, when a command changes them (None: the
+    paper's, Sec. IV-C)."""
+
+    r: float | None = None  # D-region disk radius (paper: 7)
+    mu: float | None = None  # normalisation bound mu of (27) (1)
+
+    def synthesis(self) -> SynthesisConfig | None:
+        """The synthesis configuration, or None for the paper's."""
+        if self.r is None and self.mu is None:
+            return None
+        config = SynthesisConfig()
+        if self.r is not None:
+            config = dataclasses.replace(
+                config, region=dataclasses.replace(config.region, r=self.r)
+            )
+        if self.mu is not None:
+            config = dataclasses.replace(config, mu=self.mu)
+        return config
+
+    def __post_init__(self) -> None:
+        self.synthesis()  # validates r (against alpha) and mu
+
+
+@dataclass
+class HandInfoParams:
+    """``rdex hand info``: the model's numbers."""
+
+    lipschitz_samples: int = 2000  # Xi samples for L_A, L_B
+    acceptance_samples: int = 20000  # samples of the Xi acceptance rate
+    seed: int = 0  # sampler seed
+
+    def __post_init__(self) -> None:
+        check_count("lipschitz_samples", self.lipschitz_samples)
+        check_count("acceptance_samples", self.acceptance_samples)
+        check_count("seed", self.seed, minimum=0)
+
+
+@dataclass
+class HandShowParams:
+    """``rdex hand show``: the hand at IC1 -> IC2 (a figure, and a replay with --meshcat)."""
+
+
+@dataclass
+class HandSimParams:
+    """``rdex hand sim``: one closed-loop contact simulation (paper Sec. IV-D)."""
+
+    ic: int = 1  # initial condition: 1 or 2
+    controller: str = "feas"  # delta | feas | opt | nominal
+    delta: float = 0.0  # mm, true contact-2 offset, in [-4, 5] (the controller assumes 0)
+    duration: float = 6.0  # s
+    synthesis: RegionOverride = field(default_factory=RegionOverride)
+
+    def __post_init__(self) -> None:
+        if self.ic not in (1, 2):
+            raise ValueError(f"ic = {self.ic!r}; valid initial conditions: 1, 2 (Sec. IV-D)")
+        _check_controllers("controller", [self.controller])
+        check_range("delta", self.delta, *DELTA_RANGE_MM, "mm")
+        check_positive("duration", self.duration, "s")
+
+
+@dataclass
+class HandFiguresParams:
+    """``rdex hand figures``: Figs. 2-6 for each controller whose gain is available."""
+
+    duration: float = 6.0  # s
+    controllers: list[str] = field(default_factory=lambda: list(GAIN_SOURCES))
+    synthesis: RegionOverride = field(default_factory=RegionOverride)
+
+    def __post_init__(self) -> None:
+        check_positive("duration", self.duration, "s")
+        _check_controllers("controllers", self.controllers)
+
+
+@dataclass
+class MonteCarloParams:
+    """``rdex hand montecarlo``: draws of (delta, x_o0), success rates per controller."""
+
+    runs: int = 20  # draws of (delta, x_o0)
+    workers: int | None = None  # processes (None: one per core)
+    scheduler: str | None = None  # Dask scheduler address (tcp://host:8786)
+    seed: int = 0  # campaign seed
+    duration: float = 4.0  # s, each run
+    controllers: list[str] = field(default_factory=lambda: ["delta", "feas"])
+    synthesis: RegionOverride = field(default_factory=RegionOverride)
+
+    def __post_init__(self) -> None:
+        check_count("runs", self.runs)
+        if self.workers is not None:
+            check_count("workers", self.workers)
+        check_count("seed", self.seed, minimum=0)
+        check_positive("duration", self.duration, "s")
+        _check_controllers("controllers", self.controllers)
+        if self.scheduler is not None and "://" not in self.scheduler:
+            raise ValueError(
+                f"scheduler = {self.scheduler!r} is not an address like tcp://host:8786"
+            )
+
+
+@dataclass
+class SynthParams:
+    """``rdex synth``: the scenario-LMI synthesis (paper Sec. III, IV-A/C)."""
+
+    controller: str = "all"  # delta | feas | opt | all
+    epsilon: float = 0.5  # Theorem 1 level
+    beta: float = 1e-3  # Theorem 1 confidence
+    samples: int | None = None  # overrides N for feas/opt (a truncated run)
+    solver: str = "clarabel"
+    alpha: float = 0.5  # decay rate of the D-region
+    theta: float = 30.0  # deg, sector half-angle
+    r: float = 7.0  # disk radius of the D-region
+    mu: float = 1.0  # normalisation bound mu of (27)
+    seed: int = 0  # sampling seed of the Xi scenarios
+    validate: int = 0  # fresh Xi samples to validate on (0: skip)
+
+    def __post_init__(self) -> None:
+        if self.controller not in (*CONTROLLERS, "all"):
+            raise ValueError(
+                f"controller = {self.controller!r}; valid: {', '.join((*CONTROLLERS, 'all'))}"
+            )
+        check_range("epsilon", self.epsilon, 0.0, 1.0, open_low=True, open_high=True)
+        check_range("beta", self.beta, 0.0, 1.0, open_low=True, open_high=True)
+        if self.samples is not None:
+            check_count("samples", self.samples)
+        if self.solver not in SOLVER_NAMES:
+            raise ValueError(f"solver = {self.solver!r}; valid: {', '.join(SOLVER_NAMES)}")
+        check_count("seed", self.seed, minimum=0)
+        check_count("validate", self.validate, minimum=0)
+        self.config()  # the region and mu
+
+    def config(self) -> SynthesisConfig:
+        default = SynthesisConfig()
+        return dataclasses.replace(
+            default,
+            region=DRegion(alpha=self.alpha, theta_deg=self.theta, r=self.r),
+            samples=self.samples,
+            seed=self.seed,
+            solver=self.solver,
+            epsilon=self.epsilon,
+            beta=self.beta,
+            mu=self.mu,
+        )
