@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import math
 import os
 import time
 from pathlib import Path
@@ -44,6 +45,33 @@ class Section:
     tables: list[Table] = dataclasses.field(default_factory=list)
     comparisons: list[Comparison] = dataclasses.field(default_factory=list)
     links: list[tuple[str, Path]] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class StageContext:
+    """What a study's report stage gets from ``rdex demo`` (the study's params come as arguments,
+    so no section depends on the demo's configuration)."""
+
+    out: Path  # the report's folder (--out); each study writes under out/<study>/
+    quick: bool  # --quick: shortened runs (for tests)
+    meshcat: object  # Meshcat used to record replays (always), live when --meshcat
+
+
+def fmt(value, digits: int = 4) -> str:
+    """A number for a report cell: ``digits`` significant digits, "-" for None, yes/no."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if value == 0.0:
+            return "0"
+        if not math.isfinite(value):
+            return str(value)
+        return f"{value:.{digits}g}"
+    return str(value)
 
 
 _STYLE = """

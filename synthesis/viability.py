@@ -851,3 +851,72 @@ def escape_rollout(
             f"the {disturbance_kind!r} disturbance: the full brake of Alg. 4 cannot recover them"
         )
     return EscapeResult(recovered=recovered, steps=steps, message=message)
+
+
+# ------------------------------------------------------------------------------------------------
+# The joint-limit violation metric (one home for every study: single joint, Baxter, arm-hand)
+# ------------------------------------------------------------------------------------------------
+
+# A violation smaller than this (rad, rad/s) is floating-point round-off, not a violation.
+VIOLATION_TOLERANCE = 1e-9
+
+
+def _column_limits(limits: JointLimits):
+    return (
+        np.reshape(limits.q_min, (-1, 1)),
+        np.reshape(limits.q_max, (-1, 1)),
+        np.reshape(limits.v_max, (-1, 1)),
+    )
+
+
+def limit_excess(q, v, limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample position and velocity excess beyond ``limits`` (>= 0), joints x samples."""
+    lo, hi, v_max = _column_limits(limits)
+    q, v = np.atleast_2d(q), np.atleast_2d(v)
+    position = np.maximum(np.maximum(q - hi, lo - q), 0.0)
+    velocity = np.maximum(np.abs(v) - v_max, 0.0)
+    return position, velocity
+
+
+def step_violations(q, v, c, limits: JointLimits, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity violations of each control step of the ideal plant ``q'' = c``,
+    exact within the step (joints x steps): ``q``, ``v`` have one sample more than ``c``
+    (step ``k`` starts at sample ``k`` and holds ``c[:, k]`` until sample ``k + 1``)."""
+    q, v, c = np.atleast_2d(q), np.atleast_2d(v), np.atleast_2d(c)
+    lo, hi, v_max = _column_limits(limits)
+    start, vel = q[:, :-1], v[:, :-1]
+    high = max_position_within_step(start, vel, c, dt)
+    low = min_position_within_step(start, vel, c, dt)
+    position = np.maximum(np.maximum(high - hi, lo - low), 0.0)
+    # The velocity is linear within a step: its extreme is at an end.
+    speed = np.maximum(np.abs(v[:, :-1]), np.abs(v[:, 1:]))
+    velocity = np.maximum(speed - v_max, 0.0)
+    return position, velocity
+
+
+def sampled_step_violations(
+    t, q, v, limits: JointLimits, dt: float, steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity violations per control step (joints x steps) from samples at times
+    ``t`` (a real plant's, between the control instants), each the largest of its step."""
+    position_s, velocity_s = limit_excess(q, v, limits)
+    n = position_s.shape[0]
+    step_of = np.minimum((np.asarray(t) / dt - 1e-9).astype(int), steps - 1)
+    step_of = np.maximum(step_of, 0)
+    position = np.zeros((n, steps))
+    velocity = np.zeros((n, steps))
+    np.maximum.at(position.T, step_of, position_s.T)
+    np.maximum.at(velocity.T, step_of, velocity_s.T)
+    return position, velocity
+
+
+def violation_summary(position: np.ndarray, velocity: np.ndarray) -> dict:
+    """Largest position (rad) and velocity (rad/s) violation, and the control steps in which any
+    joint violates either by more than :data:`VIOLATION_TOLERANCE` (joints x steps inputs)."""
+    violating = (position > VIOLATION_TOLERANCE) | (velocity > VIOLATION_TOLERANCE)
+    return {
+        "max_position_violation": float(position.max()),
+        "max_velocity_violation": float(velocity.max()),
+        "steps_in_violation": int(np.any(violating, axis=0).sum()),
+        "steps": int(position.shape[1]),
+    }

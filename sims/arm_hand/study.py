@@ -66,7 +66,7 @@ from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, set_point_c
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.viability.arm import DisturbanceParams
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
-from robust_dexterity.synthesis.viability import METHODS, JointLimits
+from robust_dexterity.synthesis.viability import METHODS, JointLimits, limit_excess
 from robust_dexterity.systems.acceleration_plant import HeldDisturbance
 from robust_dexterity.systems.contact_monitor import FIELDS_PER_CONTACT, FingertipContactMonitor
 from robust_dexterity.systems.mounted_hand import (
@@ -640,8 +640,7 @@ def arm_metrics(run: ArmHandRun) -> dict:
     """The first guarantee: every arm joint inside its position and velocity limits."""
     lim = run.handles.limits
     lo, hi, vmax = lim.q_min[:, None], lim.q_max[:, None], lim.v_max[:, None]
-    position = np.maximum(np.maximum(run.q_arm - hi, lo - run.q_arm), 0.0)
-    velocity = np.maximum(np.abs(run.v_arm) - vmax, 0.0)
+    position, velocity = limit_excess(run.q_arm, run.v_arm, lim)  # on the plant's samples
     margin = np.minimum(run.q_arm - lo, hi - run.q_arm)
     return {
         "max_position_violation": float(position.max()),

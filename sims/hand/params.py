@@ -48,6 +48,33 @@ class RegionOverride:
 
 
 @dataclass
+class HandModelParams:
+    """The hand-model stage of ``rdex demo``: the numbers of ``rdex hand info`` and the replay."""
+
+    lipschitz_samples: int = 2000  # Xi samples for L_A, L_B (sims.hand.scene.hand_info)
+    acceptance_samples: int = 20000  # samples of the Xi acceptance rate
+    seed: int = 0
+    replay: bool = True  # the grasps (IC1 -> IC2) as a Meshcat replay
+
+    def __post_init__(self) -> None:
+        check_count("lipschitz_samples", self.lipschitz_samples)
+        check_count("acceptance_samples", self.acceptance_samples)
+        check_count("seed", self.seed, minimum=0)
+
+
+@dataclass
+class ClosedLoopParams:
+    """The closed-loop stage of ``rdex demo``: the paper's Figs. 2-6."""
+
+    duration: float = 6.0  # s, the paper's Figs. 2-3
+    controllers: list[str] = field(default_factory=lambda: ["delta", "feas", "opt"])
+
+    def __post_init__(self) -> None:
+        check_positive("duration", self.duration, "s")
+        _check_controllers("controllers", self.controllers)
+
+
+@dataclass
 class HandInfoParams:
     """``rdex hand info``: the model's numbers."""
 

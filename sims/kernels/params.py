@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from robust_dexterity.models.checks import check_count, check_positive, check_range
 from robust_dexterity.synthesis import kernels as K
@@ -46,3 +46,20 @@ class DoublePendulumParams:
 class GilbertTanParams:
     """``rdex kernel gilbert-tan``: the LP admissible set of Sec. 3.2.1 has the thesis' fixed
     limits [2, 5, 10] and dt 0.05 s; nothing to set."""
+
+
+@dataclass
+class KernelParams:
+    """The kernel stage of ``rdex demo``: the pendulum at each length, Gilbert-Tan, the double
+    pendulum."""
+
+    lengths: list[float] = field(default_factory=lambda: [1.5, 2.0])  # m, printed and fitted
+    methods: str = "all"  # exact | bravo | certified | all
+    gilbert_tan: bool = True
+    double_pendulum: bool = True
+
+    def __post_init__(self) -> None:
+        for length in self.lengths:
+            check_positive("lengths", length, "m")
+        if self.methods not in METHODS:
+            raise ValueError(f"methods = {self.methods!r}; valid: {', '.join(METHODS)}")

@@ -40,8 +40,9 @@ from robust_dexterity.synthesis.viability import (
     JointLimits,
     discrete_time_condition,
     is_viable,
-    max_position_within_step,
-    min_position_within_step,
+    sampled_step_violations,
+    step_violations,
+    violation_summary,
 )
 from robust_dexterity.systems.acceleration_plant import (
     HeldDisturbance,
@@ -57,7 +58,6 @@ from robust_dexterity.systems.viability_filter import (
 
 PLANTS = ("ideal", "multibody")
 # Position/velocity excesses below this are rounding, not violations (rad, rad/s).
-VIOLATION_TOLERANCE = 1e-9
 
 
 # ------------------------------------------------------------------------------------------------
@@ -537,14 +537,6 @@ def simulate(diagram, handles: ArmDiagramHandles, duration: float, meshcat=None)
     return run
 
 
-def _excess(q, v, limits: JointLimits):
-    """Per-sample position and velocity excess beyond the limits (>= 0), joints x samples."""
-    lo, hi, vmax = limits.q_min[:, None], limits.q_max[:, None], limits.v_max[:, None]
-    position = np.maximum(np.maximum(q - hi, lo - q), 0.0)
-    velocity = np.maximum(np.abs(v) - vmax, 0.0)
-    return position, velocity
-
-
 def violation_metrics(run: ArmRun) -> dict:
     """Max position violation (rad, at any instant), max velocity violation (rad/s), steps in
     violation, and which joint violated most.
@@ -556,31 +548,19 @@ def violation_metrics(run: ArmRun) -> dict:
     dt = run.handles.dt
     steps = run.a.shape[1]
     if run.fine_t is None:
-        c = run.a + run.w
-        q, v = run.q[:, :-1], run.v[:, :-1]
-        high = max_position_within_step(q, v, c, dt)
-        low = min_position_within_step(q, v, c, dt)
-        lo, hi = limits.q_min[:, None], limits.q_max[:, None]
-        position = np.maximum(np.maximum(high - hi, lo - low), 0.0)
-        vel_start, vel_end = (_excess(q, v, limits)[1], _excess(q, run.v[:, 1:], limits)[1])
-        velocity = np.maximum(vel_start, vel_end)
+        position, velocity = step_violations(run.q, run.v, run.a + run.w, limits, dt)
     else:
         n = limits.n_joints
-        fine_pos, fine_vel = _excess(run.fine_x[:n], run.fine_x[n:], limits)
-        step_of = np.minimum((run.fine_t / dt - 1e-9).astype(int), steps - 1)
-        step_of = np.maximum(step_of, 0)
-        position = np.zeros((n, steps))
-        velocity = np.zeros((n, steps))
-        np.maximum.at(position.T, step_of, fine_pos.T)
-        np.maximum.at(velocity.T, step_of, fine_vel.T)
-    violating = (position > VIOLATION_TOLERANCE) | (velocity > VIOLATION_TOLERANCE)
+        position, velocity = sampled_step_violations(
+            run.fine_t, run.fine_x[:n], run.fine_x[n:], limits, dt, steps
+        )
+    summary = violation_summary(position, velocity)
     worst_joint = int(np.argmax(np.maximum(position.max(axis=1), velocity.max(axis=1))))
     return {
-        "max_position_violation": float(position.max()),
-        "max_velocity_violation": float(velocity.max()),
-        "steps_in_violation": int(np.any(violating, axis=0).sum()),
-        "steps": int(steps),
-        "worst_joint": baxter.ARM_JOINT_NAMES[worst_joint] if violating.any() else None,
+        **summary,
+        "worst_joint": baxter.ARM_JOINT_NAMES[worst_joint]
+        if summary["steps_in_violation"]
+        else None,
         "per_joint_max_position_violation": position.max(axis=1),
         "per_joint_max_velocity_violation": velocity.max(axis=1),
     }

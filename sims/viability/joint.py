@@ -39,10 +39,10 @@ from robust_dexterity.synthesis.viability import (
     check_discrete_time_condition,
     disturbance,
     is_viable,
-    max_position_within_step,
-    min_position_within_step,
     step_double_integrator,
+    step_violations,
     upper_bound_terms,
+    violation_summary,
 )
 from robust_dexterity.systems.acceleration_plant import (
     HeldDisturbance,
@@ -53,7 +53,6 @@ from robust_dexterity.systems.viability_filter import RobustViabilityFilter, Via
 
 STUDY_DISTURBANCES = ("random", "max", "sign")  # Figs. 2.6-2.7, 2.8-2.9, 2.10-2.11
 # Position/velocity excesses below this are rounding, not violations (rad, rad/s).
-VIOLATION_TOLERANCE = 1e-9
 
 
 @dataclass
@@ -310,20 +309,10 @@ def step_consistency(run: JointRun, params: JointStudyParams) -> float:
 
 def violation_metrics(run: JointRun, params: JointStudyParams) -> dict:
     """Largest position violation at any instant (exact within each step), largest velocity
-    violation, and the number of control steps with either."""
-    limits, dt = params.limits, params.dt
-    q, v, total = run.q[:-1], run.v[:-1], run.a + run.w
-    high = max_position_within_step(q, v, total, dt)
-    low = min_position_within_step(q, v, total, dt)
-    position = np.maximum(np.maximum(high - limits.q_max, limits.q_min - low), 0.0)
-    speed = np.maximum(np.abs(run.v[:-1]), np.abs(run.v[1:]))  # velocity is linear in a step
-    velocity = np.maximum(speed - limits.v_max, 0.0)
-    violating = (position > VIOLATION_TOLERANCE) | (velocity > VIOLATION_TOLERANCE)
+    violation, and the number of control steps with either (``synthesis.viability``'s metric)."""
+    position, velocity = step_violations(run.q, run.v, run.a + run.w, params.limits, params.dt)
     return {
-        "max_position_violation": float(position.max()),
-        "max_velocity_violation": float(velocity.max()),
-        "steps_in_violation": int(violating.sum()),
-        "steps": int(total.size),
+        **violation_summary(position, velocity),
         "worst_joint": None,
         "max_position": float(run.q.max()),
     }

@@ -1,5 +1,5 @@
 """``rdex demo``: the orchestration runs every stage, writes the report with its figures, and a
-failing stage is reported and fails the exit status (sims/demo.py, sims/demo_cli.py)."""
+failing stage is reported and fails the exit status (sims/demo/study.py, sims/demo/cli.py)."""
 
 import json
 import re
@@ -50,7 +50,7 @@ def test_exit_status_matches_the_stage_outcomes(quick_demo):
 
 
 def test_a_failing_stage_is_reported_not_swallowed(tmp_path, monkeypatch):
-    def broken(ctx):
+    def broken(ctx, config):
         raise RuntimeError("solver SCS returned status 'inaccurate'")
 
     monkeypatch.setitem(demo.STAGE_FUNCTIONS, "kernels", broken)

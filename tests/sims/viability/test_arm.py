@@ -10,8 +10,12 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from robust_dexterity.models import baxter
-from robust_dexterity.sims.viability import arm as arm
-from robust_dexterity.synthesis.viability import JointLimits, step_double_integrator
+from robust_dexterity.sims.viability import arm
+from robust_dexterity.synthesis.viability import (
+    VIOLATION_TOLERANCE,
+    JointLimits,
+    step_double_integrator,
+)
 from robust_dexterity.systems.acceleration_plant import (
     IdealAccelerationPlant,
     InverseDynamicsTorque,
@@ -28,8 +32,8 @@ def _ideal_joint(method, kind, duration=2.0):
 def test_joint_space_robust_has_no_violation_and_naive_violates(kind):
     robust = _ideal_joint("robust", kind)
     assert robust["steps_in_violation"] == 0
-    assert robust["max_position_violation"] <= arm.VIOLATION_TOLERANCE
-    assert robust["max_velocity_violation"] <= arm.VIOLATION_TOLERANCE
+    assert robust["max_position_violation"] <= VIOLATION_TOLERANCE
+    assert robust["max_velocity_violation"] <= VIOLATION_TOLERANCE
     naive = _ideal_joint("naive", kind)
     # Joint 0 (left_s0) is driven past its upper limit.
     assert naive["steps_in_violation"] > 0

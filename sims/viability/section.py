@@ -1,0 +1,169 @@
+"""The viability studies' report sections (``rdex demo``): the single joint (thesis Sec. 2.4.1)
+and Baxter (Sec. 2.4.2), each from its study's params to a
+:class:`~robust_dexterity.sims.report.Section`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from robust_dexterity.sims.common import output_dir, write_json
+from robust_dexterity.sims.report import Comparison, Section, StageContext, Table, fmt
+from robust_dexterity.sims.viability.arm import (
+    ArmCartesianParams,
+    ArmJointParams,
+    run_arm_cartesian,
+    run_arm_joint,
+)
+from robust_dexterity.sims.viability.joint import JointStudyParams, run_study
+from robust_dexterity.synthesis.viability import JointLimits, discrete_time_condition
+
+
+def _violation_table(title: str, rows: dict) -> Table:
+    return Table(
+        ["method", "max position violation [rad]", "max velocity violation [rad/s]", "steps"],
+        [
+            [
+                method,
+                fmt(row["max_position_violation"], 3),
+                fmt(row["max_velocity_violation"], 3),
+                f"{row['steps_in_violation']} / {row['steps']}",
+            ]
+            for method, row in rows.items()
+        ],
+        title,
+    )
+
+
+def _violation_row_sets(tables, prefix: str = ""):
+    """(title, {method: row}) for every level of ``tables`` whose values are violation rows (the
+    studies nest them by plant and/or disturbance)."""
+    if not isinstance(tables, dict) or not tables:
+        return
+    if all(isinstance(v, dict) and "max_position_violation" in v for v in tables.values()):
+        yield prefix or "all", tables
+        return
+    for key, value in tables.items():
+        yield from _violation_row_sets(value, f"{prefix}, {key}" if prefix else str(key))
+
+
+def joint_stage(ctx: StageContext, params: JointStudyParams) -> Section:
+    """The single joint's violation tables against the thesis' figures."""
+    folder = output_dir(ctx.out, "viability_joint")
+    result = run_study(params, out_dir=folder, progress=False)
+    write_json(folder / "single_joint.json", result)
+    return joint_section(result)
+
+
+def joint_section(result: dict) -> Section:
+    """The single joint's section from ``run_study``'s result."""
+    section = Section(
+        "Robust viability: single joint (thesis Sec. 2.4.1, Figs. 2.1, 2.4-2.11)",
+        "One joint (q in [-2, 2] rad, v_max 5 rad/s, a_max 10 rad/s^2, dt 0.1 s) always asks for "
+        "the largest admissible acceleration toward q_max while a disturbance w_max = a_max / 3 "
+        "is added. The thesis shows the naive and the (non-robust) viability bounds violating the "
+        "limits under disturbance and the robust bounds keeping them.",
+    )
+    robust_steps = {}
+    for title, rows in _violation_row_sets(result["tables"]):
+        section.tables.append(_violation_table(title, rows))
+        if "robust" in rows:
+            robust_steps[title] = rows["robust"]["steps_in_violation"]
+    for title, steps in robust_steps.items():
+        in_thesis = "multibody" not in title
+        section.comparisons.append(
+            Comparison(
+                f"robust bounds, {title}: steps in violation",
+                str(steps),
+                "0 (Figs. 2.6-2.11)" if in_thesis else "- (the thesis has the ideal joint only)",
+                "" if steps == 0 else "see docs/viability.md",
+            )
+        )
+    condition = discrete_time_condition(JointLimits(-0.1, 0.1, 10.0, 10.0), 0.1)
+    alpha_1 = float(np.ravel(condition.alpha_1)[0])
+    alpha_2 = float(np.ravel(condition.alpha_2)[0])
+    section.comparisons += [
+        Comparison("alpha_1 of example (2.29)", fmt(alpha_1, 3), "0.382"),
+        Comparison("alpha_2 of example (2.29)", fmt(alpha_2, 4), "2.618"),
+    ]
+    section.figures += [Path(f) for f in result.get("figures", [])]
+    section.links += [(f"replay {Path(r).stem}", Path(r)) for r in result.get("replays", [])]
+    return section
+
+
+def arm_stage(
+    ctx: StageContext,
+    joint: ArmJointParams,
+    cartesian: ArmCartesianParams,
+    replays: bool = False,
+) -> Section:
+    """Baxter's joint-space and Cartesian tests on both plants (``replays``: Meshcat replays of
+    the multibody runs, ~40 MB each)."""
+    folder = output_dir(ctx.out, "viability_arm")
+    meshcat = ctx.meshcat if replays else None
+    results = {
+        "arm_joint": run_arm_joint(joint, out_dir=folder, meshcat=meshcat, progress=False),
+        "arm_cartesian": run_arm_cartesian(
+            cartesian, out_dir=folder, meshcat=meshcat, progress=False
+        ),
+    }
+    for name, result in results.items():
+        write_json(folder / f"{name}.json", result)
+    return arm_section(results)
+
+
+def arm_section(results: dict) -> Section:
+    """Baxter's section from the results of ``run_arm_joint`` and ``run_arm_cartesian``."""
+    section = Section(
+        "Robust viability: Baxter in joint and Cartesian space (thesis Sec. 2.4.2)",
+        "Each test on the thesis' ideal acceleration-level plant (where the robust filter must "
+        "show zero violations) and on the full Baxter MultibodyPlant driven by inverse-dynamics "
+        "torques held over the control period, with the velocity-sign disturbance "
+        "(docs/baxter.md).",
+    )
+    for name, result in results.items():
+        for plant, entry in result["plants"].items():
+            section.tables.append(_violation_table(f"{name}, {plant} plant", entry["table"]))
+            for method, gap in entry.get("acceleration_gap", {}).items():
+                if method != "robust":
+                    continue
+                section.text += (
+                    f"\n\n{name}, multibody plant, robust: the real acceleration differs from "
+                    f"a + w by up to {gap['max_per_step']:.3g} rad/s^2 per step "
+                    f"({gap['max_per_step_joint']}); an admissible w_max covers it: "
+                    f"{'yes' if gap['covered_by_admissible_w_max'] else 'no'}."
+                )
+            for label, replay in entry.get("replays", {}).items():
+                section.links.append((f"replay {name} {label}", Path(replay)))
+        real = result["plants"].get("multibody", {}).get("table", {}).get("robust")
+        if real is not None:
+            section.comparisons.append(
+                Comparison(
+                    f"{name}, Baxter MultibodyPlant, robust: max position violation [rad]",
+                    fmt(real["max_position_violation"], 3),
+                    "- (the thesis simulates the ideal plant only)",
+                    ""
+                    if real["steps_in_violation"] == 0
+                    else "the real plant's acceleration differs from a + w (torque held over the "
+                    "period, M and the bias change within it): that gap is a disturbance the "
+                    "filter was not told about (docs/baxter.md)",
+                )
+            )
+        ideal = result["plants"].get("ideal", {}).get("table", {}).get("robust")
+        if ideal is not None:
+            section.comparisons.append(
+                Comparison(
+                    f"{name}, ideal plant, robust: steps in violation",
+                    str(ideal["steps_in_violation"]),
+                    "0 (Figs. 2.18-2.23, 2.26-2.32)",
+                    "" if ideal["steps_in_violation"] == 0 else "see docs/baxter.md",
+                )
+            )
+        section.figures += [Path(f) for f in result.get("figures", [])]
+        if result.get("w_max_capped_joints"):
+            section.text += (
+                f"\n\n{name}: w_max capped to the admissible ratio of (2.28) on "
+                f"{', '.join(result['w_max_capped_joints'])} (the thesis states the conditions "
+                "verified; at this dt they are not for these joints)."
+            )
+    return section
