@@ -15,7 +15,6 @@ import dataclasses
 import datetime
 import hashlib
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -292,15 +291,3 @@ def validate_gains(
 def validation_batch(n: int, seed: int = VALIDATION_SEED, *, progress: bool = False):
 
     return sample_scenarios("xi", n, seed=seed, progress=progress)
-
-
-def region_outline(region: DRegion, n: int = 200) -> np.ndarray:
-    """Boundary of the D-region (complex points, counter-clockwise) for plots."""
-    t = math.tan(region.theta)
-    # Segment on Re s = -alpha, sector edge up to the disk, arc of the disk, sector edge back.
-    angles = np.linspace(math.pi - region.theta, math.pi + region.theta, n)
-    arc = region.r * np.exp(1j * angles)
-    arc = arc[arc.real <= -region.alpha]
-    top = -region.alpha + 1j * region.alpha * t
-    bottom = np.conj(top)
-    return np.concatenate([[bottom, top], arc, [bottom]])

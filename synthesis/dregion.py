@@ -78,6 +78,18 @@ class DRegion:
         return math.cos(self.theta)
 
 
+def region_outline(region: DRegion, n: int = 200) -> np.ndarray:
+    """Boundary of the D-region (complex points, counter-clockwise) for plots."""
+    t = math.tan(region.theta)
+    # Segment on Re s = -alpha, sector edge up to the disk, arc of the disk, sector edge back.
+    angles = np.linspace(math.pi - region.theta, math.pi + region.theta, n)
+    arc = region.r * np.exp(1j * angles)
+    arc = arc[arc.real <= -region.alpha]
+    top = -region.alpha + 1j * region.alpha * t
+    bottom = np.conj(top)
+    return np.concatenate([[bottom, top], arc, [bottom]])
+
+
 @dataclass(frozen=True)
 class ProgramSpec:
     """What is solved besides the scenarios: the region, the normalisation bound mu of (27) and the

@@ -61,7 +61,7 @@ from robust_dexterity.models.hand import (
     add_hand_and_object,
     set_hand_state,
 )
-from robust_dexterity.sims.common import save_replay
+from robust_dexterity.sims.common import pyplot, save_figure, save_replay
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, set_point_contact
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.viability.arm import DisturbanceParams
@@ -712,18 +712,9 @@ def palm_acceleration(run: ArmHandRun, stride: int = 5) -> dict:
     }
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_joint_bounds(run: ArmHandRun, path: Path) -> Path:
     """Arm joints against their limits: (q - q_min) / (q_max - q_min) in [0, 1], |v| / v_max <= 1."""
-    plt = _pyplot()
+    plt = pyplot()
     lim = run.handles.limits
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     span = (lim.q_max - lim.q_min)[:, None]
@@ -742,15 +733,14 @@ def plot_joint_bounds(run: ArmHandRun, path: Path) -> Path:
     axes[0].set_title("Baxter carrying the hand: arm joints inside their limits (dashed)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
 def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
     """Object tracking in the hand frame and the contact forces against the friction cones, for
     every run (controller x arm moving / still)."""
-    plt = _pyplot()
+    plt = pyplot()
     mu = HandGeometry().friction
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     ref = max(runs.values(), key=lambda r: r.t.size)
@@ -787,8 +777,7 @@ def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
     ax.set_xlabel("t [s]")
     axes[0].set_title("Object in the hand frame; contact forces against the friction cones")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 

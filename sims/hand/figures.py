@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 from robust_dexterity.models.hand import OUTWARD_NORMALS
-from robust_dexterity.sims.common import output_dir, write_json
+from robust_dexterity.sims.common import output_dir, pyplot, save_figure, write_json
 from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopConfig,
     ClosedLoopResult,
@@ -18,7 +18,7 @@ from robust_dexterity.sims.hand.closed_loop import (
 )
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
 from robust_dexterity.sims.hand.scene import draw_hand
-from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles
+from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles, region_outline
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
     fingertip_centres,
@@ -43,18 +43,9 @@ LABELS = {
 }
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def tracking_figure(results: dict, path, title: str):
     """x, y, theta of the object against the reference (paper Figs. 2, 3)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     scale, units = (1e3, 1e3, 180 / math.pi), ("x (mm)", "y (mm)", "theta (deg)")
     reference_drawn = False
@@ -78,15 +69,14 @@ def tracking_figure(results: dict, path, title: str):
     axes[-1].set_xlabel("t (s)")
     axes[0].set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 
 def stroboscopic_figure(result: ClosedLoopResult, path, title: str, n_frames: int = 7):
     """Object, fingers, contact forces and friction cones at evenly spaced times (paper Fig. 4)."""
 
-    plt = _plt()
+    plt = pyplot()
     geometry = result.config.geometry
     mu = geometry.friction
     fig, ax = plt.subplots(figsize=(7, 6))
@@ -131,8 +121,7 @@ def stroboscopic_figure(result: ClosedLoopResult, path, title: str, n_frames: in
     )
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 
@@ -190,18 +179,13 @@ def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: di
     """Closed-loop poles along the trajectory with the D-region shaded (paper Figs. 5, 6): the
     design model's (tau held, as the paper) and, when given, the implemented law's."""
 
-    plt = _plt()
+    plt = pyplot()
     region = DRegion() if region is None else region
     panels = [("design model (tau held): A(xi) - B(xi) L_c", pole_sets)]
     if implemented:
         panels.append(("law (3) as implemented, reduced model", implemented))
     fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 5), squeeze=False)
-    angles = np.linspace(-region.theta, region.theta, 100)
-    arc = -region.r * np.exp(1j * angles)
-    corner = region.alpha * math.tan(region.theta)
-    boundary = np.concatenate(
-        [[complex(-region.alpha, corner)], arc[::-1], [complex(-region.alpha, -corner)]]
-    )
+    boundary = region_outline(region)
     for ax, (subtitle, sets) in zip(axes[0], panels, strict=True):
         ax.fill(
             boundary.real,
@@ -227,8 +211,7 @@ def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: di
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 

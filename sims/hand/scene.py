@@ -19,6 +19,7 @@ from robust_dexterity.models.hand import (
     HandGeometry,
     add_hand_and_object,
 )
+from robust_dexterity.sims.common import pyplot, save_figure
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
@@ -150,10 +151,7 @@ def draw_hand(ax, q, x_o, geometry=None, *, color="C3", label=None):
 
 
 def write_grasp_figure(path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 6))
     draw_hand(ax, Q_EQ, XO_EQ, color="C3", label="IC1 = (q_eq, x_o,eq)")
@@ -165,8 +163,7 @@ def write_grasp_figure(path: Path) -> Path:
     ax.legend(loc="upper right", fontsize="small")
     ax.grid(True, alpha=0.3)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 

@@ -18,12 +18,11 @@ from robust_dexterity.sims.hand.gains import gains_path, load_or_synthesize
 from robust_dexterity.sims.hand.params import SynthParams
 from robust_dexterity.synthesis.controllers import (
     CONTROLLERS,
-    region_outline,
     required_samples,
     validate_gains,
     validation_batch,
 )
-from robust_dexterity.synthesis.dregion import SOLVER_NAMES
+from robust_dexterity.synthesis.dregion import SOLVER_NAMES, region_outline
 from robust_dexterity.synthesis.scenario_bounds import sample_size, sample_size_optimality
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from robust_dexterity.models.pendulums import add_double_pendulum, add_simple_pendulum
+from robust_dexterity.sims.common import pyplot, save_figure
 from robust_dexterity.sims.kernels.params import METHODS
 from robust_dexterity.sims.kernels.simulate import simulate_torque_limited
 from robust_dexterity.synthesis import kernels as K
@@ -45,10 +46,7 @@ BRUTE_FORCE_POINTS = 9  # per state dimension: 9^4 = 6561 grid states (0.15 rad,
 
 
 def _plot_boxes(params, exact, result, path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.patches import Rectangle
 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
@@ -72,16 +70,12 @@ def _plot_boxes(params, exact, result, path: Path, title: str) -> Path:
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
     return path
 
 
 def _plot_certified(params, exact, certified, path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     q = np.linspace(params.q_min, params.q_max, 2001)
     fig, (ax, ax_gap) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
@@ -97,16 +91,12 @@ def _plot_certified(params, exact, certified, path: Path, title: str) -> Path:
     ax_gap.set_ylabel("gap [% of exact]")
     ax_gap.set_xlabel("q [rad]")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
     return path
 
 
 def _plot_gilbert_tan(result, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     q_lim, v_lim, a_lim = 2.0, 5.0, 10.0
     q = np.linspace(-q_lim, q_lim, 400)
@@ -120,16 +110,12 @@ def _plot_gilbert_tan(result, path: Path) -> Path:
     ax.set_ylabel("largest admissible v [rad/s]")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
     return path
 
 
 def _plot_double_pendulum(certified, grid_q, grid_v, brute, run, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     lim = certified.limits
     fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0))
@@ -161,8 +147,7 @@ def _plot_double_pendulum(certified, grid_q, grid_v, brute, run, path: Path) -> 
     ax.set_title("filtered reckless command, saturated torques", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
     return path
 
 

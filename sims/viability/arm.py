@@ -33,7 +33,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 from robust_dexterity.models import baxter
 from robust_dexterity.models.checks import check_count, check_positive, check_range
-from robust_dexterity.sims.common import save_replay
+from robust_dexterity.sims.common import pyplot, save_figure, save_replay
+from robust_dexterity.sims.viability.tables import format_table
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
     METHODS,
@@ -143,7 +144,8 @@ class ArmJointParams:
     q0: np.ndarray | None = None  # None: the middle of every joint's range
 
     def __post_init__(self) -> None:
-        _check_positive(self, "duration", "dt", "kp")
+        for name in ("duration", "dt", "kp"):
+            check_positive(name, getattr(self, name))
         check_count("target_joint", self.target_joint, minimum=0)
         if not 0 <= self.target_joint < baxter.NUM_ARM_JOINTS:
             raise ValueError(
@@ -170,16 +172,12 @@ class ArmCartesianParams:
     q0: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        _check_positive(self, "duration", "dt", "kp")
+        for name in ("duration", "dt", "kp"):
+            check_positive(name, getattr(self, name))
         if self.side not in baxter.END_EFFECTOR_FRAME_NAMES:
             raise ValueError(
                 f"side = {self.side!r}; valid: {', '.join(baxter.END_EFFECTOR_FRAME_NAMES)}"
             )
-
-
-def _check_positive(params, *names: str) -> None:
-    for name in names:
-        check_positive(name, getattr(params, name))
 
 
 def _initial_configuration(q0) -> np.ndarray:
@@ -609,15 +607,6 @@ def acceleration_gap(run: ArmRun) -> dict:
 # ------------------------------------------------------------------------------------------------
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _series(run: ArmRun, joint: int):
     """Time, position and velocity samples of one joint (fine samples for multibody runs)."""
     if run.fine_t is not None:
@@ -628,7 +617,7 @@ def _series(run: ArmRun, joint: int):
 
 def plot_joint_time(runs: dict[str, ArmRun], joint: int, path: Path, title: str) -> Path:
     """Figs. 2.12/2.14/2.16 style: q, v and the command with its bounds, one column per method."""
-    plt = _pyplot()
+    plt = pyplot()
     methods = list(runs)
     fig, axes = plt.subplots(
         3, len(methods), figsize=(4.2 * len(methods), 7.5), squeeze=False, sharex=True
@@ -663,15 +652,14 @@ def plot_joint_time(runs: dict[str, ArmRun], joint: int, path: Path, title: str)
     fig.suptitle(f"{title}: joint {baxter.ARM_JOINT_NAMES[joint]}")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
 def plot_state_space(runs: dict[str, ArmRun], joint: int, path: Path, title: str) -> Path:
     """Figs. 2.13/2.15/2.17 style: the (q, v) trajectory of one joint with the box of limits and
     the boundaries of the nominal (w = 0) and robust viability kernels."""
-    plt = _pyplot()
+    plt = pyplot()
     methods = list(runs)
     fig, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 4.0), squeeze=False)
     any_run = next(iter(runs.values()))
@@ -710,8 +698,7 @@ def plot_state_space(runs: dict[str, ArmRun], joint: int, path: Path, title: str
             ax.legend(fontsize=7, loc="lower left")
     fig.suptitle(f"{title}: joint {baxter.ARM_JOINT_NAMES[joint]} state space")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -729,7 +716,7 @@ def end_effector_positions(run: ArmRun) -> np.ndarray:
 def plot_cartesian(runs: dict[str, ArmRun], path: Path, title: str) -> Path:
     """Figs. 2.24/2.25 style: end-effector position against the target and the desired vs the
     realized (bounded) end-effector linear acceleration, one column per method."""
-    plt = _pyplot()
+    plt = pyplot()
     methods = list(runs)
     fig, axes = plt.subplots(
         2, len(methods), figsize=(4.2 * len(methods), 6.0), squeeze=False, sharex=True
@@ -755,8 +742,7 @@ def plot_cartesian(runs: dict[str, ArmRun], path: Path, title: str) -> Path:
         ax.set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -773,22 +759,6 @@ def _table_row(metrics: dict) -> dict:
         "steps": metrics["steps"],
         "worst_joint": metrics["worst_joint"],
     }
-
-
-def format_table(title: str, rows: dict[str, dict]) -> str:
-    """The violation table, one line per method."""
-    lines = [
-        title,
-        f"  {'method':<10} {'max pos viol [rad]':>19} {'max vel viol [rad/s]':>21} "
-        f"{'steps in violation':>19}  worst joint",
-    ]
-    for method, row in rows.items():
-        lines.append(
-            f"  {method:<10} {row['max_position_violation']:>19.3e} "
-            f"{row['max_velocity_violation']:>21.3e} "
-            f"{row['steps_in_violation']:>11d} / {row['steps']:<5d}  {row['worst_joint'] or '-'}"
-        )
-    return "\n".join(lines)
 
 
 def _gap_summary(gap: dict) -> dict:

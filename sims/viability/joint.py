@@ -27,10 +27,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from robust_dexterity.models.checks import check_count, check_finite, check_positive, check_range
 from robust_dexterity.models.single_joint import add_single_joint
-from robust_dexterity.sims.common import save_replay
+from robust_dexterity.sims.common import pyplot, save_figure, save_replay
 
 # The same violation table as the Baxter studies (one line per method).
-from robust_dexterity.sims.viability.arm import format_table
+from robust_dexterity.sims.viability.tables import format_table
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
     METHODS,
@@ -335,15 +335,6 @@ DISTURBANCE_TITLE = {
 }
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def kernel_boundary(limits: JointLimits, w_max: float, samples: int = 400):
     """The robust kernel's boundary (2.5)-(2.7) as a closed polyline ``(q, v)``."""
     q = np.linspace(limits.q_min[0], limits.q_max[0], samples)
@@ -355,7 +346,7 @@ def kernel_boundary(limits: JointLimits, w_max: float, samples: int = 400):
 
 def plot_time(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -> Path:
     """Position, velocity and command over time for each method (Figs. 2.6-2.11)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     first = next(iter(runs.values()))
     kind = first.disturbance
@@ -380,14 +371,13 @@ def plot_time(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -
         f"{PLANT_TITLE[first.plant]}"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 
 def plot_state_space(runs: dict[str, JointRun], params: JointStudyParams, path: Path) -> Path:
     """Trajectories in (q, v) with the nominal and robust kernel boundaries."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 5.5))
     limits = params.limits
     for w, style in ((0.0, ":"), (params.w_max, "-")):
@@ -402,15 +392,14 @@ def plot_state_space(runs: dict[str, JointRun], params: JointStudyParams, path: 
     ax.legend(fontsize=8, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 
 def plot_kernels_fig_2_1(path: Path) -> Path:
     """Fig. 2.1: the kernel without disturbance and with w = a_max / 3 (q in [-0.5, 0.5],
     v_max 10, a_max 5)."""
-    plt = _pyplot()
+    plt = pyplot()
     limits = JointLimits(-0.5, 0.5, 10.0, 5.0)
     fig, ax = plt.subplots(figsize=(6.5, 5))
     for w, style, label in ((0.0, "--", "w = 0"), (5.0 / 3.0, "-", "w = a_max / 3")):
@@ -424,8 +413,7 @@ def plot_kernels_fig_2_1(path: Path) -> Path:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 
@@ -455,7 +443,7 @@ def region_map(limits: JointLimits, dt: float, w_max: float, samples: int = 301)
 def plot_region_maps(path: Path) -> Path:
     """Figs. 2.4 and 2.5: q in [-0.5, 0.5], v_max 2, a_max 10, dt 0.1; w = 0 and w = a_max / 3
     (the caption's "w = v_max / 3" is a typo for a_max / 3)."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.colors import ListedColormap
 
     limits = JointLimits(-0.5, 0.5, 2.0, 10.0)
@@ -475,8 +463,7 @@ def plot_region_maps(path: Path) -> Path:
     fig.legend(handles, REGION_NAMES, loc="lower center", ncol=6, fontsize=8)
     fig.suptitle("Which acceleration upper bound dominates (q in [-0.5, 0.5], v_max 2, a_max 10)")
     fig.tight_layout(rect=(0, 0.07, 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 

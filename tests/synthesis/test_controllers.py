@@ -3,7 +3,6 @@ import pytest
 from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
 from robust_dexterity.synthesis.controllers import (
     SynthesisConfig,
-    region_outline,
     required_samples,
     spec_hash,
     validate_gains,
@@ -11,6 +10,7 @@ from robust_dexterity.synthesis.controllers import (
 from robust_dexterity.synthesis.dregion import (
     DRegion,
     pole_region_margins,
+    region_outline,
 )
 
 
