@@ -50,6 +50,13 @@ COMMAND_GROUPS: dict[str, tuple[str, str]] = {
 INTERRUPTED = 128 + signal.SIGINT
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (the usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def version() -> str:
     try:
         return importlib.metadata.version("robust-dexterity")
@@ -79,7 +86,7 @@ def _register_group(subparsers, name: str, module_name: str, help_text: str) -> 
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rdex",
         description="robust-dexterity: scenario LMI in-hand manipulation and robust viability.",
     )
@@ -116,6 +123,12 @@ def main(argv: list[str] | None = None) -> int:
         # Bad input and solver failures end with their message, not a traceback.
         message = " ".join(str(err).split())
         print(f"rdex {name}: error: {message}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        # A file system or network fault met during the work (a disk full, a folder removed, an
+        # unreachable scheduler): one line naming it, not a traceback.
+        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+        print(f"rdex {name}: error: {err.strerror or err}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         # Files are written atomically (temporary file, then replace): each is as it was or

@@ -250,3 +250,12 @@ def test_standalone_run_does_not_replace_figures_the_report_links(tmp_path, caps
     assert figure.read_bytes() == b"the report's figure"
     assert (kernels / "standalone" / "kernel_gilbert_tan.png").stat().st_size > 1000
     assert "standalone" in capsys.readouterr().err
+
+
+def test_argparse_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["arm-hand", "--controller", "nope"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "--controller" in err and "'scenario', 'stand_in'" in err
