@@ -132,8 +132,6 @@ def prepare(args, argv_name: str) -> None:
     command: Command = args._command
     if args.meshcat and command.meshcat is None:
         raise ValueError(f"--meshcat: `rdex {argv_name}` has no 3-D view")
-    if args.no_hold and not args.meshcat:
-        pass  # harmless, as before
     args.params = load_params(
         command.schema, config=args.config, sets=args.sets, flags=_flag_values(args)
     )
