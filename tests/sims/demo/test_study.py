@@ -74,3 +74,20 @@ def test_full_demo_succeeds(tmp_path):
     """The whole demo on its embedded defaults (minutes; excluded from the default suite)."""
     assert main(["demo", "--out", str(tmp_path)]) == 0
     assert len(_images(tmp_path / "report.html")) >= 20
+
+
+def test_the_demo_only_orchestrates():
+    """Every stage is a study's section; no study module imports the demo (its stage context and
+    number format live in sims/report.py), and the demo imports no study internals but its params
+    and sections."""
+    from tests.test_layers import import_graph
+
+    graph = import_graph()
+    for module, imports in graph.items():
+        if not module.startswith("sims.demo"):
+            assert not any(i.startswith("sims.demo") for i in imports), module
+    packages = {m for m in graph if any(other.startswith(f"{m}.") for other in graph)}
+    studies = {i for i in graph["sims.demo.study"] if i not in packages}
+    allowed = ("section", "params", "study", "arm", "joint", "common", "config", "report")
+    assert all(i.rsplit(".", 1)[-1] in allowed for i in studies), studies
+    assert {f"sims.{s}.section" for s in ("hand", "viability", "kernels", "arm_hand")} <= studies
