@@ -32,6 +32,7 @@ import yaml
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
 from robust_dexterity.models import MODELS_DIR, example_robot_data_dir, make_parser
+from robust_dexterity.models.mesh_simplify import simplified_copy
 
 URDF_RELATIVE_PATH = "robots/baxter_description/urdf/baxter.urdf"
 LIMITS_YAML = MODELS_DIR / "baxter_limits.yaml"
@@ -115,12 +116,31 @@ def _cleaned_urdf(collision_geometry: bool) -> tuple[str, UrdfCleanup]:
     return ET.tostring(robot, encoding="unicode"), cleanup
 
 
-def cleaned_baxter_urdf(collision_geometry: bool = True) -> tuple[str, UrdfCleanup]:
+def cleaned_baxter_urdf(
+    collision_geometry: bool = True, *, simplified_visuals: bool = False
+) -> tuple[str, UrdfCleanup]:
     """The Baxter URDF text with the fixes listed in the module docstring, and what was changed.
 
     ``collision_geometry=False`` also drops the remaining (primitive) collision shapes.
+    ``simplified_visuals=True`` points every visual mesh at a coarser copy
+    (``models.mesh_simplify``: ~1/10 of the bytes), for replays of bounded size.
     """
-    return _cleaned_urdf(bool(collision_geometry))
+    text, cleanup = _cleaned_urdf(bool(collision_geometry))
+    if simplified_visuals:
+        text = _with_simplified_visuals(text)
+    return text, cleanup
+
+
+@cache
+def _with_simplified_visuals(text: str) -> str:
+    robot = ET.fromstring(text)
+    prefix = "package://example-robot-data/"
+    for mesh in robot.iterfind("link/visual/geometry/mesh"):
+        filename = mesh.get("filename", "")
+        if filename.startswith(prefix) and filename.lower().endswith(".dae"):
+            source = example_robot_data_dir() / filename[len(prefix) :]
+            mesh.set("filename", simplified_copy(source).as_uri())
+    return ET.tostring(robot, encoding="unicode")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,6 +234,7 @@ def add_baxter(
     enforce_position_limits: bool = False,
     effort_limits: bool = False,
     collision_geometry: bool = False,
+    simplified_visuals: bool = False,
     finalize: bool = True,
 ) -> BaxterHandles:
     """Adds Baxter (base welded to the world, 14 actuated arm joints) to ``plant``.
@@ -224,12 +245,14 @@ def add_baxter(
     violated", Sec. 2.4.2). The limits stay available from :func:`urdf_arm_joint_limits`.
     ``effort_limits=False`` (default) gives the actuators no torque saturation, for the same
     reason: the thesis model has acceleration limits only; the URDF efforts are reported instead.
+    ``simplified_visuals=True`` shows coarser copies of the visual meshes (see
+    :func:`cleaned_baxter_urdf`), which keeps Meshcat replays small.
     ``collision_geometry=False`` (default) registers no collision shapes: the viability tests model
     no contact (the thesis neither), and a self-contact of the two arms would be an artefact.
     """
     if plant.is_finalized():
         raise ValueError("add_baxter needs a plant that is not finalized yet")
-    urdf_text, _ = cleaned_baxter_urdf(collision_geometry)
+    urdf_text, _ = cleaned_baxter_urdf(collision_geometry, simplified_visuals=simplified_visuals)
     parser = make_parser(plant)
     (model_instance,) = parser.AddModelsFromString(urdf_text, "urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(BASE_LINK_NAME, model_instance))

@@ -81,7 +81,8 @@ def save_replay(meshcat, path: Path) -> Path:
     """Writes Meshcat's self-contained replay HTML (renders offline, no network)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml())
-    print(f"replay written to {path}", file=sys.stderr, flush=True)
+    size_mb = path.stat().st_size / 1e6
+    print(f"replay written to {path} ({size_mb:.1f} MB)", file=sys.stderr, flush=True)
     return path
 
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import (
     AddMultibodyPlantSceneGraph,
@@ -424,7 +424,7 @@ def build_arm_hand_diagram(
     model.SetPositions(model_context, q0)
     X_WE0 = model_handles.end_effector_frames["left"].CalcPoseInWorld(model_context)
 
-    bax = baxter.add_baxter(plant, finalize=False)
+    bax = baxter.add_baxter(plant, finalize=False, simplified_visuals=meshcat is not None)
     geometry = HandGeometry()
     hand_handles, palm = add_hand_on_frame(
         plant,
@@ -528,7 +528,11 @@ def build_arm_hand_diagram(
 
     visualizer = None
     if meshcat is not None:
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+        # 30 frames/s is smooth to the eye and halves the recorded frames of the 64/s default;
+        # with the simplified Baxter meshes this keeps the replay under 10 MB (docs/play.md).
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(publish_period=1.0 / 30.0)
+        )
 
     handles = ArmHandHandles(
         plant=plant,

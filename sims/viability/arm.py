@@ -253,7 +253,7 @@ def _add_plant(builder, plant_kind: str, q0: np.ndarray, mb: MultibodyParams, me
     if plant_kind != "multibody":
         raise ValueError(f"plant = {plant_kind!r}; valid: {', '.join(PLANTS)}")
     mbp, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=mb.time_step)
-    handles = baxter.add_baxter(mbp)
+    handles = baxter.add_baxter(mbp, simplified_visuals=meshcat is not None)
     if not np.array_equal(handles.velocity_indices, np.arange(n)):
         raise RuntimeError("the Baxter plant's velocities are not in ARM_JOINT_NAMES order")
     mbp.SetDefaultPositions(q0)
