@@ -33,6 +33,7 @@ COMMAND_GROUPS: dict[str, tuple[str, str]] = {
         "robust_dexterity.sims.kernels.cli",
         "viability kernels under torque limits: pendulum and double pendulum",
     ),
+    "play": ("robust_dexterity.sims.play.cli", "live Meshcat with sliders: the hand and the arm"),
     "synth": (
         "robust_dexterity.sims.hand.synth_cli",
         "scenario LMI synthesis of the object-level controllers",
