@@ -286,6 +286,15 @@ def build_play_arm(params: PlayArmParams, meshcat) -> tuple[object, PlayArmHandl
     return builder.Build(), handles
 
 
+def probe_state(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+    """A fixed state where the bounds are active: 5 % of the range below every upper bound, moving
+    toward it at 90 % of the speed that can still stop there. The installed filter's bounds at this
+    state show how its method and w_max act, independently of where the arm is."""
+    gap = 0.05 * (limits.q_max - limits.q_min)
+    v = np.minimum(0.9 * np.sqrt(2.0 * limits.a_max * gap), 0.9 * limits.v_max)
+    return limits.q_max - gap, v
+
+
 def joint_states(q, limits: JointLimits, warning_fraction: float) -> list[str]:
     """Per joint: "ok", "near" (inside the warning band at a bound) or "past" (beyond a bound)."""
     band = warning_fraction * (limits.q_max - limits.q_min)
@@ -303,7 +312,8 @@ def joint_states(q, limits: JointLimits, warning_fraction: float) -> list[str]:
 @dataclass
 class PlayArmResult:
     events: list[dict] = field(default_factory=list)
-    trace: list[dict] = field(default_factory=list)  # t, method, level, q, bounds, joint states
+    # t, method, level, q, the filter's bounds at probe_state, joint states
+    trace: list[dict] = field(default_factory=list)
     max_excess_by_method: dict = field(default_factory=dict)  # rad, at control instants
     simulated_time: float = 0.0
     wall_time: float = 0.0
@@ -334,6 +344,12 @@ def run_play_arm(
     robot, limits = h.robot, h.robot.limits
     target0 = h.ee_start.translation() + robot.target_offset
     add_arm_sliders(meshcat, params, target0)
+    # The slider rounds the level to its step: start from what it shows.
+    level = round(meshcat.GetSliderValue(SLIDER_LEVEL), 6)
+    if level != params.level:
+        fparams, w_max = filter_params(limits, params.dt, params.method, level)
+        h.controller.set_filter(fparams)
+        h.disturbance.w_max = w_max
     meshcat.SetCameraPose(*robot.camera)
     simulator = Simulator(diagram)
     ResetIntegratorFromFlags(simulator, "runge_kutta2", params.dt)
@@ -344,7 +360,7 @@ def run_play_arm(
     plant_context = h.plant.CreateDefaultContext()
     n = limits.n_joints
     result = PlayArmResult()
-    method, level = params.method, params.level
+    method = params.method
     resets = meshcat.GetButtonClicks(BUTTON_RESET)
     shown: list[str | None] = [None] * n
     for i in range(n):
@@ -386,7 +402,7 @@ def run_play_arm(
                         [colour.r(), colour.g(), colour.b(), colour.a()],
                     )
                     shown[i] = states[i]
-            lb, ub = h.controller.bounds(q, np.zeros(n))
+            lb, ub = h.controller.bounds(*probe_state(limits))
             result.trace.append(
                 {
                     "t": context.get_time(),
@@ -394,7 +410,7 @@ def run_play_arm(
                     "level": level,
                     "q": q.copy(),
                     "target": meshcat.GetSliderValue(SLIDER_X),
-                    "bounds_at_rest": (lb, ub),
+                    "bounds_at_probe": (lb, ub),  # see probe_state
                     "joint_states": states,
                 }
             )

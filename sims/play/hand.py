@@ -348,6 +348,7 @@ class PlayHandResult:
     refused: list[dict] = field(default_factory=list)  # regions that could not be certified
     episodes: int = 1
     status: str | None = None  # the status line last shown in the control panel
+    gain: np.ndarray | None = None  # the controller's gain at the end (SI, (3, 6))
     simulated_time: float = 0.0
     wall_time: float = 0.0
 
@@ -573,6 +574,7 @@ def run_play_hand(
         event("stopped", reason="Ctrl-C")
     finally:
         result.wall_time = time.perf_counter() - wall_start
+        result.gain = h.controller.params.gain.copy()
         if own_synthesizer:
             synthesizer.close()
     if params.record:

@@ -1,0 +1,126 @@
+"""rdex play hand in process: sliders moved from Python change the simulation; a region change
+installs a certified gain and an infeasible region installs none; a real browser shows the page."""
+
+import os
+
+import numpy as np
+import pytest
+from pydrake.geometry import Meshcat
+from robust_dexterity.sims.play import hand as play
+from robust_dexterity.sims.play.resynth import certified_gain
+from robust_dexterity.synthesis.dregion import (
+    DRegion,
+    closed_loop_poles,
+    pole_region_margins,
+)
+from robust_dexterity.synthesis.scenarios import delta_grid
+
+from tests import browser
+from tests.sims.play.live import BrowserLook, control_names, empty_page_screenshot
+
+needs_browser = pytest.mark.skipif(
+    browser.find_chromium() is None and not os.environ.get("CI"),
+    reason="headless Chromium not installed: `apt-get install chromium` (.ci/run does this)",
+)
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return Meshcat()
+
+
+def test_target_slider_moves_the_object(meshcat):
+    x0 = play.INITIAL_CONDITIONS[1][1]
+    goal_mm = x0[0] * 1e3 + 8.0
+
+    def on_poll(t, result):
+        if abs(t - 0.2) < 1e-6:
+            meshcat.SetSliderValue(play.SLIDER_X, goal_mm)
+
+    result = play.run_play_hand(
+        play.PlayHandParams(duration=1.6, realtime_rate=0.0), meshcat, on_poll=on_poll
+    )
+    first, last = result.trace[0], result.trace[-1]
+    assert first["target"][0] == pytest.approx(x0[0])
+    assert last["target"][0] == pytest.approx(goal_mm * 1e-3)
+    # The object follows: 1.4 s after the step (time constant 0.3 s) it has covered most of it.
+    moved = last["pose"][0] - first["pose"][0]
+    assert moved > 0.7 * 8e-3, f"the object moved {moved * 1e3:.2f} mm of 8 mm"
+    assert result.events == [] or all(e["kind"] != "episode restarted" for e in result.events)
+
+
+def test_delta_slider_restarts_the_episode_at_the_new_contact(meshcat):
+    def on_poll(t, result):
+        if abs(t - 0.1) < 1e-6:
+            meshcat.SetSliderValue(play.SLIDER_DELTA, 3.0)
+
+    result = play.run_play_hand(
+        play.PlayHandParams(duration=0.3, realtime_rate=0.0), meshcat, on_poll=on_poll
+    )
+    restarts = [e for e in result.events if e["kind"] == "episode restarted"]
+    assert len(restarts) == 1 and restarts[0]["delta_mm"] == 3.0
+    assert result.episodes == 2
+
+
+@pytest.mark.slow  # ~2.5 min: two background syntheses (one infeasible) and a browser look
+def test_region_change_installs_only_certified_gains(meshcat, tmp_path):
+    """C^Delta for the paper's region is synthesized in the background and installed; then an
+    infeasible region (alpha = 5 inside a disk r = 6) is refused and the gain stays."""
+    infeasible = DRegion(alpha=5.0, theta_deg=30.0, r=6.0)
+    look = BrowserLook(meshcat.web_url(), tmp_path / "hand.png")
+    phase = {"asked_infeasible": False}
+
+    def on_poll(t, result):
+        if result.installed and not phase["asked_infeasible"]:
+            meshcat.SetSliderValue(play.SLIDER_ALPHA, infeasible.alpha)
+            meshcat.SetSliderValue(play.SLIDER_R, infeasible.r)
+            phase["asked_infeasible"] = True
+        if t > 0.5 and browser.find_chromium() is not None:
+            look.start()
+
+    def done(result):
+        return bool(result.refused) and (look.done or browser.find_chromium() is None)
+
+    params = play.PlayHandParams(
+        controller="delta", duration=600.0, realtime_rate=1.0, debounce=0.0
+    )
+    result = play.run_play_hand(params, meshcat, on_poll=on_poll, stop=done)
+
+    (installed,) = result.installed
+    assert installed["controller"] == "delta" and installed["gamma"] < 0
+    (refused,) = result.refused
+    assert "infeasible" in refused["reason"]
+    assert "NOT certified" in result.status and "kept C^Delta" in result.status
+    # The gain in the controller is the certified one: every grid scenario's poles in the region.
+    grid = delta_grid()
+    poles = closed_loop_poles(grid.A, grid.B, result.gain)
+    assert (pole_region_margins(poles, DRegion()) > 0).all()
+    # The simulation kept running while the worker synthesized.
+    assert result.simulated_time > 1.0
+
+    if browser.find_chromium() is not None:
+        assert look.error is None, look.error
+        names = control_names(look.dom)
+        for slider in (play.SLIDER_X, play.SLIDER_DELTA, play.SLIDER_SQUEEZE, play.SLIDER_ALPHA):
+            assert slider in names, f"{slider!r} not in the browser's control panel: {names}"
+        assert any(n.startswith(play.STATUS_PREFIX) for n in names)
+        empty = empty_page_screenshot(tmp_path / "empty.png")
+        drawn = browser.changed_pixel_fraction(look.png, empty)
+        assert drawn > 0.02, f"only {drawn:.2%} of the live page differs from an empty scene"
+
+
+def test_certified_gain_is_verified():
+    gain = certified_gain("delta", DRegion(alpha=1.0, theta_deg=40.0, r=6.0))
+    assert gain.max_lmi_violation <= 1e-7 and gain.min_pole_margin > 0
+    assert gain.gain.shape == (3, 6) and np.isfinite(gain.gain).all()
+    with pytest.raises(ValueError, match="controller"):
+        certified_gain("opt", DRegion())
+
+
+def test_bad_parameters_fail_before_any_work():
+    with pytest.raises(ValueError, match="delta"):
+        play.PlayHandParams(delta_mm=9.0)
+    with pytest.raises(ValueError, match="controller"):
+        play.PlayHandParams(controller="pid")
+    with pytest.raises(ValueError, match="squeeze"):
+        play.PlayHandParams(squeeze=0.0)
