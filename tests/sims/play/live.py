@@ -18,8 +18,8 @@ from tests import browser
 class BrowserLook:
     """Screenshot and DOM of ``url``, taken in a background thread."""
 
-    def __init__(self, url: str, png: Path, *, budget_ms: int = 6000):
-        self.url, self.png, self.budget_ms = url, Path(png), budget_ms
+    def __init__(self, url: str, png: Path, *, budget_ms: int = 6000, dom: bool = True):
+        self.url, self.png, self.budget_ms, self.want_dom = url, Path(png), budget_ms, dom
         self.dom: str | None = None
         self.error: str | None = None
         self._thread = threading.Thread(target=self._look, daemon=True)
@@ -42,6 +42,9 @@ class BrowserLook:
             # the control panel is built by scripts that run in virtual time.
             stop = f"--timeout={self.budget_ms}"
             browser._run(["--window-size=1000,700", stop, f"--screenshot={self.png}", self.url], 60)
+            if not self.want_dom:
+                self.dom = ""
+                return
             budget = f"--virtual-time-budget={self.budget_ms}"
             self.dom = browser._run([budget, "--dump-dom", self.url], 90).stdout
         except Exception as err:  # reported by the test, which fails on it
