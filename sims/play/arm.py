@@ -278,7 +278,10 @@ def build_play_arm(params: PlayArmParams, meshcat) -> tuple[object, PlayArmHandl
         to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id())
     )
     visualizer = MeshcatVisualizer.AddToBuilder(
-        builder, scene_graph, meshcat, MeshcatVisualizerParams(delete_on_initialization_event=False)
+        builder,
+        scene_graph,
+        meshcat,
+        MeshcatVisualizerParams(delete_on_initialization_event=False, publish_period=1.0 / 30.0),
     )
     handles = PlayArmHandles(
         robot, plant, tuple(joints), ideal, controller, dist, visualizer, ee_start

@@ -272,7 +272,7 @@ def build_play_hand(params: PlayHandParams, meshcat) -> tuple[object, PlayHandHa
         builder,
         scene_graph,
         meshcat,
-        MeshcatVisualizerParams(delete_on_initialization_event=False),
+        MeshcatVisualizerParams(delete_on_initialization_event=False, publish_period=1.0 / 30.0),
     )
     handles = PlayHandHandles(plant, scene_graph, hand, controller, reference, visualizer, config)
     return builder.Build(), handles
