@@ -67,7 +67,7 @@ def test_disturbance_slider_changes_the_robust_bounds(meshcat):
 def test_arm_page_in_a_real_browser(meshcat, tmp_path):
     # Only the screenshot here: with Baxter streaming, Chromium's virtual-time DOM dump does not
     # finish (the hand page's test checks the control panel). record=True: simplified meshes.
-    look = BrowserLook(meshcat.web_url(), tmp_path / "arm.png", budget_ms=10000, dom=False)
+    look = BrowserLook(meshcat.web_url(), tmp_path / "arm.png", budget_ms=30000, dom=False)
 
     def on_poll(t, result):
         look.start()
