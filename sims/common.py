@@ -106,8 +106,10 @@ def start_meshcat():
 
 def save_replay(meshcat, path: Path) -> Path:
     """Writes Meshcat's self-contained replay HTML (renders offline, no network)."""
-    write_text_atomic(Path(path), meshcat.StaticHtml())
-    print(f"replay written to {path}", file=sys.stderr, flush=True)
+    path = Path(path)
+    write_text_atomic(path, meshcat.StaticHtml())
+    size_mb = path.stat().st_size / 1e6
+    print(f"replay written to {path} ({size_mb:.1f} MB)", file=sys.stderr, flush=True)
     return path
 
 

@@ -1,0 +1,105 @@
+"""``rdex play hand | arm``: the simulations live in Meshcat, driven by sliders (docs/play.md).
+
+Both always serve Meshcat (``--meshcat`` is accepted and changes nothing), print the URL, and keep
+the server up until Ctrl-C unless ``--duration`` bounds the run or ``--no-hold`` is given.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from robust_dexterity.sims.command import Command, add_flag, study_folder
+from robust_dexterity.sims.common import keep_meshcat_alive, print_json, save_replay, start_meshcat
+from robust_dexterity.sims.play.arm import ROBOTS, PlayArmParams, run_play_arm
+from robust_dexterity.sims.play.hand import CONTROLLER_CHOICES, PlayHandParams, run_play_hand
+from robust_dexterity.synthesis.viability import METHODS
+
+MESHCAT_HELP = "accepted for symmetry with the other commands: play always serves Meshcat"
+
+
+def _serve(args, play, name: str) -> int:
+    params = args.params
+    meshcat = start_meshcat()
+    print(f"open {meshcat.web_url()} and move the sliders; Ctrl-C stops", file=sys.stderr)
+    result = play(params, meshcat)
+    payload = {
+        "events": result.events,
+        "simulated_time_s": result.simulated_time,
+        "wall_time_s": result.wall_time,
+        "real_time_factor": result.realtime_factor,
+    }
+    if params.record:
+        payload["replay"] = save_replay(meshcat, study_folder(args.out, "play") / f"{name}.html")
+    if args.json:
+        print_json(payload)
+    else:
+        for entry in result.events:
+            print(entry)
+        print(
+            f"simulated {result.simulated_time:.2f} s in {result.wall_time:.2f} s "
+            f"(real-time factor {result.realtime_factor:.2f})"
+        )
+    # A bounded run (--duration) is for tests and scripts: it does not hold the server.
+    keep_meshcat_alive(meshcat, hold=params.duration is None and not args.no_hold)
+    return 0
+
+
+def _register_session(parser) -> None:
+    add_flag(
+        parser,
+        "--duration",
+        "duration",
+        type=float,
+        help="simulated seconds, then exit (default: until Ctrl-C)",
+    )
+    add_flag(
+        parser,
+        "--realtime-rate",
+        "realtime_rate",
+        type=float,
+        help="target real-time rate (1; 0: unpaced)",
+    )
+    add_flag(
+        parser,
+        "--record",
+        "record",
+        action="store_const",
+        const=True,
+        help="save a replay HTML under --out/play",
+    )
+
+
+def _register_hand(parser) -> None:
+    add_flag(parser, "--ic", "ic", type=int, help="initial condition 1 or 2 (Sec. IV-D; 1)")
+    add_flag(parser, "--delta", "delta_mm", type=float, help="initial true contact offset, mm (0)")
+    add_flag(parser, "--controller", "controller", choices=CONTROLLER_CHOICES, help="gain at start")
+    add_flag(parser, "--alpha", "region.alpha", type=float, help="initial D-region alpha, 1/s")
+    add_flag(parser, "--r", "region.r", type=float, help="initial D-region radius, 1/s")
+    add_flag(parser, "--theta", "region.theta_deg", type=float, help="initial sector, deg")
+    _register_session(parser)
+
+
+def _register_arm(parser) -> None:
+    add_flag(parser, "--robot", "robot", choices=tuple(ROBOTS), help="robot (baxter)")
+    add_flag(parser, "--method", "method", choices=METHODS, help="filter at start (robust)")
+    add_flag(parser, "--level", "level", type=float, help="w_max / a_max at start (1/3)")
+    _register_session(parser)
+
+
+COMMANDS = {
+    "hand": Command(
+        help="the hand-object contact simulation with sliders",
+        schema=PlayHandParams,
+        register=_register_hand,
+        run=lambda args: _serve(args, run_play_hand, "play_hand"),
+        meshcat=MESHCAT_HELP,
+        uses_gains=True,
+    ),
+    "arm": Command(
+        help="a robot under the robust viability filter with sliders",
+        schema=PlayArmParams,
+        register=_register_arm,
+        run=lambda args: _serve(args, run_play_arm, "play_arm"),
+        meshcat=MESHCAT_HELP,
+    ),
+}
