@@ -32,6 +32,7 @@ import yaml
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
 from robust_dexterity.models import MODELS_DIR, example_robot_data_dir, make_parser
+from robust_dexterity.models.urdf_cleanup import UrdfCleanup, clean_urdf, read_urdf_limits
 
 URDF_RELATIVE_PATH = "robots/baxter_description/urdf/baxter.urdf"
 LIMITS_YAML = MODELS_DIR / "baxter_limits.yaml"
@@ -56,62 +57,22 @@ def baxter_urdf_path() -> Path:
     return path
 
 
-@dataclasses.dataclass(frozen=True)
-class UrdfCleanup:
-    """What :func:`cleaned_baxter_urdf` changed, so tests and docs can state it exactly."""
-
-    dropped_collision_meshes: tuple[str, ...]
-    welded_joints: tuple[str, ...]
-    dropped_transmissions: tuple[str, ...]
-
-
 def _is_left(name: str) -> bool:
     return name.startswith(("left_", "l_gripper"))
 
 
 @cache
 def _cleaned_urdf(collision_geometry: bool) -> tuple[str, UrdfCleanup]:
-    tree = ET.parse(baxter_urdf_path())
-    robot = tree.getroot()
-
-    dropped_meshes = []
-    for link in robot.findall("link"):
-        for collision in link.findall("collision"):
-            mesh = collision.find("geometry/mesh")
-            if mesh is not None and mesh.get("filename", "").lower().endswith(".dae"):
-                dropped_meshes.append(mesh.get("filename").rsplit("/", 1)[-1])
-                link.remove(collision)
-            elif not collision_geometry:
-                link.remove(collision)
-
-    welded = []
-    for joint in robot.findall("joint"):
-        name = joint.get("name")
-        if joint.get("type") != "fixed" and name not in ARM_JOINT_NAMES:
-            joint.set("type", "fixed")
-            for tag in ("limit", "mimic", "dynamics", "axis"):
-                for child in joint.findall(tag):
-                    joint.remove(child)
-            welded.append(name)
-
-    dropped_transmissions = []
-    for transmission in robot.findall("transmission"):
-        dropped_transmissions.append(transmission.get("name"))
-        robot.remove(transmission)
-    # Gazebo-only tags mean nothing to Drake and would only produce parser warnings.
-    for gazebo in robot.findall("gazebo"):
-        robot.remove(gazebo)
-
-    # Put every left-arm element before the right arm's (stable otherwise): Drake numbers the
-    # arm chains in the order their links appear, so the plant's q and v come out in
-    # ARM_JOINT_NAMES order (left arm first) and no index permutation is needed anywhere.
-    elements = list(robot)
-    for element in elements:
-        robot.remove(element)
-    for element in sorted(elements, key=lambda e: 0 if _is_left(e.get("name", "")) else 1):
-        robot.append(element)
-
-    cleanup = UrdfCleanup(tuple(dropped_meshes), tuple(welded), tuple(dropped_transmissions))
+    robot = ET.parse(baxter_urdf_path()).getroot()
+    # Left-arm elements first (stable otherwise): Drake numbers the arm chains in the order
+    # their links appear, so q and v come out in ARM_JOINT_NAMES order and no index
+    # permutation is needed anywhere.
+    cleanup = clean_urdf(
+        robot,
+        ARM_JOINT_NAMES,
+        collision_geometry=collision_geometry,
+        order_key=lambda e: 0 if _is_left(e.get("name", "")) else 1,
+    )
     return ET.tostring(robot, encoding="unicode"), cleanup
 
 
@@ -136,18 +97,8 @@ class UrdfJointLimits:
 @cache
 def urdf_arm_joint_limits() -> UrdfJointLimits:
     """Position [rad], velocity [rad/s] and effort [N m] limits of the arm joints (URDF)."""
-    robot = ET.parse(baxter_urdf_path()).getroot()
-    by_name = {joint.get("name"): joint for joint in robot.findall("joint")}
-    rows = []
-    for name in ARM_JOINT_NAMES:
-        if name not in by_name:
-            raise RuntimeError(f"the Baxter URDF has no joint {name!r}")
-        limit = by_name[name].find("limit")
-        if limit is None:
-            raise RuntimeError(f"the Baxter URDF gives joint {name!r} no <limit>")
-        rows.append([float(limit.get(k)) for k in ("lower", "upper", "velocity", "effort")])
-    table = np.array(rows)
-    return UrdfJointLimits(*(table[:, i].copy() for i in range(4)))
+    urdf = read_urdf_limits(baxter_urdf_path(), ARM_JOINT_NAMES)
+    return UrdfJointLimits(urdf.q_min, urdf.q_max, urdf.v_max, urdf.effort)
 
 
 @dataclasses.dataclass(frozen=True)
