@@ -41,7 +41,7 @@ class RobotSpec:
     name: str
     urdf: str  # path inside example-robot-data
     joints: tuple[str, ...]  # the joints that move (all others are welded)
-    base_link: str  # welded to the world
+    base_link: str | None  # welded to the world (None: the URDF already welds it to 'world')
     end_effector: str  # frame of the Cartesian task
     acceleration_limits: tuple[float, ...] | None  # rad/s^2; None: derive from the efforts
     acceleration_source: str
@@ -76,7 +76,7 @@ ROBOTS: dict[str, RobotSpec] = {
             "wrist_2_joint",
             "wrist_3_joint",
         ),
-        base_link="base_link",
+        base_link=None,  # the URDF's world_joint welds base_link to its 'world' link
         end_effector="tool0",
         acceleration_limits=None,
         acceleration_source="derived from the URDF effort limits",
@@ -205,7 +205,9 @@ def add_robot(
         spec = robot_spec(name)
         text, _ = cleaned_urdf(name, collision_geometry)
         (instance,) = make_parser(plant).AddModelsFromString(text, "urdf")
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(spec.base_link, instance))
+        if spec.base_link is not None:
+            base = plant.GetFrameByName(spec.base_link, instance)
+            plant.WeldFrames(plant.world_frame(), base)
         joints, actuators = [], []
         for i, joint_name in enumerate(spec.joints):
             joint = plant.GetJointByName(joint_name, instance)

@@ -10,6 +10,7 @@ The robots of that package share the same few problems for Drake, so the fixes l
   ``<mimic>``, ``<dynamics>`` and ``<axis>`` go with them, so no mimic constraint is left over.
 * ``<transmission>`` tags are dropped (actuators are added uniformly by the loaders, with the
   URDF effort limits) and Gazebo-only tags are dropped (they only make parser warnings).
+* A material defined twice (Kinova) keeps its first definition (Drake refuses redefinitions).
 * Optionally, ``continuous`` joints become ``revolute`` with the ``lower``/``upper`` that the
   URDF's own ``<limit>`` tag states (Kinova's URDF marks three joints continuous but gives them
   +-2 pi there); a continuous joint without such a tag is an error naming it.
@@ -115,6 +116,17 @@ def clean_urdf(
             root.remove(element)
         for element in sorted(elements, key=order_key):
             root.append(element)
+    # Kinova's URDF defines material 'carbon_fiber' twice with different colours, which Drake
+    # refuses: later definitions become references to the first one.
+    defined = set()
+    for material in root.iter("material"):
+        name = material.get("name")
+        if name and (material.find("color") is not None or material.find("texture") is not None):
+            if name in defined:
+                for child in list(material):
+                    material.remove(child)
+            defined.add(name)
+
     return UrdfCleanup(
         tuple(dropped_meshes), tuple(welded), tuple(dropped_transmissions), tuple(made_revolute)
     )
