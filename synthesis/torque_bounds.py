@@ -38,6 +38,7 @@ from robust_dexterity.synthesis.intervals import (
     PlantIntervalDynamics,
     inner_acceleration_scale,
 )
+from scipy.optimize import minimize
 
 METHODS = ("interval", "sampled")
 
@@ -144,6 +145,9 @@ def derive_acceleration_limits(
     cells_per_joint: int = 4,
     max_interval_dofs: int = 3,
     upper=None,
+    refine: int = 8,
+    velocity_fraction: float = 1.0,
+    names=None,
     seed: int = 0,
 ) -> DerivedAccelerationLimits:
     """Symmetric per-joint acceleration limits the effort limits deliver on the joint box.
@@ -151,7 +155,10 @@ def derive_acceleration_limits(
     ``direction`` (default: each joint's own capacity ``min (effort - |h|) / M_ii`` over the
     samples, normalized) fixes the ratios between joints; see the module docstring for
     ``method``. ``upper`` (rad/s^2, scalar or per joint) caps the result (a smaller bound stays
-    deliverable): a light wrist would otherwise get hundreds of rad/s^2. Raises ``ValueError`` when an effort limit is missing or gravity alone cannot
+    deliverable): a light wrist would otherwise get hundreds of rad/s^2. ``refine``: the worst
+    samples are improved by a bounded local search (L-BFGS-B) on the exact scale, which finds
+    worse states than sampling alone (on the Panda 2000 samples alone overestimated the worst
+    case by 2x). ``names`` only label the errors. Raises ``ValueError`` when an effort limit is missing or gravity alone cannot
     be held somewhere in the box (no positive scale).
     """
     if method not in METHODS:
@@ -163,6 +170,9 @@ def derive_acceleration_limits(
     vi = np.asarray(velocity_indices, dtype=int)
     pi = np.asarray(position_indices, dtype=int)
     tau_min, tau_max = _efforts(plant, vi, effort)
+    if not 0.0 < velocity_fraction <= 1.0:
+        raise ValueError(f"velocity_fraction = {velocity_fraction} must be in (0, 1]")
+    v_max = velocity_fraction * np.asarray(v_max, dtype=float)
     rng = np.random.default_rng(seed)
     q, v = sample_states(q_min, q_max, v_max, samples, rng)
     dyn = _PlantDynamics(plant, vi, pi)
@@ -171,8 +181,9 @@ def derive_acceleration_limits(
         capacity = np.min([(tau_max - np.abs(h)) / np.diag(M) for M, h in values], axis=0)
         if np.any(capacity <= 0.0):
             i = int(np.argmin(capacity))
+            label = names[i] if names is not None else i
             raise ValueError(
-                f"joint {i}: its effort limit {tau_max[i]:.6g} cannot hold gravity, Coriolis and "
+                f"joint {label!r}: its effort limit {tau_max[i]:.6g} cannot hold gravity, Coriolis and "
                 "damping torques somewhere in the joint box; no acceleration is deliverable"
             )
         d = capacity / capacity.max()
@@ -181,7 +192,12 @@ def derive_acceleration_limits(
         if d.shape != tau_max.shape or np.any(d <= 0.0):
             raise ValueError(f"direction must be {tau_max.size} positive values, got {direction}")
         d = d / d.max()
-    sampled = min(exact_scale(M, h, d, tau_min, tau_max) for M, h in values)
+    scales = np.array([exact_scale(M, h, d, tau_min, tau_max) for M, h in values])
+    sampled = float(scales.min())
+    if refine > 0:
+        sampled = min(
+            sampled, _refine(dyn, q, v, scales, d, tau_min, tau_max, q_min, q_max, v_max, refine)
+        )
     if sampled <= 0.0:
         raise ValueError(
             "the effort limits cannot hold the robot somewhere in the joint box (sampled scale "
@@ -211,7 +227,6 @@ def derive_acceleration_limits(
     index = np.stack([g.ravel() for g in grids])  # (n, cells)
     lo = np.stack([edges[j][index[j]] for j in range(n)])
     hi = np.stack([edges[j][index[j] + 1] for j in range(n)])
-    v_max = np.asarray(v_max, dtype=float)
     q_box = Interval(lo, hi)
     v_box = Interval(
         np.broadcast_to(-v_max[:, None], lo.shape), np.broadcast_to(v_max[:, None], lo.shape)
@@ -229,6 +244,24 @@ def derive_acceleration_limits(
     return DerivedAccelerationLimits(
         _capped(scale * d, upper), d, scale, method, True, samples, int(lo.shape[1]), sampled, 0.0
     )
+
+
+def _refine(dyn, q, v, scales, d, tau_min, tau_max, q_min, q_max, v_max, count) -> float:
+    """Bounded local minimization of the exact scale from the ``count`` worst samples."""
+    n = q.shape[1]
+    v_max = np.asarray(v_max, dtype=float)
+    box = [(lo, hi) for lo, hi in zip(q_min, q_max, strict=True)]
+    box += [(-vm, vm) for vm in v_max]
+
+    def f(x):
+        return exact_scale(*dyn.at(x[:n], x[n:]), d, tau_min, tau_max)
+
+    best = np.inf
+    for k in np.argsort(scales)[:count]:
+        x0 = np.concatenate([q[k], v[k]])
+        res = minimize(f, x0, method="L-BFGS-B", bounds=box, options={"maxiter": 30})
+        best = min(best, float(res.fun))
+    return best
 
 
 def _capped(a: np.ndarray, upper) -> np.ndarray:

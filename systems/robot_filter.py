@@ -358,6 +358,7 @@ def add_robust_viability_filter(
             probe.limits.v_max,
             probe.effort,
             probe.damping,
+            names=probe.names,
             **dict(derive_options or {}),
         )
         acceleration_limits = derived.a_max
