@@ -177,26 +177,35 @@ def _load(params: RobotStudyParams, plant: MultibodyPlant, enforce_limits: bool)
     )
 
 
+# Derived limits depend on the robot only (a few seconds each): computed once per process.
+_DERIVED: dict = {}
+
+
 def _limits_and_w(params: RobotStudyParams, robot: _Robot):
     """The filtered joints, their acceleration limits (given or derived), and w_max capped to
     what (2.28) admits per joint (the capped joints are reported)."""
     derived = None
     a = robot.acceleration_limits
     if isinstance(a, str):
-        probe = robot_joints(
-            robot.plant, robot.instance, 1.0, position_limits=robot.position_limits
-        )
-        derived = derive_acceleration_limits(
-            robot.plant,
-            probe.velocity_indices,
-            probe.position_indices,
-            probe.limits.q_min,
-            probe.limits.q_max,
-            probe.limits.v_max,
-            probe.effort,
-            probe.damping,
-            upper=params.derived_cap,
-        )
+        key = (params.robot, params.urdf_path, params.derived_cap)
+        derived = _DERIVED.get(key)
+        if derived is None:
+            probe = robot_joints(
+                robot.plant, robot.instance, 1.0, position_limits=robot.position_limits
+            )
+            derived = derive_acceleration_limits(
+                robot.plant,
+                probe.velocity_indices,
+                probe.position_indices,
+                probe.limits.q_min,
+                probe.limits.q_max,
+                probe.limits.v_max,
+                probe.effort,
+                probe.damping,
+                upper=params.derived_cap,
+                names=probe.names,
+            )
+            _DERIVED[key] = derived
         a = derived.a_max
     rj = robot_joints(robot.plant, robot.instance, a, position_limits=robot.position_limits)
     admissible = np.maximum(discrete_time_condition(rj.limits, params.dt).admissible_ratio, 0.0)
