@@ -1,0 +1,184 @@
+"""Benchmark of the robust viability bounds and filter on real arms (issue 15).
+
+Measured in one process, printed, never asserted (timings on a shared machine are noisy; the
+ratios are the point):
+
+1. Bounds per call for the Panda's 7 joints and Baxter's 14: one vectorized
+   ``acceleration_bounds`` call, a loop of single-joint library calls, and a scalar
+   re-implementation of Del Prete et al.'s nominal algorithm (pure Python floats, one joint at a
+   time, as their code is written; it lives here, not in the library). Target <= 20 us for 14.
+2. The ideal-plant closed loop of ``rdex viability robot`` (joint task, sign disturbance):
+   real-time factor (target >= 5) and wall time per control tick (bounds + filter + plant).
+
+Run: ``python -m robust_dexterity.sims.bench.robot [--quick]``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import timeit
+
+import numpy as np
+from robust_dexterity.models import baxter, robots
+from robust_dexterity.sims.common import bench_main
+from robust_dexterity.sims.viability.robot import RobotStudyParams, build_robot_diagram, simulate
+from robust_dexterity.synthesis.viability import (
+    JointLimits,
+    acceleration_bounds,
+    discrete_time_condition,
+    is_viable,
+)
+
+TARGET_US_14 = 20.0
+TARGET_REALTIME_FACTOR = 5.0
+
+
+def _del_prete_upper(q, v, q_max, v_max, a_max, dt):
+    """Nominal upper bound of one joint (Alg. 1-3 with w = 0), scalar floats only."""
+    gap = q_max - q
+    # position (Alg. 1)
+    a1 = -v / dt
+    a3 = 2.0 * (gap - dt * v) / (dt * dt)
+    if v > 0.0 and a3 < a1:
+        pos = -v * v / (2.0 * max(gap, 1e-150))
+    else:
+        pos = a3
+    vel = (v_max - v) / dt
+    # viability (Alg. 2): v + dt a <= sqrt(2 a_max (gap - dt v - dt^2 a / 2))
+    b = dt * (2.0 * v + a_max * dt)
+    c = v * v - 2.0 * a_max * (gap - dt * v)
+    disc = b * b - 4.0 * dt * dt * c
+    via = -v / dt
+    if disc >= 0.0:
+        via = max(via, (-b + math.sqrt(disc)) / (2.0 * dt * dt))
+    return min(pos, vel, via, a_max)
+
+
+def del_prete_bounds(q, v, q_min, q_max, v_max, a_max, dt):
+    """Per-joint loop of the nominal bounds with Alg. 4 outside the kernel (lists of floats)."""
+    lb, ub = [], []
+    for i in range(len(q)):
+        qi, vi, lo, hi, vm, am = q[i], v[i], q_min[i], q_max[i], v_max[i], a_max[i]
+        viable = (
+            lo <= qi <= hi
+            and abs(vi) <= vm
+            and -math.sqrt(2.0 * am * (qi - lo)) <= vi <= math.sqrt(2.0 * am * (hi - qi))
+        )
+        if not viable:
+            brake = -am if (qi > hi or vi > 0.0) else am
+            lb.append(brake)
+            ub.append(brake)
+            continue
+        u = _del_prete_upper(qi, vi, hi, vm, am, dt)
+        low = -_del_prete_upper(-qi, -vi, -lo, vm, am, dt)
+        lb.append(max(low, -am))
+        ub.append(min(u, am))
+    return lb, ub
+
+
+def _states(limits: JointLimits, count: int, rng):
+    out = []
+    while len(out) < count:
+        q = rng.uniform(limits.q_min, limits.q_max)
+        v = rng.uniform(-limits.v_max, limits.v_max)
+        if np.all(is_viable(q, v, limits, 0.0)):
+            out.append((q, v))
+    return out
+
+
+def _best(function, number: int) -> float:
+    return min(timeit.repeat(function, number=number, repeat=5)) / number
+
+
+def bench_bounds(name: str, limits: JointLimits, dt: float, number: int) -> dict:
+    w = np.minimum(limits.a_max / 3.0, np.maximum(0.0, _admissible(limits, dt)))
+    (q, v), *_ = _states(limits, 4, np.random.default_rng(0))
+    singles = [limits.select(i) for i in range(limits.n_joints)]
+    acceleration_bounds(q, v, limits, dt, w)
+    vector = _best(lambda: acceleration_bounds(q, v, limits, dt, w), number)
+    loop = _best(
+        lambda: [acceleration_bounds(q[i], v[i], s, dt, w[i]) for i, s in enumerate(singles)],
+        max(number // 10, 10),
+    )
+    args = [x.tolist() for x in (q, v, limits.q_min, limits.q_max, limits.v_max, limits.a_max)]
+    scalar = _best(lambda: del_prete_bounds(*args, dt), number)
+    return {
+        "robot": name,
+        "joints": limits.n_joints,
+        "vectorized_us": vector * 1e6,
+        "per_joint_loop_us": loop * 1e6,
+        "del_prete_scalar_us": scalar * 1e6,
+    }
+
+
+def _admissible(limits, dt):
+    return discrete_time_condition(limits, dt).admissible_ratio * limits.a_max
+
+
+def bench_closed_loop(robot: str, duration: float) -> dict:
+    params = RobotStudyParams(robot=robot, duration=duration)
+    diagram, handles = build_robot_diagram(params, "ideal")
+    run = simulate(diagram, handles, duration)
+    m = run["metrics"]
+    steps = m["steps"]
+    return {
+        "robot": robot,
+        "realtime_factor": m["realtime_factor"],
+        "tick_us": duration / m["realtime_factor"] / steps * 1e6,
+        "violations": m["steps_in_violation"],
+    }
+
+
+def run(quick: bool = False) -> dict:
+    number = 500 if quick else 3000
+    panda = robots.urdf_limits("panda")
+    panda_limits = JointLimits(
+        panda.q_min, panda.q_max, panda.v_max, robots.acceleration_limits("panda")
+    )
+    baxter_limits = JointLimits.from_limits(baxter.baxter_arm_limits())
+    duration = 1.0 if quick else 4.0
+    return {
+        "bounds": [
+            bench_bounds("panda", panda_limits, 0.01, number),
+            bench_bounds("baxter", baxter_limits, 0.01, number),
+        ],
+        "closed_loop": [bench_closed_loop(r, duration) for r in ("panda", "baxter")],
+    }
+
+
+def print_report(results: dict, file=None) -> None:
+    file = file or sys.stdout
+    print("bounds per call (best of 5), one process:", file=file)
+    for b in results["bounds"]:
+        print(
+            f"  {b['robot']:7s} {b['joints']:2d} joints: vectorized {b['vectorized_us']:7.1f} us"
+            f" | per-joint loop {b['per_joint_loop_us']:7.1f} us"
+            f" ({b['per_joint_loop_us'] / b['vectorized_us']:.1f}x)"
+            f" | Del Prete-style scalar {b['del_prete_scalar_us']:7.1f} us"
+            f" ({b['del_prete_scalar_us'] / b['vectorized_us']:.2f}x)",
+            file=file,
+        )
+    print(f"  target: <= {TARGET_US_14} us for 14 joints", file=file)
+    print("ideal-plant closed loop (joint task, sign disturbance):", file=file)
+    for c in results["closed_loop"]:
+        print(
+            f"  {c['robot']:7s} real-time factor {c['realtime_factor']:7.1f} "
+            f"(target >= {TARGET_REALTIME_FACTOR}), {c['tick_us']:7.1f} us per 10 ms tick, "
+            f"{c['violations']} steps in violation",
+            file=file,
+        )
+
+
+def main(argv=None) -> int:
+    return bench_main(
+        "robust viability filter on real arms",
+        run,
+        print_report,
+        argv,
+        quick_help="fewer repetitions, 1 s closed loops",
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
