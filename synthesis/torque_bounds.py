@@ -12,13 +12,12 @@ look for ``a = s d`` along a direction ``d`` and the largest scale ``s`` valid o
 
 Two ways to get ``s``:
 
-* ``"interval"`` (certified): ``synthesis.intervals.PlantIntervalDynamics`` encloses ``M`` and
-  ``h`` over boxes (sound, outward rounded) and ``inner_acceleration_scale`` gives ``s`` per
-  cell; the position box is split into ``cells_per_joint`` cells per joint (chapter 3's box
-  splitting) and the smallest ``s`` over the cells is kept. Joint damping enters as the torque
-  margin ``D v_max``. The symbolic dynamics it needs do not scale: for a 7-DOF arm Drake's
-  symbolic mass matrix did not finish in 2 minutes, so this path is limited to
-  ``max_interval_dofs`` (default 3) and refuses larger plants by name.
+* ``"interval"`` (certified): ``synthesis.interval_rnea`` encloses the inverse dynamics over
+  boxes by an interval recursive Newton-Euler pass on the float plant's link data (sound,
+  outward rounded; chapter 3's symbolic ``PlantIntervalDynamics`` did not finish for a 7-DOF arm
+  in 2 minutes) and branch and bound splits the position box (the worst cells first) for
+  ``iterations`` rounds. The velocity box is not split; on 6- and 7-DOF arms over their whole
+  speed range the enclosure stays too loose to certify anything (an error says so).
 * ``"sampled"`` (not certified): the exact ``s`` at ``samples`` random states of the box (Drake's
   ``CalcMassMatrix`` and inverse dynamics), its minimum times ``1 - margin``. It is an estimate:
   a state that is not sampled may need more torque. :func:`deliverable_scale_at_samples` measures
@@ -33,11 +32,7 @@ import dataclasses
 
 import numpy as np
 from pydrake.multibody.tree import MultibodyForces
-from robust_dexterity.synthesis.intervals import (
-    Interval,
-    PlantIntervalDynamics,
-    inner_acceleration_scale,
-)
+from robust_dexterity.synthesis.interval_rnea import IntervalInverseDynamics, certified_scale
 from scipy.optimize import minimize
 
 METHODS = ("interval", "sampled")
@@ -142,8 +137,8 @@ def derive_acceleration_limits(
     direction=None,
     samples: int = 2000,
     margin: float = 0.2,
-    cells_per_joint: int = 4,
-    max_interval_dofs: int = 3,
+    iterations: int = 20,
+    split: int = 32,
     upper=None,
     refine: int = 8,
     velocity_fraction: float = 1.0,
@@ -215,34 +210,20 @@ def derive_acceleration_limits(
             "method='interval' needs every plant velocity among the filtered joints "
             f"(plant has {plant.num_velocities()}, filtered {n})"
         )
-    if n > max_interval_dofs:
-        raise ValueError(
-            f"method='interval' is limited to {max_interval_dofs} DOFs (this plant has {n}): "
-            "Drake's symbolic mass matrix of a 7-DOF arm did not finish in 2 minutes; "
-            "use method='sampled' or raise max_interval_dofs"
-        )
-    dynamics = PlantIntervalDynamics(plant)
-    edges = [np.linspace(lo, hi, cells_per_joint + 1) for lo, hi in zip(q_min, q_max, strict=True)]
-    grids = np.meshgrid(*[np.arange(cells_per_joint)] * n, indexing="ij")
-    index = np.stack([g.ravel() for g in grids])  # (n, cells)
-    lo = np.stack([edges[j][index[j]] for j in range(n)])
-    hi = np.stack([edges[j][index[j] + 1] for j in range(n)])
-    q_box = Interval(lo, hi)
-    v_box = Interval(
-        np.broadcast_to(-v_max[:, None], lo.shape), np.broadcast_to(v_max[:, None], lo.shape)
+    if not np.array_equal(vi, np.arange(n)) or not np.array_equal(pi, np.arange(n)):
+        raise ValueError("method='interval' needs the joints in plant order (q and v indices)")
+    dynamics = IntervalInverseDynamics(plant)
+    scale, cells = certified_scale(
+        dynamics, q_min, q_max, v_max, d, tau_min, tau_max, iterations=iterations, split=split
     )
-    damping = np.zeros(n) if damping is None else np.asarray(damping, dtype=float)
-    alpha = inner_acceleration_scale(
-        dynamics, q_box, v_box, d, tau_min, tau_max, torque_margin=np.abs(damping) * v_max
-    )
-    scale = float(np.min(alpha))
     if scale <= 0.0:
         raise ValueError(
-            "the interval enclosure certifies no positive acceleration on the joint box (too "
-            f"loose at {cells_per_joint} cells per joint); raise cells_per_joint"
+            "method='interval' certified no positive acceleration on this joint box in "
+            f"{cells} cells (the enclosure is too loose: worst certified room {scale:.3g}); "
+            "use method='sampled', more iterations, or a smaller box (velocity_fraction)"
         )
     return DerivedAccelerationLimits(
-        _capped(scale * d, upper), d, scale, method, True, samples, int(lo.shape[1]), sampled, 0.0
+        _capped(scale * d, upper), d, scale, method, True, samples, cells, sampled, 0.0
     )
 
 

@@ -47,7 +47,7 @@ def test_interval_bounds_are_deliverable_everywhere_on_the_double_pendulum():
     instance = pendulums.add_double_pendulum(plant)
     plant.Finalize()
     rj = robot_joints(plant, instance, 1.0)
-    derived = derive_acceleration_limits(plant, *_args(rj), method="interval", cells_per_joint=8)
+    derived = derive_acceleration_limits(plant, *_args(rj), method="interval")
     assert derived.certified and np.all(derived.a_max > 0.0)
     # 4000 states, corners included; every vertex of the acceleration box.
     assert _worst_torque_ratio(plant, rj, derived.a_max, rj.limits.v_max, 4000, 7) <= 1.0
@@ -66,9 +66,9 @@ def test_finer_cells_are_less_conservative():
     instance = pendulums.add_double_pendulum(plant)
     plant.Finalize()
     rj = robot_joints(plant, instance, 1.0)
-    coarse = derive_acceleration_limits(plant, *_args(rj), method="interval", cells_per_joint=1)
-    fine = derive_acceleration_limits(plant, *_args(rj), method="interval", cells_per_joint=8)
-    assert 0.0 < coarse.scale < fine.scale < fine.sampled_scale
+    coarse = derive_acceleration_limits(plant, *_args(rj), method="interval", iterations=0)
+    fine = derive_acceleration_limits(plant, *_args(rj), method="interval", iterations=10)
+    assert 0.0 < coarse.scale < fine.scale <= fine.sampled_scale
 
 
 @pytest.mark.parametrize("name", ["ur5", "kinova"])
@@ -81,12 +81,20 @@ def test_sampled_bounds_hold_on_fresh_states(name):
     assert _worst_torque_ratio(plant, rj, derived.a_max, rj.limits.v_max, 2000, 11) <= 1.0
 
 
-def test_interval_method_refuses_a_7_dof_arm_and_missing_efforts():
+def test_interval_method_says_when_it_cannot_certify_an_arm_and_missing_efforts():
     plant = MultibodyPlant(0.0)
     h = robots.add_robot(plant, "panda")
     rj = robot_joints(plant, h.model_instance, 1.0, position_limits=h.position_limits)
-    with pytest.raises(ValueError, match="limited to 3 DOFs"):
-        derive_acceleration_limits(plant, *_args(rj), method="interval", samples=10, refine=0)
+    with pytest.raises(ValueError, match="certified no positive acceleration"):
+        derive_acceleration_limits(
+            plant,
+            *_args(rj),
+            method="interval",
+            samples=10,
+            refine=0,
+            iterations=0,
+            velocity_fraction=0.5,
+        )
     args = list(_args(rj))
     args[5] = np.full(7, np.inf)
     with pytest.raises(ValueError, match="no finite effort limit"):
