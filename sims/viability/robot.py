@@ -87,6 +87,9 @@ class RobotStudyParams:
     servo_period: float = 1e-3  # s, computed torque (multibody)
     plant_time_step: float = 1e-3  # s, discrete multibody plant
     seed: int = 0
+    # The multibody plant's actuators saturate at the URDF efforts (False: unlimited torque, as
+    # in docs/baxter.md's runs).
+    effort_limits: bool = True
 
     def __post_init__(self) -> None:
         if self.robot not in (*robots.ROBOT_NAMES, "urdf"):
@@ -158,14 +161,18 @@ class _Robot:
     acceleration_limits: object  # array or "derive"
 
 
-def _load(params: RobotStudyParams, plant: MultibodyPlant, enforce_limits: bool) -> _Robot:
+def _load(
+    params: RobotStudyParams, plant: MultibodyPlant, enforce_limits: bool, efforts: bool = True
+) -> _Robot:
     if params.robot == "urdf":
         instance = _add_urdf(plant, params.urdf_path)
         lo = plant.GetPositionLowerLimits()
         hi = plant.GetPositionUpperLimits()
         q0 = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
         return _Robot(plant, instance, None, params.frame, q0, "derive")
-    handles = robots.add_robot(plant, params.robot, enforce_position_limits=enforce_limits)
+    handles = robots.add_robot(
+        plant, params.robot, enforce_position_limits=enforce_limits, effort_limits=efforts
+    )
     a = robots.acceleration_limits(params.robot)
     return _Robot(
         plant,
@@ -258,7 +265,7 @@ def build_robot_diagram(params: RobotStudyParams, plant_kind: str = "ideal", mes
     dt = params.dt
     if plant_kind == "multibody":
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, params.plant_time_step)
-        robot = _load(params, plant, enforce_limits=False)
+        robot = _load(params, plant, enforce_limits=False, efforts=params.effort_limits)
         rj, w, capped, derived = _limits_and_w(params, robot)
         plant.SetDefaultPositions(robot.q0)
         handles = add_robust_viability_filter(
@@ -553,6 +560,11 @@ def add_robot_subcommand(subparsers) -> None:
     cmd.add_argument("--w-ratio", type=float, default=1.0 / 3.0, help="w_max / a_max (1/3)")
     cmd.add_argument("--seed", type=int, default=0)
     cmd.add_argument("--no-figures", action="store_true")
+    cmd.add_argument(
+        "--no-effort-limits",
+        action="store_true",
+        help="multibody: actuators without the URDF effort limits (unlimited torque)",
+    )
     add_meshcat_args(cmd, "show the multibody runs live")
     add_output_args(cmd)
     cmd.set_defaults(run=_run_robot)
@@ -573,6 +585,7 @@ def _run_robot(args) -> int:
             dt=args.dt,
             w_ratio=args.w_ratio,
             seed=args.seed,
+            effort_limits=not args.no_effort_limits,
         )
         for k in kinds
     ]
