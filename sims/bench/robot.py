@@ -77,12 +77,13 @@ def del_prete_bounds(q, v, q_min, q_max, v_max, a_max, dt):
     return lb, ub
 
 
-def _states(limits: JointLimits, count: int, rng):
+def _states(limits: JointLimits, w_max, count: int, rng):
+    """States in the *robust* kernel (outside it the bounds take the slower Alg. 4 path)."""
     out = []
     while len(out) < count:
         q = rng.uniform(limits.q_min, limits.q_max)
         v = rng.uniform(-limits.v_max, limits.v_max)
-        if np.all(is_viable(q, v, limits, 0.0)):
+        if np.all(is_viable(q, v, limits, w_max)):
             out.append((q, v))
     return out
 
@@ -93,7 +94,7 @@ def _best(function, number: int) -> float:
 
 def bench_bounds(name: str, limits: JointLimits, dt: float, number: int) -> dict:
     w = np.minimum(limits.a_max / 3.0, np.maximum(0.0, _admissible(limits, dt)))
-    (q, v), *_ = _states(limits, 4, np.random.default_rng(0))
+    (q, v), *_ = _states(limits, w, 4, np.random.default_rng(0))
     singles = [limits.select(i) for i in range(limits.n_joints)]
     acceleration_bounds(q, v, limits, dt, w)
     vector = _best(lambda: acceleration_bounds(q, v, limits, dt, w), number)
