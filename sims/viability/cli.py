@@ -22,6 +22,7 @@ from robust_dexterity.sims.viability.arm import (
 from robust_dexterity.sims.viability.arm import print_tables as print_arm_tables
 from robust_dexterity.sims.viability.joint import STUDY_DISTURBANCES, JointStudyParams, run_study
 from robust_dexterity.sims.viability.joint import print_tables as print_joint_tables
+from robust_dexterity.sims.viability.robot import ROBOT_COMMAND
 from robust_dexterity.synthesis.viability import DISTURBANCES, METHODS
 
 
@@ -191,6 +192,7 @@ COMMANDS = {
         run=_run_arm("cartesian"),
         meshcat="show the multibody runs live, save replays",
     ),
+    "robot": ROBOT_COMMAND,
 }
 
 
