@@ -239,6 +239,41 @@ def lmi_max_eigenvalues(
     return out
 
 
+def positive_definite(M: np.ndarray) -> np.ndarray:
+    """(c,) bools: is each of the stacked Hermitian matrices M[:, :, k] (q, q, c) positive definite.
+
+    A batched LDL^T factorization (no pivoting, no square roots), vectorized over the last axis so
+    every step is one numpy operation on c scenarios; a pivot <= 0 means "not positive definite"
+    (exact in exact arithmetic, and a pivot is only compared against 0, so a rounding error can
+    only matter for matrices within rounding of singular). Unlike ``np.linalg.cholesky`` on a
+    stack, a failing matrix does not abort the others. About q^3 / 6 multiply-adds per matrix.
+    """
+    q, c = M.shape[0], M.shape[-1]
+    ok = np.ones(c, dtype=bool)
+    L = np.zeros_like(M)  # strictly lower part holds L, the diagonal holds the pivots d
+    d = np.empty((q, c))
+    for k in range(q):
+        if k:
+            ld = L[k, :k] * d[:k]  # (k, c): L[k, j] d[j]
+            dk = M[k, k].real - (ld * L[k, :k].conj()).sum(axis=0).real
+        else:
+            dk = M[k, k].real.copy()
+        ok &= dk > 0
+        dk = np.where(ok, dk, 1.0)  # failed matrices continue on harmless numbers
+        d[k] = dk
+        if k + 1 < q:
+            col = M[k + 1 :, k]
+            if k:
+                col = col - np.einsum("ijc,jc->ic", L[k + 1 :, :k], ld.conj())
+            L[k + 1 :, k] = col / dk
+    return ok
+
+
+def _soa(X: np.ndarray) -> np.ndarray:
+    """(c, n, n) -> (n, n, c) contiguous: one long vector per matrix entry."""
+    return np.ascontiguousarray(np.moveaxis(X, 0, -1))
+
+
 def lmi_violations(
     A: np.ndarray,
     B: np.ndarray,
@@ -253,34 +288,61 @@ def lmi_violations(
     """(N, 3) violations lambda_max(M_k) - level, exact wherever they are >= -floor (floor > 0),
     and otherwise an upper bound (-floor): enough to rank violated scenarios and to certify.
 
-    The disk matrix is the expensive one (2n x 2n); with R = r P + s I > 0 for s = level - floor,
-    Schur's complement gives lambda_max(M_disk) <= s iff ||R^-1/2 X R^-1/2||_2 <= 1, an n x n test
-    with R common to all scenarios. Only scenarios failing it get the 2n x 2n eigenvalues.
+    Screen first, eigenvalues only where needed: lambda_max(M_k) < s = level - floor iff
+    s I - M_k is positive definite, a batched LDL^T (``positive_definite``) rather than
+    eigenvalues. For the disk matrix (2n x 2n), with R = r P + s I > 0, Schur's complement reduces
+    that to the n x n matrix R - X^T R^-1 X (R common to all scenarios). Only
+    scenarios failing a screen get their exact eigenvalues (``eigvalsh``).
     """
-    N = A.shape[0]
+    N, n = A.shape[0], A.shape[1]
     out = np.empty((N, 3))
     s = level - floor
-    R = region.r * P + s * np.eye(P.shape[0])
-    r_eig, r_vec = np.linalg.eigh(R)
-    schur = r_eig[0] > 0
+    eye = np.eye(n)
+    R = region.r * P + s * eye
+    schur = np.linalg.eigvalsh(R)[0] > 0
     if schur:
-        W = (r_vec / np.sqrt(r_eig)) @ r_vec.T  # R^-1/2
+        # s I - M_disk > 0 iff R - X^T R^-1 X > 0; with R = L L^T that is R - Z^T Z, Z = L^-1 X.
+        l_inv = np.linalg.inv(np.linalg.cholesky(R))
+    sn, cs = math.sin(region.theta), math.cos(region.theta)
+    decay_shift = (s * eye - 2.0 * region.alpha * P)[:, :, None]
     for start in range(0, N, chunk):
         stop = min(start + chunk, N)
-        X = closed_loop_x(A[start:stop], B[start:stop], P, Y)
-        out[start:stop, 0] = np.linalg.eigvalsh(decay_matrix(X, P, region))[:, -1] - level
-        out[start:stop, 2] = np.linalg.eigvalsh(sector_hermitian(X, region))[:, -1] - level
-        if schur:
-            G = W @ X @ W
-            sigma2 = np.linalg.eigvalsh(_t(G) @ G)[:, -1]
-            fail = np.flatnonzero(sigma2 > 1.0)
-        else:
-            fail = np.arange(stop - start)
-        disk = np.full(stop - start, -floor)
+        c = stop - start
+        # Everything below works on (n, n, c) arrays: one numpy operation covers c scenarios.
+        Xs = np.einsum("ikc,kj->ijc", _soa(A[start:stop]), P) - np.einsum(
+            "ikc,kj->ijc", _soa(B[start:stop]), Y
+        )
+        Xt = Xs.transpose(1, 0, 2)
+        sym = Xs + Xt
+        block = np.full((c, 3), -floor)
+        fail = np.flatnonzero(~positive_definite(decay_shift - sym))
         if fail.size:
-            M = disk_matrix(X[fail], P, region)
-            disk[fail] = np.maximum(np.linalg.eigvalsh(M)[:, -1] - level, -floor)
-        out[start:stop, 1] = disk
+            X = np.moveaxis(Xs[:, :, fail], -1, 0)
+            block[fail, 0] = np.linalg.eigvalsh(decay_matrix(X, P, region))[:, -1] - level
+        sector = np.empty((n, n, c), dtype=complex)  # s I - sector_hermitian(X)
+        sector.real = s * eye[:, :, None] - sn * sym
+        sector.imag = cs * (Xs - Xt)
+        fail = np.flatnonzero(~positive_definite(sector))
+        if fail.size:
+            X = np.moveaxis(Xs[:, :, fail], -1, 0)
+            block[fail, 2] = np.linalg.eigvalsh(sector_hermitian(X, region))[:, -1] - level
+        if schur:
+            Z = np.empty((n, n, c))
+            for i in range(n):
+                Z[i] = np.tensordot(l_inv[i, : i + 1], Xs[: i + 1], axes=(0, 0))
+            gram = np.empty((n, n, c))
+            for i in range(n):
+                for j in range(i, n):
+                    gram[i, j] = R[i, j] - np.einsum("kc,kc->c", Z[:, i], Z[:, j])
+                    gram[j, i] = gram[i, j]
+            fail = np.flatnonzero(~positive_definite(gram))
+        else:
+            fail = np.arange(c)
+        if fail.size:
+            X = np.moveaxis(Xs[:, :, fail], -1, 0)
+            M = disk_matrix(X, P, region)
+            block[fail, 1] = np.maximum(np.linalg.eigvalsh(M)[:, -1] - level, -floor)
+        out[start:stop] = block
     return out
 
 

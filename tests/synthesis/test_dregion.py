@@ -20,8 +20,10 @@ from robust_dexterity.synthesis.dregion import (
     decay_matrix,
     disk_matrix,
     lmi_max_eigenvalues,
+    lmi_violations,
     make_solver,
     pole_region_margins,
+    positive_definite,
     sector_hermitian,
     sector_matrix,
     solve_region_program,
@@ -204,3 +206,38 @@ def test_scs_solution_is_verified_independently():
 def test_bad_batch_shapes():
     with pytest.raises(ValueError, match=r"\(N, n, m\)"):
         solve_region_program(np.zeros((3, 6, 6)), np.zeros((2, 6, 3)))
+
+
+@pytest.mark.parametrize("dtype", [float, complex])
+def test_batched_ldl_screen_agrees_with_eigenvalues(dtype):
+    # 20000 random Hermitian 6 x 6 matrices, shifted so that about half are positive definite,
+    # plus near-singular ones on both sides of 0.
+    rng = np.random.default_rng(3)
+    n, c = 6, 20000
+    G = rng.normal(size=(c, n, n))
+    if dtype is complex:
+        G = G + 1j * rng.normal(size=(c, n, n))
+    H = G @ np.conj(np.swapaxes(G, -1, -2))
+    lam_min = np.linalg.eigvalsh(H)[:, 0]
+    shift = np.median(lam_min) * np.ones(c)
+    shift[:200] = lam_min[:200] + 1e-6 * np.abs(lam_min[:200]) * np.sign(rng.normal(size=200))
+    M = H - shift[:, None, None] * np.eye(n)
+    expected = np.linalg.eigvalsh(M)[:, 0] > 0
+    got = positive_definite(np.moveaxis(M, 0, -1))
+    assert 0.3 < expected.mean() < 0.7
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_screened_violations_are_exact_near_active_and_upper_bounds_below():
+    A, B = spring_damper_batch(3000, seed=5, spread=0.35)
+    sol = solve_region_program(A[:20], B[:20], ProgramSpec())
+    for scale in (0.97, 1.0, 1.03):  # violated, at and inside the optimum of the 20
+        P, Y, level = scale * sol.P, scale * sol.Y, scale * sol.gamma
+        floor = 1e-3 * abs(level)
+        exact = lmi_max_eigenvalues(A, B, P, Y, REGION) - level
+        got = lmi_violations(A, B, P, Y, level, REGION, floor=floor, chunk=700)
+        near = exact >= -floor
+        assert near.any() and (~near).any()
+        np.testing.assert_allclose(got[near], exact[near], rtol=0, atol=1e-12)
+        assert (got[~near] >= exact[~near] - 1e-12).all()
+        assert (got[~near] <= -floor + 1e-12).all()
