@@ -182,15 +182,19 @@ def _generate(
     history: list[dict] | None,
     progress: Callable[[dict], None] | None,
     drop_inactive: float | None = None,
+    stop: Callable[[LMISolution], bool] | None = None,
 ) -> tuple[LMISolution, list[int], float, int]:
     """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
-    the time in the solver and the number of rounds. Does not do the final certificate pass."""
+    the time in the solver and the number of rounds. Does not do the final certificate pass.
+    ``stop(sol)`` True ends it early at the working-set solution (it answered the caller's question)."""
     A, B, spec = screen.A, screen.B, screen.spec
     solve_time = 0.0
     for rnd in range(1, max_rounds + 1):
         w = np.array(sorted(working), dtype=np.int64)
         sol = solve_region_program(A[w], B[w], spec, solver=solver, require_region=require_region)
         solve_time += sol.solve_time
+        if stop is not None and stop(sol):
+            return sol, working, solve_time, rnd
         bounds = screen.upper_bounds(sol)
         suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
         if suspect.size > full_fraction * pool_mask.sum():
@@ -244,7 +248,7 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 40,
+    add_per_round: int = 10,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
     drop_inactive: float | None = 5e-4,
@@ -257,6 +261,10 @@ def solve_constraint_generation(
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
     ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied.
+    ``n_initial`` random scenarios (default min(10, decision variables)) start the working set and
+    up to ``add_per_round`` violated ones join per round: small SDPs, because the solver's time
+    grows with the working set and the support is small (measured: fewer scenario-solves in total
+    than 40 + 40 per round).
     ``drop_inactive`` removes working-set scenarios whose violation is below
     ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
@@ -270,7 +278,7 @@ def solve_constraint_generation(
     tol_abs = tol * scale
     d = n_decision(A.shape[1], B.shape[2])
     rng = np.random.default_rng(seed)
-    n0 = min(N, d if n_initial is None else n_initial)
+    n0 = min(N, min(d, 10) if n_initial is None else n_initial)
     if n0 < 1:
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
@@ -341,6 +349,19 @@ def solve_constraint_generation(
                 # Start from the scenarios nearest to active at z*: the likely new blockers.
                 near = np.argsort(-v_final.max(axis=1))[:16]
                 reduced = sorted(set(reduced) | {int(j) for j in near if j != i})
+                proof: list[float] = []
+
+                def settled(relaxed_w: LMISolution, i=i, proof=proof) -> bool:
+                    # Stop as soon as the question "is the optimum without i below threshold" is
+                    # answered: a relaxation at or above it says no; a segment bound below it yes.
+                    if relaxed_w.gamma >= threshold:
+                        return True
+                    b = _removal_bound(screen, sol, v_final, relaxed_w, i, tol_abs)
+                    if b is not None and b < threshold:
+                        proof.append(b)
+                        return True
+                    return False
+
                 without, _, more_time, _ = _generate(
                     screen,
                     pool,
@@ -348,11 +369,12 @@ def solve_constraint_generation(
                     require_region=False,
                     history=None,
                     progress=None,
+                    stop=settled,
                     **common,
                 )
                 screen.v_ref, screen.ref_id, screen.refs = saved
                 solve_time += more_time
-                bound = without.gamma
+                bound = proof[0] if proof else without.gamma
             if bound < threshold:
                 support.append(i)
                 support_gammas.append(bound)
