@@ -54,9 +54,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
-from robust_dexterity.models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
+from robust_dexterity.models.hand import FINGER_MIRRORED, OUTWARD_NORMALS, XO_EQ, HandGeometry
 from robust_dexterity.synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
+    CONTACT_DIRECTIONS,
     fingertip_centres,
     hand_jacobian,
     object_level_gravity,
@@ -330,6 +331,145 @@ def control_law(
     return tau, x_hat, f_command, lam
 
 
+class _FastLaw:
+    """``control_law`` for the per-tick path of :class:`ObjectStateFeedback`: the same arithmetic
+    on Python floats, with everything that does not change per tick (geometry, gain blocks,
+    squeeze limits, the prefilter of a constant reference) computed once. ``control_law`` stays
+    the reference; tests compare whole closed-loop trajectories of the two. Falls back to it for
+    the rarely used options (object sensor, in-plane gravity feedforward)."""
+
+    def __init__(self, params: ObjectControllerParams):
+        self.params = params
+        g = params.geometry
+        self.reference_only = params.use_object_sensor or (
+            params.gravity_feedforward and g.gravity_in_plane != 0.0
+        )
+        self.sign = [-1.0 if m else 1.0 for m in FINGER_MIRRORED]
+        self.links = [tuple(float(x) for x in g.links[i]) for i in range(2)]
+        self.bases = [tuple(float(x) for x in g.bases[i]) for i in range(2)]
+        self.rho = float(g.fingertip_radius)
+        self.half = float(g.r0 + g.fingertip_radius)
+        self.r0 = float(g.r0)
+        self.normals = [tuple(float(x) for x in OUTWARD_NORMALS[k]) for k in range(2)]
+        self.dirs = np.asarray(CONTACT_DIRECTIONS, dtype=float)
+        self.gain = params.gain
+        self.gain_p, self.gain_d = params.gain[:, :3].copy(), params.gain[:, 3:].copy()
+        self.x_o_eq = params.x_o_eq
+
+    def _estimate(self, q, v, origin):
+        """estimate_object_state(..., with_jacobian=False) on floats; also theta's (c, s)."""
+        sign, rho, half = self.sign, self.rho, self.half
+        cx, cy, rx, ry = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        for i in range(2):
+            qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
+            l1, l2 = self.links[i]
+            ca, sa, cab, sab = math.cos(qa), math.sin(qa), math.cos(qab), math.sin(qab)
+            cx[i] = self.bases[i][0] + sign[i] * (l1 * ca + l2 * cab)
+            cy[i] = self.bases[i][1] + (l1 * sa + l2 * sab)
+            # centre rates: _centre_jacobian(q) @ v
+            dbx, dby = l2 * -sign[i] * sab, l2 * cab
+            jax, jay = l1 * -sign[i] * sa + dbx, l1 * ca + dby
+            va, vb = v[2 * i], v[2 * i + 1]
+            rx[i] = jax * va + dbx * vb
+            ry[i] = jay * va + dby * vb
+        dx, dy = cx[0] - cx[1], cy[0] - cy[1]
+        alpha = math.atan2(dy, dx)
+        ddx, ddy = rx[0] - rx[1], ry[0] - ry[1]
+        alpha_dot = (dx * ddy - dy * ddx) / (dx * dx + dy * dy)
+        mx, my = 0.5 * (cx[0] + cx[1]), 0.5 * (cy[0] + cy[1])
+        mvx, mvy = 0.5 * (rx[0] + rx[1]), 0.5 * (ry[0] + ry[1])
+        if origin is None:
+            return [mx, my, alpha, mvx, mvy, alpha_dot]
+        q0, theta0 = origin
+        dphi1 = sign[0] * (q[0] + q[1] - q0[0] - q0[1])
+        dphi2 = sign[1] * (q[2] + q[3] - q0[2] - q0[3])
+        phi1_dot, phi2_dot = sign[0] * (v[0] + v[1]), sign[1] * (v[2] + v[3])
+        theta = alpha
+        for _ in range(8):
+            spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta0)
+            k = 2.0 * half / (4.0 * half**2 + spread**2)
+            step = (theta + math.atan2(spread, 2.0 * half) - alpha) / (1.0 - 2.0 * rho * k)
+            theta -= step
+            if abs(step) < 1e-13:
+                break
+        spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta0)
+        k = 2.0 * half / (4.0 * half**2 + spread**2)
+        theta_dot = (alpha_dot - k * rho * (phi1_dot + phi2_dot)) / (1.0 - 2.0 * rho * k)
+        shift, shift_dot = rho * (dphi1 - dphi2), rho * (phi1_dot - phi2_dot)
+        c, s = math.cos(theta), math.sin(theta)
+        return [
+            mx - 0.5 * shift * -s,
+            my - 0.5 * shift * c,
+            theta,
+            mvx - 0.5 * shift_dot * -s + 0.5 * shift * theta_dot * c,
+            mvy - 0.5 * shift_dot * c + 0.5 * shift * theta_dot * s,
+            theta_dot,
+        ]
+
+    def _hand_jacobian(self, q, theta: float) -> np.ndarray:
+        """hand_jacobian(q, theta) = D(theta)^T J_p(q, theta)."""
+        c, s = math.cos(theta), math.sin(theta)
+        rho, sign = self.rho, self.sign
+        j_p = np.zeros((4, 4))
+        for i in range(2):
+            qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
+            l1, l2 = self.links[i]
+            ca, sa = math.cos(qa), math.sin(qa)
+            bx, by = self.bases[i]
+            centre_x = bx + sign[i] * (l1 * ca + l2 * math.cos(qab))
+            centre_y = by + (l1 * sa + l2 * math.sin(qab))
+            nx, ny = self.normals[i]
+            px = centre_x - rho * (c * nx - s * ny)
+            py = centre_y - rho * (s * nx + c * ny)
+            r1x, r1y = l1 * sign[i] * ca, l1 * sa
+            r2x, r2y = px - (bx + r1x), py - (by + r1y)
+            j_p[2 * i, 2 * i], j_p[2 * i + 1, 2 * i] = -sign[i] * (r1y + r2y), sign[i] * (r1x + r2x)
+            j_p[2 * i, 2 * i + 1], j_p[2 * i + 1, 2 * i + 1] = -sign[i] * r2y, sign[i] * r2x
+        rot = np.array([[c, -s], [s, c]])
+        d = np.zeros((4, 4))
+        d[0:2, 0:2] = rot @ self.dirs[0]
+        d[2:4, 2:4] = rot @ self.dirs[1]
+        return d.T @ j_p
+
+    def __call__(self, q, v, reference, object_state=None, rolling_origin=None, feedforward=None):
+        params = self.params
+        if self.reference_only:
+            return control_law(q, v, reference, params, object_state, rolling_origin, feedforward)
+        q = [float(x) for x in q]
+        v = [float(x) for x in v]
+        origin = None
+        if rolling_origin is not None:
+            origin = ([float(x) for x in rolling_origin[0]], float(rolling_origin[1]))
+        x_hat = self._estimate(q, v, origin)
+        theta = x_hat[2]
+        j_h = self._hand_jacobian(q, theta)
+        if origin is None:
+            g_pinv, null = G_HAT_PINV, N_G_HAT[:, 0]
+        else:
+            rho = self.rho
+            dphi1, dphi2 = _distal_angle_changes(q, origin[0])
+            dtheta = theta - origin[1]
+            shifts = (rho * (dphi1 - dtheta), -rho * (dphi2 - dtheta))
+            _, g_pinv, null = estimated_grasp_map(shifts, self.r0)
+        x_hat = np.array(x_hat)
+        x_tilde = np.concatenate([x_hat[:3] - self.x_o_eq, x_hat[3:]])
+        e = np.zeros(3)
+        if params.prefilter:
+            ref = np.asarray(reference, dtype=float)
+            e = self.gain_p @ (ref[:3] - self.x_o_eq)
+            if ref.size == 6:
+                e = e + self.gain_d @ ref[3:]
+        wrench = e - self.gain @ x_tilde
+        if feedforward is not None:
+            wrench = wrench + np.asarray(feedforward, dtype=float)
+        c, s = math.cos(theta), math.sin(theta)
+        body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
+        f_motion = g_pinv @ body
+        lam = internal_force(f_motion, params, null)
+        f_command = f_motion + lam * null
+        return j_h.T @ f_command, x_hat, f_command, lam
+
+
 class ObjectStateFeedback(LeafSystem):
     """Discrete object-level state feedback (see the module docstring).
 
@@ -340,9 +480,12 @@ class ObjectStateFeedback(LeafSystem):
     ``internal_force`` (1).
     """
 
-    def __init__(self, params: ObjectControllerParams):
+    def __init__(self, params: ObjectControllerParams, *, reference_law: bool = False):
+        """``reference_law`` True evaluates :func:`control_law` itself every tick (slow; the
+        reference the per-tick fast path is tested against)."""
         super().__init__()
         self.params = params
+        self._law = _FastLaw(params) if not reference_law else None
         self._hand_state = self.DeclareVectorInputPort("hand_state", 8)
         self._reference = self.DeclareVectorInputPort("reference", params.reference_size)
         self._object_state = None
@@ -387,15 +530,16 @@ class ObjectStateFeedback(LeafSystem):
         feedforward = None
         if self._wrench_feedforward is not None:
             feedforward = self._wrench_feedforward.Eval(context)
-        tau, x_hat, f_command, lam = control_law(
-            hand[:4],
-            hand[4:],
-            self._reference.Eval(context),
-            self.params,
-            object_state,
-            origin if self.params.rolling_contacts else None,
-            feedforward,
-        )
+        origin = origin if self.params.rolling_contacts else None
+        reference = self._reference.Eval(context)
+        if self._law is None:
+            tau, x_hat, f_command, lam = control_law(
+                hand[:4], hand[4:], reference, self.params, object_state, origin, feedforward
+            )
+        else:
+            tau, x_hat, f_command, lam = self._law(
+                hand[:4], hand[4:], reference, object_state, origin, feedforward
+            )
         for group, value in zip(self._groups, (tau, x_hat, f_command, [lam]), strict=True):
             discrete_state.get_mutable_vector(group).SetFromVector(value)
 

@@ -163,9 +163,14 @@ class ClosedLoopHandles:
 
 
 def build_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    reference_law: bool = False,
 ) -> tuple[object, ClosedLoopHandles]:
-    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat."""
+    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat.
+    ``reference_law`` runs the controller's slow reference law (``ObjectStateFeedback``)."""
     builder = DiagramBuilder()
     plant_config = MultibodyPlantConfig(
         time_step=config.time_step,
@@ -186,7 +191,9 @@ def build_closed_loop(
     hand_state = builder.AddNamedSystem("hand_state", MatrixGain(select))
     builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
 
-    controller = builder.AddNamedSystem("controller", ObjectStateFeedback(params))
+    controller = builder.AddNamedSystem(
+        "controller", ObjectStateFeedback(params, reference_law=reference_law)
+    )
     reference = builder.AddNamedSystem(
         "reference",
         TrajectorySource(reference_trajectory(config), output_derivative_order=1),
@@ -283,14 +290,18 @@ def _logged(sink, context):
 
 
 def run_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    reference_law: bool = False,
 ) -> ClosedLoopResult:
     """Builds, initializes (IC, zero velocities) and simulates one run; computes its metrics.
 
     A run whose simulation fails (the solver diverges after the grasp is lost) ends early and is
     reported with ``metrics["completed"] = False`` rather than raising."""
 
-    diagram, h = build_closed_loop(config, params, meshcat)
+    diagram, h = build_closed_loop(config, params, meshcat, reference_law=reference_law)
     context = diagram.CreateDefaultContext()
     plant_context = h.plant.GetMyMutableContextFromRoot(context)
 

@@ -241,3 +241,26 @@ def test_ports_and_rate():
     )
     assert shifted.GetInputPort("wrench_feedforward").size() == 3
     assert shifted.GetUniquePeriodicDiscreteUpdateAttribute().offset_sec() == pytest.approx(5e-4)
+
+
+@pytest.mark.parametrize("rolling", [True, False])
+@pytest.mark.parametrize("reference_size", [3, 6])
+def test_fast_tick_equals_the_reference_law(rolling, reference_size):
+    # The per-tick fast path of ObjectStateFeedback against control_law on 300 random states
+    # around the grasp (whatever the hand's geometry is).
+    from robust_dexterity.systems.object_controller import _FastLaw, control_law
+
+    rng = np.random.default_rng(7)
+    params = ObjectControllerParams(gain=GAIN, reference_size=reference_size)
+    fast = _FastLaw(params)
+    for _ in range(300):
+        q = Q_EQ + rng.normal(scale=0.05, size=4)
+        v = rng.normal(scale=0.3, size=4)
+        ref = np.concatenate([XO_EQ + rng.normal(scale=0.01, size=3), rng.normal(size=3)])
+        ref = ref[:reference_size]
+        origin = (Q_EQ + rng.normal(scale=0.02, size=4), float(rng.normal(scale=0.05)))
+        origin = origin if rolling else None
+        want = control_law(q, v, ref, params, None, origin)
+        got = fast(q, v, ref, None, origin)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)

@@ -171,3 +171,17 @@ def test_paper_c_delta_at_the_paper_region_carries_the_object_at_ic2(tmp_path):
     assert run.object_pose[-1, 0] - start[0] > 0.035
     assert np.abs(run.object_pose[-1, :2] - target[:2]).max() < 1e-3
     assert abs(run.object_pose[-1, 2] - target[2]) < math.radians(0.5)
+
+
+def test_fast_controller_tick_gives_the_reference_trajectories():
+    # The same physics and law: the closed loop with the controller's fast per-tick path and with
+    # the reference control_law evaluated the slow way, step for step (0.4 s of the move at IC1,
+    # with a contact offset so the rolling estimate and the cone QP are exercised).
+    config = ClosedLoopConfig(ic=1, delta=0.002, duration=0.4, move_start=0.05)
+    params = controller_params(nominal_gain())
+    fast = run_closed_loop(config, params)
+    slow = run_closed_loop(config, params, reference_law=True)
+    assert fast.times.size == slow.times.size > 350
+    for name in ("object_pose", "object_velocity", "joint_angles", "estimate", "torque"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9)
+    assert np.abs(fast.object_pose[-1] - fast.object_pose[0]).max() > 1e-4  # it did move
