@@ -27,6 +27,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m bench -s
+	MPLBACKEND=Agg $(BIN)/python -m robust_dexterity.sims.bench.summary
 
 clean:
 	rm -rf $(VENV) out .pytest_cache *.egg-info

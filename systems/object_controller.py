@@ -351,10 +351,9 @@ class _FastLaw:
         self.half = float(g.r0 + g.fingertip_radius)
         self.r0 = float(g.r0)
         self.normals = [tuple(float(x) for x in OUTWARD_NORMALS[k]) for k in range(2)]
-        self.dirs = np.asarray(CONTACT_DIRECTIONS, dtype=float)
-        self.gain = params.gain
-        self.gain_p, self.gain_d = params.gain[:, :3].copy(), params.gain[:, 3:].copy()
-        self.x_o_eq = params.x_o_eq
+        self.dirs = np.asarray(CONTACT_DIRECTIONS, dtype=float).tolist()  # (contact, xy, comp)
+        self.gain_rows = params.gain.tolist()
+        self.x_o_eq = params.x_o_eq.tolist()
 
     def _estimate(self, q, v, origin):
         """estimate_object_state(..., with_jacobian=False) on floats; also theta's (c, s)."""
@@ -406,11 +405,11 @@ class _FastLaw:
             theta_dot,
         ]
 
-    def _hand_jacobian(self, q, theta: float) -> np.ndarray:
-        """hand_jacobian(q, theta) = D(theta)^T J_p(q, theta)."""
+    def _hand_jacobian(self, q, theta: float) -> list[list[float]]:
+        """hand_jacobian(q, theta) = D(theta)^T J_p(q, theta), as rows of floats."""
         c, s = math.cos(theta), math.sin(theta)
-        rho, sign = self.rho, self.sign
-        j_p = np.zeros((4, 4))
+        rho, sign, dirs = self.rho, self.sign, self.dirs
+        j_h = [[0.0] * 4 for _ in range(4)]
         for i in range(2):
             qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
             l1, l2 = self.links[i]
@@ -423,13 +422,15 @@ class _FastLaw:
             py = centre_y - rho * (s * nx + c * ny)
             r1x, r1y = l1 * sign[i] * ca, l1 * sa
             r2x, r2y = px - (bx + r1x), py - (by + r1y)
-            j_p[2 * i, 2 * i], j_p[2 * i + 1, 2 * i] = -sign[i] * (r1y + r2y), sign[i] * (r1x + r2x)
-            j_p[2 * i, 2 * i + 1], j_p[2 * i + 1, 2 * i + 1] = -sign[i] * r2y, sign[i] * r2x
-        rot = np.array([[c, -s], [s, c]])
-        d = np.zeros((4, 4))
-        d[0:2, 0:2] = rot @ self.dirs[0]
-        d[2:4, 2:4] = rot @ self.dirs[1]
-        return d.T @ j_p
+            # J_p's 2 x 2 block of finger i (rows x, y; columns the two joints).
+            jxa, jya = -sign[i] * (r1y + r2y), sign[i] * (r1x + r2x)
+            jxb, jyb = -sign[i] * r2y, sign[i] * r2x
+            for k in range(2):  # component k of contact i: world direction R(theta) C_i[:, k]
+                ux = c * dirs[i][0][k] - s * dirs[i][1][k]
+                uy = s * dirs[i][0][k] + c * dirs[i][1][k]
+                j_h[2 * i + k][2 * i] = ux * jxa + uy * jya
+                j_h[2 * i + k][2 * i + 1] = ux * jxb + uy * jyb
+        return j_h
 
     def __call__(self, q, v, reference, object_state=None, rolling_origin=None, feedforward=None):
         params = self.params
@@ -444,30 +445,42 @@ class _FastLaw:
         theta = x_hat[2]
         j_h = self._hand_jacobian(q, theta)
         if origin is None:
-            g_pinv, null = G_HAT_PINV, N_G_HAT[:, 0]
+            s1 = s2 = 0.0
         else:
             rho = self.rho
             dphi1, dphi2 = _distal_angle_changes(q, origin[0])
             dtheta = theta - origin[1]
-            shifts = (rho * (dphi1 - dtheta), -rho * (dphi2 - dtheta))
-            _, g_pinv, null = estimated_grasp_map(shifts, self.r0)
-        x_hat = np.array(x_hat)
-        x_tilde = np.concatenate([x_hat[:3] - self.x_o_eq, x_hat[3:]])
-        e = np.zeros(3)
-        if params.prefilter:
-            ref = np.asarray(reference, dtype=float)
-            e = self.gain_p @ (ref[:3] - self.x_o_eq)
-            if ref.size == 6:
-                e = e + self.gain_d @ ref[3:]
-        wrench = e - self.gain @ x_tilde
+            s1, s2 = rho * (dphi1 - dtheta), -rho * (dphi2 - dtheta)
+        x_tilde = [x_hat[k] - self.x_o_eq[k] for k in range(3)] + x_hat[3:]
+        ref = [float(x) for x in reference] if params.prefilter else []
+        wrench = [0.0, 0.0, 0.0]
+        for r in range(3):
+            row = self.gain_rows[r]
+            u = -sum(row[k] * x_tilde[k] for k in range(6))
+            if ref:
+                u += sum(row[k] * (ref[k] - self.x_o_eq[k]) for k in range(3))
+                if len(ref) == 6:
+                    u += sum(row[3 + k] * ref[3 + k] for k in range(3))
+            wrench[r] = u
         if feedforward is not None:
-            wrench = wrench + np.asarray(feedforward, dtype=float)
+            wrench = [w + float(f) for w, f in zip(wrench, feedforward, strict=True)]
         c, s = math.cos(theta), math.sin(theta)
-        body = np.array([c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]])
-        f_motion = g_pinv @ body
+        b0, b1, b2 = c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]
+        # G^+ body = G^T (G G^T)^-1 body for G = [[0, -1, 0, 1], [1, 0, -1, 0], [r0, s1, r0, -s2]]
+        # (estimated_grasp_map), whose G G^T = [[2, 0, a], [0, 2, 0], [a, 0, cc]] is solved in
+        # closed form.
+        r0 = self.r0
+        a, cc = -(s1 + s2), 2.0 * r0 * r0 + s1 * s1 + s2 * s2
+        det = 2.0 * cc - a * a
+        y0, y1, y2 = (cc * b0 - a * b2) / det, 0.5 * b1, (2.0 * b2 - a * b0) / det
+        f_motion = [y1 + r0 * y2, -y0 + s1 * y2, -y1 + r0 * y2, y0 - s2 * y2]
+        t = -(s1 - s2) / (2.0 * r0)
+        norm = math.sqrt(2.0 * (1.0 + t * t))
+        null = [t / norm, 1.0 / norm, t / norm, 1.0 / norm]
         lam = internal_force(f_motion, params, null)
-        f_command = f_motion + lam * null
-        return j_h.T @ f_command, x_hat, f_command, lam
+        f_command = [f_motion[k] + lam * null[k] for k in range(4)]
+        tau = [sum(j_h[r][k] * f_command[r] for r in range(4)) for k in range(4)]
+        return np.array(tau), np.array(x_hat), np.array(f_command), lam
 
 
 class ObjectStateFeedback(LeafSystem):

@@ -8,7 +8,12 @@ Measured in one run, on this machine:
 2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
 3. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
    (no Python in the loop), whose real-time factor bounds what any controller can reach;
-4. one controller tick (``control_law``) in microseconds, the Python cost per control period.
+4. one controller tick in microseconds: the controller's per-tick fast path against the reference
+   ``control_law`` (the ratio is the speed-up of the tick);
+5. the closed loop with the reference law in the controller (``reference_law=True``), the baseline
+   of the fast path in the same run.
+
+Target (issue 14): the closed loop at 1 kHz with the scenario controller at >= 5x real time.
 """
 
 from __future__ import annotations
@@ -25,9 +30,9 @@ from robust_dexterity.sims.common import bench_main
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.gains import controller_params, nominal_gain
 from robust_dexterity.synthesis.hand_dynamics import equilibrium_torques, inverse_kinematics
-from robust_dexterity.systems.object_controller import control_law
+from robust_dexterity.systems.object_controller import _FastLaw, control_law
 
-TARGET_REAL_TIME_FACTOR = 1.0
+TARGET_REAL_TIME_FACTOR = 5.0
 
 
 def _plant_only_rtf(duration: float) -> float:
@@ -65,6 +70,9 @@ def run(quick: bool = False) -> dict:
         ClosedLoopConfig(ic=1, duration=duration),
         controller_params(nominal_gain(), control_period=2e-3),
     )
+    reference_loop = run_closed_loop(
+        ClosedLoopConfig(ic=1, duration=duration), params, reference_law=True
+    )
     baseline = _plant_only_rtf(duration)
     reference = np.concatenate([XO_EQ, np.zeros(3)])
     origin = (Q_EQ, 0.0)
@@ -73,13 +81,23 @@ def run(quick: bool = False) -> dict:
     for _ in range(ticks):
         control_law(Q_EQ, np.zeros(4), reference, params, None, origin)
     tick_us = 1e6 * (time.perf_counter() - start) / ticks
+    fast = _FastLaw(params)
+    start = time.perf_counter()
+    for _ in range(ticks):
+        fast(Q_EQ, np.zeros(4), reference, None, origin)
+    fast_us = 1e6 * (time.perf_counter() - start) / ticks
     rtf = result.metrics["real_time_factor"]
+    rtf_reference = reference_loop.metrics["real_time_factor"]
     return {
         "closed_loop": {
             "simulated_s": duration,
             "real_time_factor": rtf,
             "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
             "meets_target": float(rtf >= TARGET_REAL_TIME_FACTOR),
+        },
+        "closed_loop_reference_law": {
+            "real_time_factor": rtf_reference,
+            "fast_over_reference": rtf / rtf_reference,
         },
         "closed_loop_500Hz_controller": {
             "real_time_factor": slower.metrics["real_time_factor"],
@@ -89,7 +107,12 @@ def run(quick: bool = False) -> dict:
             "real_time_factor": baseline,
             "closed_loop_over_baseline": rtf / baseline,
         },
-        "controller_tick": {"microseconds": tick_us, "share_of_1ms_period": tick_us / 1000.0},
+        "controller_tick": {
+            "microseconds": fast_us,
+            "reference_law_microseconds": tick_us,
+            "reference_over_fast": tick_us / fast_us,
+            "share_of_1ms_period": fast_us / 1000.0,
+        },
     }
 
 

@@ -7,10 +7,13 @@ docs/synthesis.md). The hand's sampler, which the controllers use, is timed sepa
 is its own.
 
 * direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run);
-* constraint generation alone at N = 16607, 111714 and 10^6, sampling timed separately.
+* constraint generation alone (solve + certificate) at N = 10^4, 10^5, 111714 and 10^6 (scaling:
+  time and peak memory), support verification up to 111714, sampling timed separately.
 
-Targets on 2 cores: N = 111714 in <= 15 s, N = 10^6 in <= 60 s, peak memory <= 1 GB.
-Run: ``python -m sims.bench_scenario [--sizes ...] [--json]`` or ``pytest -m bench``.
+Targets (issue 14, 2 cores): direct / constraint generation >= 50x at N = 1000; N = 111714 end to
+end <= 3 s; its support verification <= 5 s; N = 10^6 end to end <= 20 s with peak memory <= 1 GB.
+Run: ``python -m robust_dexterity.sims.bench.scenario [--sizes ...] [--json]``,
+``pytest -m bench`` (small sizes) or ``make bench`` (the summary table of every benchmark).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_regio
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
 COMPARE_SIZES = (111, 1000)
-CG_SIZES = (16607, 111714, 1_000_000)
+CG_SIZES = (10_000, 100_000, 111_714, 1_000_000)
 
 
 def _batch(n: int, seed: int = 21):
@@ -142,7 +145,7 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", type=int, nargs="*", default=list(CG_SIZES))
     parser.add_argument("--support-up-to", type=int, default=111714)
     parser.add_argument(
-        "--hand-sizes", type=int, nargs="*", default=[111714, 1_000_000], help="hand sampler sizes"
+        "--hand-sizes", type=int, nargs="*", default=[], help="hand sampler sizes (none by default)"
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
