@@ -198,10 +198,17 @@ def _generate(
         bounds = screen.upper_bounds(sol)
         suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
         if suspect.size > full_fraction * pool_mask.sum():
-            v = screen.exact(None, sol)
-            screen.record(None, sol, v)
-            idx = np.flatnonzero(pool_mask)
-            viol = v[idx]
+            if 2 * pool_mask.sum() < pool_mask.size:
+                # A subsample (the presolve): a pass over the pool only.
+                idx = np.flatnonzero(pool_mask)
+                viol = screen.exact(idx, sol)
+                screen.record(idx, sol, viol)
+                v = screen.v_ref  # the pool's rows are the values just computed
+            else:
+                v = screen.exact(None, sol)
+                screen.record(None, sol, v)
+                idx = np.flatnonzero(pool_mask)
+                viol = v[idx]
             if drop_inactive is not None and viol.max() > tol:
                 # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
                 # the smaller set is still the current point (only active constraints carry
@@ -257,6 +264,7 @@ def solve_constraint_generation(
     seed: int = 0,
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[dict], None] | None = None,
+    presolve: int | None = 50_000,
 ) -> ConstraintGenerationResult:
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
@@ -268,7 +276,10 @@ def solve_constraint_generation(
     ``drop_inactive`` removes working-set scenarios whose violation is below
     ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
-    ``support_rtol * |gamma*|``. Raises RegionInfeasibleError when gamma* >= 0.
+    ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None: never), generation first runs on
+    ``presolve`` random scenarios, whose working set then starts the run over all N: the passes
+    over all N, which dominate at large N, drop to the few rounds that the subsample's optimum
+    needs to reach the full one. Raises RegionInfeasibleError when gamma* >= 0.
     """
     t_start = time.perf_counter()
     spec = ProgramSpec() if spec is None else spec
@@ -296,6 +307,15 @@ def solve_constraint_generation(
         drop_inactive=drop_inactive,
     )
     solve_time, rounds = 0.0, 0
+    if presolve is not None and N > 4 * presolve:
+        sub = np.zeros(N, dtype=bool)
+        sub[rng.choice(N, size=presolve, replace=False)] = True
+        sub[working] = True
+        _, working, more_time, more_rounds = _generate(
+            screen, sub, working, require_region=False, history=history, progress=progress, **common
+        )
+        solve_time += more_time
+        rounds += more_rounds
     # Generate on the screen's bounds, then certify with one exact pass over all N at the final
     # point (the screen is only a bound); resume generation if that pass finds a violation.
     while True:

@@ -84,3 +84,15 @@ def test_full_size_programs(n):
     assert cg.certificate <= 1e-7
     verify_solution(A, B, cg.solution, ProgramSpec())
     assert cg.support.size >= 1
+
+
+def test_presolve_on_a_subsample_gives_the_same_optimum(batch):
+    # Generation on 30 random scenarios first, then over all 150 (the path every N > 200 000
+    # takes by default): the same optimum as the direct solve, certified over all N.
+    A, B = batch
+    direct = solve_region_program(A, B, ProgramSpec())
+    cg = solve_constraint_generation(A, B, ProgramSpec(), presolve=30, find_support=False)
+    assert cg.solution.gamma == pytest.approx(direct.gamma, rel=1e-6)
+    assert cg.certificate <= 1e-7
+    assert cg.full_passes >= 1  # the certificate pass covered all 150
+    verify_solution(A, B, cg.solution, ProgramSpec())
