@@ -264,7 +264,7 @@ def solve_constraint_generation(
     seed: int = 0,
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[dict], None] | None = None,
-    presolve: int | None = 50_000,
+    presolve: int | None = None,
 ) -> ConstraintGenerationResult:
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
@@ -276,10 +276,10 @@ def solve_constraint_generation(
     ``drop_inactive`` removes working-set scenarios whose violation is below
     ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
-    ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None: never), generation first runs on
-    ``presolve`` random scenarios, whose working set then starts the run over all N: the passes
-    over all N, which dominate at large N, drop to the few rounds that the subsample's optimum
-    needs to reach the full one. Raises RegionInfeasibleError when gamma* >= 0.
+    ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
+    first runs on ``presolve`` random scenarios, whose working set then starts the run over all N
+    (measured at 10^6 with 50 000: 7 rounds over all N instead of 8, a small gain, because the
+    subsample's optimum is far from the full one). Raises RegionInfeasibleError when gamma* >= 0.
     """
     t_start = time.perf_counter()
     spec = ProgramSpec() if spec is None else spec

@@ -87,8 +87,8 @@ def test_full_size_programs(n):
 
 
 def test_presolve_on_a_subsample_gives_the_same_optimum(batch):
-    # Generation on 30 random scenarios first, then over all 150 (the path every N > 200 000
-    # takes by default): the same optimum as the direct solve, certified over all N.
+    # Generation on 30 random scenarios first, then over all 150 (option presolve): the same
+    # optimum as the direct solve, certified over all N.
     A, B = batch
     direct = solve_region_program(A, B, ProgramSpec())
     cg = solve_constraint_generation(A, B, ProgramSpec(), presolve=30, find_support=False)
