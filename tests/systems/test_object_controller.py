@@ -247,7 +247,7 @@ def test_ports_and_rate():
 @pytest.mark.parametrize("reference_size", [3, 6])
 def test_fast_tick_equals_the_reference_law(rolling, reference_size):
     # The per-tick fast path of ObjectStateFeedback against control_law on 300 random states
-    # around the grasp (whatever the hand's geometry is).
+    # around the grasp (whatever the hand's geometry is), half with a wrench feed-forward.
     from robust_dexterity.systems.object_controller import _FastLaw, control_law
 
     rng = np.random.default_rng(7)
@@ -260,7 +260,8 @@ def test_fast_tick_equals_the_reference_law(rolling, reference_size):
         ref = ref[:reference_size]
         origin = (Q_EQ + rng.normal(scale=0.02, size=4), float(rng.normal(scale=0.05)))
         origin = origin if rolling else None
-        want = control_law(q, v, ref, params, None, origin)
-        got = fast(q, v, ref, None, origin)
+        feedforward = rng.normal(scale=0.1, size=3) if rng.uniform() < 0.5 else None
+        want = control_law(q, v, ref, params, None, origin, feedforward)
+        got = fast(q, v, ref, None, origin, feedforward)
         for a, b in zip(got, want, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
