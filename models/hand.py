@@ -12,9 +12,15 @@ the same link lengths (the issue worked the finger-1-mirrored one, reproduced by
 distal links reach the contacts from inside the object (at IC2 they cut through it); mirroring
 finger 2 puts both elbows outside the object, so each fingertip pushes its face from outside.
 
+Each finger's base is mounted with a fixed tilt tau (``HandGeometry.mount_tilt``) of its zero-angle
+direction: finger 1's proximal link points along e(q1 + tau), finger 2's along the mirror image of
+e(q3 + tau). Without the tilt (tau = 0) the only exact solution of the IC1/IC2 grasp equations has
+the fingers crossing each other below the object; tau = 9 deg gives a V-shaped hand (finger 1 on
+the right, finger 2 on the left, at least 30 mm apart along the paper's motions; models/README.md).
+
 Forward kinematics of the fingertip centre (SI units, S = I for finger 1, diag(-1, 1) for finger 2):
 
-    p_i(q_a, q_b) = b_i + S (l_1 e(q_a) + l_2 e(q_a + q_b)),   e(phi) = (cos phi, sin phi).
+    p_i(q_a, q_b) = b_i + S (l_1 e(q_a + tau) + l_2 e(q_a + q_b + tau)),   e(phi) = (cos phi, sin phi).
 
 The link lengths and bases solve the eight linear equations "the fingertip centre sits one fingertip
 radius behind contact i, along its normal, at IC1 and at IC2" (see :func:`solve_finger_geometry`
@@ -44,6 +50,10 @@ Q_IC2 = np.array([0.6807, 1.7453, 0.6981, 1.7453])  # rad
 XO_IC2 = np.array([-0.0175, 0.0365, 0.0])  # m, m, rad
 
 R0 = 0.0175  # m, half-width of the object (eq. 30)
+# rad, mounting tilt of both fingers' zero-angle directions (our choice, models/README.md): inside
+# the band 5..20 deg where the fingers do not cross and the paper's motions stay reachable, with
+# >= 30 mm between the fingers and sin(q_b) >= 0.76 (a well-conditioned J_h) along them.
+MOUNT_TILT = math.radians(9.0)
 FINGERTIP_RADIUS = 0.005  # m, our choice (the paper's fingers are drawn as lines)
 
 # Contact points and outward face normals in the object frame at delta = 0 (read from G, eq. 30):
@@ -64,15 +74,20 @@ def solve_finger_geometry(
     fingertip_radius: float = FINGERTIP_RADIUS,
     r0: float = R0,
     mirrored: tuple[bool, bool] = FINGER_MIRRORED,
+    mount_tilt: float = MOUNT_TILT,
 ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
     """Base point and link lengths (bx, by, l1, l2) of each finger, in m, such that the fingertip
-    centres sit at contact + radius * outward normal for (Q_EQ, XO_EQ) and (Q_IC2, XO_IC2).
+    centres sit at contact + radius * outward normal for (Q_EQ, XO_EQ) and (Q_IC2, XO_IC2), with
+    the zero-angle directions tilted by ``mount_tilt`` (rad).
 
     Forward kinematics is linear in (bx, by, l1, l2), so each finger is a 4x4 linear system
-    (2 coordinates x 2 grasps). Raises ValueError if the solution has a non-positive length.
+    (2 coordinates x 2 grasps). Raises ValueError naming the tilt if the solution has a
+    non-positive length (the grasps are then unreachable with that tilt).
     """
     if not (0.0 <= fingertip_radius < r0):
         raise ValueError(f"fingertip_radius={fingertip_radius!r} m must lie in [0, r0={r0})")
+    if not (math.isfinite(mount_tilt) and abs(mount_tilt) < math.pi / 2):
+        raise ValueError(f"mount_tilt={mount_tilt!r} rad must be finite and within (-pi/2, pi/2)")
     mirror = np.diag([-1.0, 1.0])
     solutions = []
     for finger in range(2):
@@ -80,17 +95,60 @@ def solve_finger_geometry(
         for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
             q_a, q_b = q[2 * finger : 2 * finger + 2]
             s = mirror if mirrored[finger] else np.eye(2)
-            rows.append(np.column_stack([np.eye(2), s @ _unit(q_a), s @ _unit(q_a + q_b)]))
+            rows.append(
+                np.column_stack(
+                    [np.eye(2), s @ _unit(q_a + mount_tilt), s @ _unit(q_a + q_b + mount_tilt)]
+                )
+            )
             contact = np.array([r0, 0.0]) if finger == 0 else np.array([-r0, 0.0])
             rhs.append(x_o[:2] + contact + fingertip_radius * OUTWARD_NORMALS[finger])
         bx, by, l1, l2 = scipy.linalg.solve(np.vstack(rows), np.concatenate(rhs))
         if min(l1, l2) <= 0.0:
             raise ValueError(
-                f"finger {finger + 1}: the IC1/IC2 grasp equations give non-positive link lengths "
-                f"({l1:.4f}, {l2:.4f}) m for fingertip_radius={fingertip_radius}"
+                f"mount_tilt={mount_tilt!r} rad ({math.degrees(mount_tilt):.2f} deg) makes the "
+                f"IC1/IC2 grasps unreachable: finger {finger + 1} would need non-positive link "
+                f"lengths ({l1:.4f}, {l2:.4f}) m (fingertip_radius={fingertip_radius})"
             )
         solutions.append((float(bx), float(by), float(l1), float(l2)))
     return solutions[0], solutions[1]
+
+
+# The move of Sec. IV-D (40 mm along x, about 11 deg; sign ours, see sims.hand.closed_loop).
+PAPER_MOVE = np.array([0.040, 0.0, -math.radians(11.0)])
+
+
+def paper_motion_poses(n: int = 41) -> np.ndarray:
+    """Object poses (3 n, 3) along the paper's motions: IC1 -> IC2 and the move from each."""
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return np.vstack(
+        [(1 - s) * XO_EQ + s * XO_IC2, XO_EQ + s * PAPER_MOVE, XO_IC2 + s * PAPER_MOVE]
+    )
+
+
+def check_reach(bases, links, fingertip_radius, r0, mount_tilt, poses) -> None:
+    """Raises ValueError naming the tilt when a fingertip cannot reach its contact (delta = 0) at
+    one of the object poses (the fingertip centre must lie strictly between |l1 - l2| and
+    l1 + l2 from its base)."""
+    for finger in range(2):
+        (bx, by), (l1, l2) = bases[finger], links[finger]
+        sign = 1.0 if finger == 0 else -1.0
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        offset = sign * (r0 + fingertip_radius)
+        centre = poses[:, :2] + np.stack([c * offset, s * offset], -1)
+        dist = np.hypot(centre[:, 0] - bx, centre[:, 1] - by)
+        bad = (dist >= l1 + l2) | (dist <= abs(l1 - l2))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(
+                f"mount_tilt={mount_tilt!r} rad ({math.degrees(mount_tilt):.2f} deg) makes the "
+                f"paper's motion unreachable: finger {finger + 1} cannot reach its contact with "
+                f"the object at {np.round(poses[k] * [1e3, 1e3, 1], 4).tolist()} (mm, mm, rad); "
+                "tilts of about 5 to 20 deg work (models/README.md)"
+            )
+
+
+# The default geometry, solved once at import (exact to rounding; a test checks the SDF files).
+_SOLVED = tuple(tuple(round(v, 12) for v in finger) for finger in solve_finger_geometry())
 
 
 @dataclass(frozen=True)
@@ -100,11 +158,14 @@ class HandGeometry:
     inertias are our choice (the paper gives none): uniform rods of 5 kg/m and a 0.3 kg object,
     calibrated so that the paper's D-region is feasible (docs/hand.md, "Calibration")."""
 
-    finger1_base: tuple[float, float] = (-0.02803656995, -0.06261428209)
-    finger1_links: tuple[float, float] = (0.0979639257, 0.05710097793)
-    finger2_base: tuple[float, float] = (0.004621254279, -0.06399421106)
-    finger2_links: tuple[float, float] = (0.1072926386, 0.04904909067)
+    finger1_base: tuple[float, float] = _SOLVED[0][:2]
+    finger1_links: tuple[float, float] = _SOLVED[0][2:]
+    finger2_base: tuple[float, float] = _SOLVED[1][:2]
+    finger2_links: tuple[float, float] = _SOLVED[1][2:]
     fingertip_radius: float = FINGERTIP_RADIUS
+    # rad, tilt of both fingers' zero-angle directions (finger 2 mirrored); bases and links above
+    # are solved for it: change it through HandGeometry.solved(mount_tilt=...).
+    mount_tilt: float = MOUNT_TILT
     # Links are uniform rods: centre of mass at mid-link, izz = m l^2 / 12.
     link_mass_per_length: float = 5.0  # kg/m (calibrated: docs/hand.md "Calibration")
     r0: float = R0  # object half-width (eq. 30)
@@ -124,6 +185,7 @@ class HandGeometry:
             "object_mass": self.object_mass,
             "friction": self.friction,
             "gravity_in_plane": self.gravity_in_plane,
+            "mount_tilt": self.mount_tilt,
         }
         for name, value in {**scalars, "link length": min(lengths)}.items():
             if not math.isfinite(value):
@@ -139,12 +201,27 @@ class HandGeometry:
             )
         if self.friction < 0.0:
             raise ValueError(f"HandGeometry.friction={self.friction!r} must be >= 0")
+        if abs(self.mount_tilt) >= math.pi / 2:
+            raise ValueError(
+                f"HandGeometry.mount_tilt={self.mount_tilt!r} rad must lie in (-pi/2, pi/2)"
+            )
 
     @classmethod
-    def solved(cls, fingertip_radius: float = FINGERTIP_RADIUS, **kwargs) -> HandGeometry:
-        """A geometry whose lengths and bases solve the IC1/IC2 grasp equations for this radius."""
+    def solved(
+        cls, fingertip_radius: float = FINGERTIP_RADIUS, mount_tilt: float = MOUNT_TILT, **kwargs
+    ) -> HandGeometry:
+        """A geometry whose lengths and bases solve the IC1/IC2 grasp equations for this radius
+        and mounting tilt; raises ValueError naming the tilt when the grasps are unreachable."""
         (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(
-            fingertip_radius, kwargs.get("r0", R0)
+            fingertip_radius, kwargs.get("r0", R0), mount_tilt=mount_tilt
+        )
+        check_reach(
+            [(b1x, b1y), (b2x, b2y)],
+            [(l11, l12), (l21, l22)],
+            fingertip_radius,
+            kwargs.get("r0", R0),
+            mount_tilt,
+            paper_motion_poses(),
         )
         return cls(
             finger1_base=(b1x, b1y),
@@ -152,6 +229,7 @@ class HandGeometry:
             finger2_base=(b2x, b2y),
             finger2_links=(l21, l22),
             fingertip_radius=fingertip_radius,
+            mount_tilt=mount_tilt,
             **kwargs,
         )
 
@@ -163,6 +241,27 @@ class HandGeometry:
     @property
     def links(self) -> np.ndarray:
         return np.array([self.finger1_links, self.finger2_links])
+
+    def finger_points(self, q) -> np.ndarray:
+        """Base, middle joint and fingertip centre of each finger in the world plane, (2, 3, 2) in
+        m, at joint angles q (4,) (the drawing's and ``rdex hand info``'s points)."""
+        q = np.asarray(q, dtype=float)
+        points = []
+        for i in range(2):
+            sign = -1.0 if FINGER_MIRRORED[i] else 1.0
+            a, ab = q[2 * i] + self.mount_tilt, q[2 * i] + q[2 * i + 1] + self.mount_tilt
+            base = np.asarray(self.bases[i])
+            elbow = base + self.links[i][0] * np.array([sign * math.cos(a), math.sin(a)])
+            tip = elbow + self.links[i][1] * np.array([sign * math.cos(ab), math.sin(ab)])
+            points.append([base, elbow, tip])
+        return np.array(points)
+
+    def object_corners(self, x_o) -> np.ndarray:
+        """The object's four corners in the world plane (4, 2) in m, counter-clockwise."""
+        w, h = self.r0, self.object_height / 2
+        c, s = math.cos(x_o[2]), math.sin(x_o[2])
+        local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]])
+        return local @ np.array([[c, -s], [s, c]]).T + np.asarray(x_o[:2], dtype=float)
 
     @property
     def link_masses(self) -> np.ndarray:
@@ -276,7 +375,7 @@ def finger_sdf(
       </collision>"""
     return f"""<?xml version="1.0"?>
 <!-- Generated by models/hand.py (finger_sdf); regenerate with
-     `python -m models.hand` after changing HandGeometry defaults. -->
+     `python -m robust_dexterity.models.hand` after changing HandGeometry defaults. -->
 <sdf version="1.9" xmlns:drake="http://drake.mit.edu">
   <model name="{name}">
     <link name="base">
@@ -358,11 +457,13 @@ def write_model_files(directory: Path = MODELS_DIR) -> list[Path]:
 
 
 def finger_base_pose(geometry: HandGeometry, finger: int) -> RigidTransform:
-    """World pose of finger ``finger`` (0 or 1)'s base frame; a mirrored finger's is R_y(pi)."""
+    """World pose of finger ``finger`` (0 or 1)'s base frame: R_z(tau) for finger 1, and
+    R_y(pi) R_z(tau) for the mirrored finger 2 (its local x axis then points along (-cos tau,
+    sin tau) and its joints turn about -z)."""
     bx, by = geometry.bases[finger]
-    rotation = RotationMatrix.MakeYRotation(math.pi) if FINGER_MIRRORED[finger] else None
-    if rotation is None:
-        return RigidTransform([bx, by, 0.0])
+    rotation = RotationMatrix.MakeZRotation(geometry.mount_tilt)
+    if FINGER_MIRRORED[finger]:
+        rotation = RotationMatrix.MakeYRotation(math.pi) @ rotation
     return RigidTransform(rotation, [bx, by, 0.0])
 
 

@@ -116,7 +116,7 @@ def fingertip_centres(q, geometry: HandGeometry = DEFAULT_GEOMETRY):
     q = _check_shape("q", q, 4)
     centres = []
     for i in range(2):
-        qa, qb = q[..., 2 * i], q[..., 2 * i + 1]
+        qa, qb = q[..., 2 * i] + geometry.mount_tilt, q[..., 2 * i + 1]
         l1, l2 = geometry.links[i]
         local = np.stack(
             [l1 * np.cos(qa) + l2 * np.cos(qa + qb), l1 * np.sin(qa) + l2 * np.sin(qa + qb)], -1
@@ -124,6 +124,21 @@ def fingertip_centres(q, geometry: HandGeometry = DEFAULT_GEOMETRY):
         local = local * np.array([_MIRROR_SIGN[i], 1.0])
         centres.append(geometry.bases[i] + local)
     return np.stack(centres, axis=-2)
+
+
+def fingertip_centre_jacobian(q, geometry: HandGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+    """d(fingertip centres)/dq (4, 4) for one q (4,): rows [c1x c1y c2x c2y], the derivative of
+    :func:`fingertip_centres` (mounting tilt included); a per-tick call, so no validation."""
+    jac = np.zeros((4, 4))
+    for i in range(2):
+        qa = q[2 * i] + geometry.mount_tilt
+        qab = qa + q[2 * i + 1]
+        l1, l2 = geometry.links[i]
+        sign = _MIRROR_SIGN[i]
+        d_b = l2 * np.array([-sign * np.sin(qab), np.cos(qab)])
+        jac[2 * i : 2 * i + 2, 2 * i] = l1 * np.array([-sign * np.sin(qa), np.cos(qa)]) + d_b
+        jac[2 * i : 2 * i + 2, 2 * i + 1] = d_b
+    return jac
 
 
 def grasp_centre_targets(x_o, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY):
@@ -159,7 +174,7 @@ def inverse_kinematics(x_o, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY
             )
         qb = np.arccos(cos_b)
         qa = _atan2(t[..., 1], t[..., 0]) - _atan2(l2 * np.sin(qb), l1 + l2 * np.cos(qb))
-        q += [qa, qb]
+        q += [qa - geometry.mount_tilt, qb]
     return np.stack(q, axis=-1)
 
 
@@ -203,7 +218,7 @@ def _contact_kinematics(q, theta, geometry):
     jac = np.zeros((*np.shape(q)[:-1], 4, 4), dtype=np.result_type(q, theta, float))
     arms = []
     for i in range(2):
-        qa = q[..., 2 * i]
+        qa = q[..., 2 * i] + geometry.mount_tilt
         l1 = geometry.links[i][0]
         elbow = geometry.bases[i] + l1 * np.stack([_MIRROR_SIGN[i] * np.cos(qa), np.sin(qa)], -1)
         r1 = elbow - geometry.bases[i]
@@ -309,7 +324,8 @@ def finger_gravity(q, geometry: HandGeometry = DEFAULT_GEOMETRY):
     for i in range(2):
         l1, l2 = geometry.links[i]
         m1, m2 = geometry.link_masses[i]
-        ca, cab = np.cos(q[..., 2 * i]), np.cos(q[..., 2 * i] + q[..., 2 * i + 1])
+        qa = q[..., 2 * i] + geometry.mount_tilt  # the link's angle from the world x axis
+        ca, cab = np.cos(qa), np.cos(qa + q[..., 2 * i + 1])
         tau += [-g * (m1 * l1 / 2 * ca + m2 * (l1 * ca + l2 / 2 * cab)), -g * m2 * l2 / 2 * cab]
     return np.stack(tau, axis=-1)
 

@@ -43,6 +43,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models.hand import (
+    PAPER_MOVE,
     Q_EQ,
     Q_IC2,
     XO_EQ,
@@ -59,7 +60,7 @@ from robust_dexterity.systems.object_controller import ObjectControllerParams, O
 # Paper Sec. IV-D: initial conditions (q0 rad, x_o0 m, m, rad), zero velocities.
 INITIAL_CONDITIONS = {1: (Q_EQ, XO_EQ), 2: (Q_IC2, XO_IC2)}
 # The move of Sec. IV: 40 mm along x and about 11 deg (sign ours, see the module docstring).
-MOVE = np.array([0.040, 0.0, -math.radians(11.0)])
+MOVE = PAPER_MOVE.copy()
 CONTROLLERS = ("delta", "feas", "opt")
 
 

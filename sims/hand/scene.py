@@ -11,13 +11,13 @@ from pydrake.geometry import MeshcatVisualizer
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from robust_dexterity.models.hand import (
-    FINGER_MIRRORED,
     Q_EQ,
     Q_IC2,
     XO_EQ,
     XO_IC2,
     HandGeometry,
     add_hand_and_object,
+    paper_motion_poses,
 )
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -43,6 +43,70 @@ from robust_dexterity.synthesis.scenarios import (
     sample_scenarios,
 )
 
+GRASPS = {"IC1": (Q_EQ, XO_EQ), "IC2": (Q_IC2, XO_IC2)}
+
+
+def grasp_points(q, x_o, geometry: HandGeometry) -> dict:
+    """The planar points of a grasp in mm: each finger's [base, middle joint, fingertip centre]
+    and the object's four corners, so the drawing can be checked numerically."""
+    points = geometry.finger_points(q) * 1e3
+    return {
+        "finger_1": points[0].tolist(),
+        "finger_2": points[1].tolist(),
+        "object_corners": (geometry.object_corners(x_o) * 1e3).tolist(),
+    }
+
+
+def _segment_distance(p0, p1, a0, a1) -> float:
+    """Distance between planar segments p0-p1 and a0-a1 (0 when they intersect)."""
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    if cross(p0, p1, a0) * cross(p0, p1, a1) < 0 and cross(a0, a1, p0) * cross(a0, a1, p1) < 0:
+        return 0.0
+
+    def point(x, a, b):
+        ab = b - a
+        t = np.clip((x - a) @ ab / (ab @ ab), 0.0, 1.0)
+        return float(np.linalg.norm(x - a - t * ab))
+
+    return min(point(p0, a0, a1), point(p1, a0, a1), point(a0, p0, p1), point(a1, p0, p1))
+
+
+def motion_paths(n: int = 41) -> dict:
+    """Object poses (n, 3) along the paper's motions: IC1 -> IC2 (the grasp path) and the move of
+    Sec. IV-D from IC1 and from IC2, straight lines in x_o (``models.hand.paper_motion_poses``)."""
+    poses = paper_motion_poses(n)
+    return {"IC1->IC2": poses[:n], "IC1 move": poses[n : 2 * n], "IC2 move": poses[2 * n :]}
+
+
+def hand_clearances(geometry: HandGeometry, poses) -> dict:
+    """Smallest distances (m) over object poses (n, 3), fingers at IK(pose): between any link of
+    finger 1 and any link of finger 2 (0: they cross), and between any link and the object
+    rectangle (a link ending inside it counts as -1: it passes through). Links are the segments
+    base-middle joint and middle joint-fingertip centre; the fingertip disc itself touches the
+    face, so the distal segment's distance to the object is at most the fingertip radius."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    q = inverse_kinematics(poses, 0.0, geometry)
+    fingers, link_object = math.inf, math.inf
+    for x_o, q_k in zip(poses, q, strict=True):
+        pts = geometry.finger_points(q_k)
+        corners = geometry.object_corners(x_o)
+        links = [(pts[i][j], pts[i][j + 1]) for i in range(2) for j in range(2)]
+        for a in links[:2]:
+            for b in links[2:]:
+                fingers = min(fingers, _segment_distance(*a, *b))
+        c, s = math.cos(x_o[2]), math.sin(x_o[2])
+        for a, b in links:
+            inside = False
+            for p in (a, b):
+                local = np.array([[c, s], [-s, c]]) @ (p - x_o[:2])
+                inside |= abs(local[0]) < geometry.r0 and abs(local[1]) < geometry.object_height / 2
+            edges = [_segment_distance(a, b, corners[k], corners[(k + 1) % 4]) for k in range(4)]
+            link_object = min(link_object, -1.0 if inside else min(edges))
+    return {"between_fingers_m": fingers, "link_to_object_m": link_object}
+
 
 def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000, seed: int = 0):
     """Geometry, G, J_h, M and the linearization at the design equilibrium, the uncertainty sets,
@@ -66,7 +130,18 @@ def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000,
             "object": geometry.object_mass,
             "object_izz": geometry.object_inertia,
         },
-        "grasps": {"q_eq": Q_EQ, "x_o_eq": XO_EQ, "q_ic2": Q_IC2, "x_o_ic2": XO_IC2},
+        "grasps": {
+            "q_eq": Q_EQ,
+            "x_o_eq": XO_EQ,
+            "q_ic2": Q_IC2,
+            "x_o_ic2": XO_IC2,
+            "mount_tilt_deg": math.degrees(geometry.mount_tilt),
+            **{name: grasp_points(q, x_o, geometry) for name, (q, x_o) in GRASPS.items()},
+        },
+        "clearances_mm_along_motions": {
+            name: {k: v * 1e3 for k, v in hand_clearances(geometry, poses).items()}
+            for name, poses in motion_paths().items()
+        },
         "grasp_map_G0": G_HAT,
         "grasp_pinv_G0": G_HAT_PINV,
         "grasp_null_space_G0": N_G_HAT[:, 0],
@@ -121,31 +196,16 @@ def draw_hand(ax, q, x_o, geometry=None, *, color="C3", label=None):
     import matplotlib.patches as patches
 
     geometry = HandGeometry() if geometry is None else geometry
-    for i in range(2):
-        base = np.array(geometry.bases[i])
-        qa, qb = q[2 * i], q[2 * i + 1]
-        sign = -1.0 if FINGER_MIRRORED[i] else 1.0
-        l1, l2 = geometry.links[i]
-        elbow = base + l1 * np.array([sign * np.cos(qa), np.sin(qa)])
-        tip = elbow + l2 * np.array([sign * np.cos(qa + qb), np.sin(qa + qb)])
-        pts = np.array([base, elbow, tip]) * 1e3
+    for i, pts in enumerate(geometry.finger_points(q) * 1e3):
+        tip = pts[2] / 1e3
         ax.plot(
             pts[:, 0], pts[:, 1], "-o", color=color, lw=2, ms=3, label=label if i == 0 else None
         )
         ax.add_patch(
             patches.Circle(tip * 1e3, geometry.fingertip_radius * 1e3, fill=False, color=color)
         )
-    w, h = 2 * geometry.r0 * 1e3, geometry.object_height * 1e3
-    corners = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2
-    c, s = math.cos(x_o[2]), math.sin(x_o[2])
-    rot = np.array([[c, -s], [s, c]])
     ax.add_patch(
-        patches.Polygon(
-            corners @ rot.T + np.array(x_o[:2]) * 1e3,
-            closed=True,
-            fill=False,
-            color="k",
-        )
+        patches.Polygon(geometry.object_corners(x_o) * 1e3, closed=True, fill=False, color="k")
     )
 
 

@@ -27,31 +27,66 @@ def _plant(geometry=None):
     return plant, handles
 
 
-def test_point_fingertip_solution_matches_the_issue():
-    # The issue's numbers (mm) for point-like fingertips, with finger 1 measured mirrored.
-    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(0.0, mirrored=(True, False))
+def test_untilted_point_fingertip_solution_matches_the_earlier_issue():
+    # Without a mounting tilt (tau = 0) and with point fingertips, finger 1 measured mirrored: the
+    # earlier issue's numbers (mm). That hand and its finger-2-mirrored twin cross below the object.
+    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(
+        0.0, mirrored=(True, False), mount_tilt=0.0
+    )
     np.testing.assert_allclose(
         np.array([b1x, b1y, l11, l12]) * 1e3, [33.0, -62.6, 98.0, 57.1], atol=0.06
     )
     np.testing.assert_allclose(
         np.array([b2x, b2y, l21, l22]) * 1e3, [-79.6, -64.0, 107.3, 49.1], atol=0.06
     )
-    # Our convention (finger 2 mirrored): same link lengths, each base reflected about the vertical
-    # line through its contact (x = 0 and x = -35 mm at IC1 and IC2).
-    (c1x, c1y, m11, m12), (c2x, c2y, m21, m22) = solve_finger_geometry(0.0)
+    (c1x, c1y, m11, m12), (c2x, c2y, m21, m22) = solve_finger_geometry(0.0, mount_tilt=0.0)
     np.testing.assert_allclose([m11, m12, m21, m22], [l11, l12, l21, l22], rtol=1e-12)
     np.testing.assert_allclose([c1x, c1y, c2x, c2y], [-b1x, b1y, -0.070 - b2x, b2y], atol=1e-12)
+    assert c1x < c2x  # finger 1 (right contact) has its base left of finger 2's: crossed
 
 
-def test_elbows_stay_outside_the_object():
-    """Each distal link reaches its face from outside: at IC1 and IC2 the elbow of finger 1 is to
-    the right of the +x face and that of finger 2 to the left of the -x face."""
+def test_tilted_solution_matches_the_issue_at_9_degrees():
+    # Issue 12's numbers (mm) for tau = 9 deg, 5 mm fingertips, finger 2 mirrored.
+    (b1x, b1y, l11, l12), (b2x, b2y, l21, l22) = solve_finger_geometry(
+        0.005, mount_tilt=np.radians(9.0)
+    )
+    np.testing.assert_allclose(
+        np.array([b1x, b1y, l11, l12]) * 1e3, [3.412, -60.967, 84.785, 65.024], atol=6e-4
+    )
+    np.testing.assert_allclose(
+        np.array([b2x, b2y, l21, l22]) * 1e3, [-26.537, -62.635, 93.324, 55.727], atol=6e-4
+    )
+    g = HandGeometry()
+    assert g.mount_tilt == pytest.approx(np.radians(9.0))
+    assert g.finger1_base[0] > g.finger2_base[0]  # V-shaped: finger 1 on the right
+
+
+def test_elbows_stay_outside_the_object_and_bases_below_it():
+    """Each distal link reaches its face from outside: at IC1 and IC2 the middle joint of finger 1
+    is to the right of the +x face and that of finger 2 to the left of the -x face; both bases sit
+    below the object's lowest edge."""
     g = HandGeometry()
     for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
-        elbow_1 = g.finger1_base[0] + g.finger1_links[0] * np.cos(q[0])
-        elbow_2 = g.finger2_base[0] - g.finger2_links[0] * np.cos(q[2])
-        assert elbow_1 > x_o[0] + g.r0 + g.fingertip_radius
-        assert elbow_2 < x_o[0] - g.r0 - g.fingertip_radius
+        points = g.finger_points(q)
+        assert points[0, 1, 0] > x_o[0] + g.r0 + g.fingertip_radius
+        assert points[1, 1, 0] < x_o[0] - g.r0 - g.fingertip_radius
+        assert points[:, 0, 1].max() < x_o[1] - g.object_height / 2
+        np.testing.assert_allclose(
+            points[:, 2],
+            [
+                x_o[:2] + np.array([g.r0 + g.fingertip_radius, 0]),
+                x_o[:2] - np.array([g.r0 + 0.005, 0]),
+            ],
+            atol=1e-9,
+        )
+
+
+@pytest.mark.parametrize("tilt_deg", [-80.0, 30.0, 60.0])
+def test_a_tilt_that_makes_the_grasps_unreachable_is_an_error_naming_it(tilt_deg):
+    with pytest.raises(ValueError, match="mount_tilt"):
+        HandGeometry.solved(mount_tilt=np.radians(tilt_deg))
+    with pytest.raises(ValueError, match="mount_tilt"):
+        HandGeometry(mount_tilt=2.0)
 
 
 def test_defaults_are_the_solved_geometry():
