@@ -57,6 +57,7 @@ from pydrake.systems.framework import LeafSystem
 from robust_dexterity.models.hand import FINGER_MIRRORED, XO_EQ, HandGeometry
 from robust_dexterity.synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
+    fingertip_centre_jacobian,
     fingertip_centres,
     hand_jacobian,
     object_level_gravity,
@@ -142,17 +143,8 @@ class ObjectControllerParams:
 
 
 def _centre_jacobian(q, geometry: HandGeometry) -> np.ndarray:
-    """d(fingertip centres)/dq (4, 4): rows [c1x c1y c2x c2y], forward kinematics of
-    ``synthesis.hand_dynamics.fingertip_centres`` differentiated."""
-    jac = np.zeros((4, 4))
-    for i in range(2):
-        qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
-        l1, l2 = geometry.links[i]
-        sign = -1.0 if FINGER_MIRRORED[i] else 1.0
-        d_b = l2 * np.array([-sign * math.sin(qab), math.cos(qab)])
-        jac[2 * i : 2 * i + 2, 2 * i] = l1 * np.array([-sign * math.sin(qa), math.cos(qa)]) + d_b
-        jac[2 * i : 2 * i + 2, 2 * i + 1] = d_b
-    return jac
+    """d(fingertip centres)/dq (4, 4): rows [c1x c1y c2x c2y] (mounting tilt included)."""
+    return fingertip_centre_jacobian(q, geometry)
 
 
 def _distal_angle_changes(q, q_origin) -> tuple[float, float]:
