@@ -533,3 +533,254 @@ def linearize(
     x_star = np.concatenate([xi.x_o, np.zeros_like(xi.x_o)], axis=-1)
     v = f_star + np.einsum("nij,nj->ni", a, x_eq - x_star)
     return a, b, v
+
+
+# ---- the design model of the loop as implemented (law (3) re-evaluated every tick) ----------------
+
+DESIGN_MODELS = ("implemented", "paper")
+# The loop's squeeze policy (systems.object_controller.ObjectControllerParams defaults): nominal
+# normal force, friction coefficient, cone margin and minimum normal force of the cone QP.
+LOOP_NORMAL_FORCE = 0.2  # N per contact
+LOOP_CONE_MARGIN = 0.7
+LOOP_MIN_NORMAL_FORCE = 0.05  # N
+
+
+def check_design_model(design_model: str) -> str:
+    if design_model not in DESIGN_MODELS:
+        raise ValueError(f"design_model={design_model!r}; valid: {', '.join(DESIGN_MODELS)}")
+    return design_model
+
+
+def estimated_pose(q, geometry: HandGeometry = DEFAULT_GEOMETRY):
+    """The loop's object-pose estimate from the joint angles (S+(3,)): the fixed-contact closure of
+    G_hat = G(0) (``systems.object_controller.estimate_object_state`` without rolling): midpoint
+    of the fingertip centres and the direction from centre 2 to centre 1. Complex-step safe."""
+    centres = fingertip_centres(q, geometry)
+    d = centres[..., 0, :] - centres[..., 1, :]
+    mid = 0.5 * (centres[..., 0, :] + centres[..., 1, :])
+    return np.concatenate([mid, _atan2(d[..., 1], d[..., 0])[..., None]], axis=-1)
+
+
+def implemented_law_forces(q, wrench, normal_force, geometry: HandGeometry = DEFAULT_GEOMETRY):
+    """(tau S+(4,), f_command S+(4,)) of law (3) as the loop applies it, for a commanded world
+    wrench (S+(3,), u + feed-forward) at joint angles q: J_h and theta_hat at the estimated pose,
+    f = G_hat^+ diag(R(theta_hat), 1)^T wrench + lambda N_G with the nominal squeeze (the cone QP's
+    solution wherever its constraints are inactive, checked by :func:`check_loop_squeeze`)."""
+    x_hat = estimated_pose(q, geometry)
+    j_h = hand_jacobian(q, x_hat, geometry)
+    c, s = np.cos(x_hat[..., 2]), np.sin(x_hat[..., 2])
+    body = np.stack(
+        [
+            c * wrench[..., 0] + s * wrench[..., 1],
+            -s * wrench[..., 0] + c * wrench[..., 1],
+            wrench[..., 2],
+        ],
+        axis=-1,
+    )
+    lam = np.asarray(normal_force) / float(N_G_HAT[1, 0])
+    f = np.einsum("ij,...j->...i", G_HAT_PINV, body) + lam[..., None] * N_G_HAT[:, 0]
+    return np.einsum("...ji,...j->...i", j_h, f), f
+
+
+def check_loop_squeeze(
+    f_command, friction: float, cone_margin=LOOP_CONE_MARGIN, min_normal=LOOP_MIN_NORMAL_FORCE
+):
+    """Raises ValueError when a commanded contact force leaves the friction cone (with margin
+    mu_c = cone_margin * friction) or its normal part falls below the loop's minimum."""
+    f = _real(f_command).reshape(-1, 4)
+    mu_c = cone_margin * friction
+    for i in range(2):
+        t, n = f[:, 2 * i], f[:, 2 * i + 1]
+        bad = (np.abs(t) > mu_c * n) | (n < min_normal)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(
+                f"squeeze outside the friction cone: contact {i + 1} force (t, n) = "
+                f"({t[k]:.4g}, {n[k]:.4g}) N needs |t| <= mu_c n with mu_c = {mu_c:.3g} "
+                f"(friction {friction} x margin {cone_margin}) and n >= {min_normal} N; "
+                "raise the normal force"
+            )
+
+
+def _finger_blocks(q, theta_plant, theta_law, geometry):
+    """Per finger i: (J_p block (..., 2, 2) at the plant's contact point, J_p block at the law's
+    contact point, lever arm R(theta) c_i is added by the caller). The contact-point Jacobian is
+    block-diagonal (finger i moves only contact i), so every solve below is a closed-form 2x2."""
+    out = []
+    for i in range(2):
+        sign = _MIRROR_SIGN[i]
+        qa = q[..., 2 * i] + geometry.mount_tilt
+        qab = qa + q[..., 2 * i + 1]
+        (l1, l2), base = geometry.links[i], geometry.bases[i]
+        ex, ey = base[0] + l1 * sign * np.cos(qa), base[1] + l1 * np.sin(qa)
+        cx, cy = ex + l2 * sign * np.cos(qab), ey + l2 * np.sin(qab)
+        nx = OUTWARD_NORMALS[i][0]  # the normals are +-x in the object frame
+        blocks = []
+        for theta in (theta_plant, theta_law):
+            # contact point = centre - rho R(theta) nu_i, nu_i = (nx, 0)
+            px = cx - geometry.fingertip_radius * nx * np.cos(theta)
+            py = cy - geometry.fingertip_radius * nx * np.sin(theta)
+            # columns s perp(p - base), s perp(p - elbow); perp(v) = (-v_y, v_x)
+            blocks.append(
+                (
+                    -sign * (py - base[1]),
+                    -sign * (py - ey),
+                    sign * (px - base[0]),
+                    sign * (px - ex),
+                )
+            )
+        out.append(blocks)
+    return out
+
+
+def _law_rhs(x_o, u, delta, normal_force, geometry):
+    """Gamma^T (tau + tau_g,h) + tau_g,o at rest under law (3) (the right-hand side of eq. (1),
+    M x_o_ddot = rhs at x_o_dot = 0), with tau the law's torque for the commanded world wrench u.
+    Elementwise over the batch (no matrix calls), complex-step safe."""
+    theta = x_o[..., 2]
+    q = inverse_kinematics(x_o, delta, geometry, check=False)
+    # The law's estimate under the closure: theta_hat = theta + atan(delta / (2 (r0 + rho))).
+    theta_hat = theta + np.arctan(delta / (2.0 * (geometry.r0 + geometry.fingertip_radius)))
+    blocks = _finger_blocks(q, theta, theta_hat, geometry)
+    ch, sh = np.cos(theta_hat), np.sin(theta_hat)
+    body = (ch * u[..., 0] + sh * u[..., 1], -sh * u[..., 0] + ch * u[..., 1], u[..., 2])
+    lam = normal_force / N_G_HAT[1, 0]
+    f = [sum(G_HAT_PINV[j, k] * body[k] for k in range(3)) + lam * N_G_HAT[j, 0] for j in range(4)]
+    tau_g = finger_gravity(q, geometry) if geometry.gravity_in_plane != 0.0 else None
+    c, s = np.cos(theta), np.sin(theta)
+    contact = contact_points(delta, geometry)
+    fx_total, fy_total, mz_total = 0.0, 0.0, 0.0
+    for i in range(2):
+        (p11, p12, p21, p22), (c11, c12, c21, c22) = blocks[i]
+        # Commanded world force at contact i: R(theta_hat) (t_i d_t + n_i d_n), d from eq. (30).
+        d = CONTACT_DIRECTIONS[i]
+        lx = d[0, 0] * f[2 * i] + d[0, 1] * f[2 * i + 1]
+        ly = d[1, 0] * f[2 * i] + d[1, 1] * f[2 * i + 1]
+        wx, wy = ch * lx - sh * ly, sh * lx + ch * ly
+        # tau_i = J_pc_i^T (wx, wy) (+ gravity), then F_i = J_p_i^{-T} tau_i (2x2 closed form).
+        ta, tb = c11 * wx + c21 * wy, c12 * wx + c22 * wy
+        if tau_g is not None:
+            ta, tb = ta + tau_g[..., 2 * i], tb + tau_g[..., 2 * i + 1]
+        det = p11 * p22 - p12 * p21
+        fx = (p22 * ta - p21 * tb) / det
+        fy = (-p12 * ta + p11 * tb) / det
+        # W_i^T F_i: the force and its moment about the object's centre, arm R(theta) c_i.
+        ax = c * contact[..., i, 0] - s * contact[..., i, 1]
+        ay = s * contact[..., i, 0] + c * contact[..., i, 1]
+        fx_total, fy_total = fx_total + fx, fy_total + fy
+        mz_total = mz_total + ax * fy - ay * fx
+    rhs = np.stack([fx_total + 0 * theta, fy_total + 0 * theta, mz_total + 0 * theta], axis=-1)
+    return rhs + object_gravity(geometry)
+
+
+def _object_mass_at_rest(x_o, delta, geometry):
+    """(M = M_o + Gamma^T M_h Gamma (n,3,3), Gamma (n,4,3), q (n,4)) at rest (real arrays)."""
+    q = inverse_kinematics(x_o, delta, geometry, check=False)
+    jp = _contact_kinematics(q, x_o[..., 2], geometry)[1]
+    w, _ = object_contact_map(x_o, delta, geometry)
+    gamma = np.linalg.solve(jp, w)
+    m_h = finger_mass_matrix(q, geometry)
+    return object_mass_matrix(geometry) + np.swapaxes(gamma, -1, -2) @ m_h @ gamma, gamma, q
+
+
+def _estimate_rate_map(q, gamma, geometry):
+    """C_v (n,3,3) = d x_hat_dot / d x_o_dot at rest: the loop differentiates its estimate along
+    the joint rates, q_dot = Gamma x_o_dot (eq. (2): the material contact points move with the
+    object, while the fingertip centres, which the estimate reads, also turn with the distal
+    links; so C_v differs from the pose map C_p)."""
+    n = q.shape[0]
+    h = 1e-30
+    centres = fingertip_centres(q, geometry)
+    d = centres[:, 0] - centres[:, 1]
+    dd = (d * d).sum(-1)
+    c_v = np.zeros((n, 3, 3))
+    for k in range(3):
+        rate = np.imag(fingertip_centres(q + 1j * h * gamma[:, :, k], geometry)) / h  # (n,2,2)
+        c_v[:, 0:2, k] = 0.5 * (rate[:, 0] + rate[:, 1])
+        d_dot = rate[:, 0] - rate[:, 1]
+        c_v[:, 2, k] = (d[:, 0] * d_dot[:, 1] - d[:, 1] * d_dot[:, 0]) / dd
+    return c_v
+
+
+def linearize_implemented(
+    x_o,
+    delta,
+    normal_force=LOOP_NORMAL_FORCE,
+    geometry: HandGeometry = DEFAULT_GEOMETRY,
+    *,
+    x_eq=None,
+    check_cone: bool = True,
+):
+    """A (n,6,6), B (n,6,3), V (n,6), u* (n,3) of the object-level dynamics (eq. 1) under law (3)
+    as the loop implements it, at operating points at rest (object at x_o, contact offset delta,
+    squeeze ``normal_force`` N per contact), in the coordinates of the loop's estimate x_hat.
+
+    The input u is the world wrench the law is asked for (u = e - L_c x_tilde_hat); the law
+    re-evaluates J_h at (q, theta_hat) and turns u into the object frame by theta_hat, with the
+    nominal squeeze lambda N_G. At rest the object needs u* (the moment of the squeeze at the
+    offset contact, and gravity, if any): rhs(x*, u*) = 0, so A = M^-1 d rhs/dx (complex step;
+    the dM^-1 term multiplies rhs = 0) and B = M^-1 d rhs/du (the law is linear in u). The loop
+    feeds back x_hat = h(x): under the closure theta_hat = theta + atan(delta / (2 (r0 + rho))) and
+    the midpoint is P + R(theta) (0, -delta/2), so C_p = dh/dx_o is exact; its rate estimate is
+    x_hat_dot = C_v x_o_dot (:func:`_estimate_rate_map`). The returned model is (C A C^-1, C B)
+    with C = diag(C_p, C_v): its closed loop A - B L_c has the poles of the loop's
+    linearization (tested against central differences of control_law + eq. (1)). V = f(x*, u = 0) + A (x_eq - x*) in x_hat coordinates, x_eq = [XO_EQ, 0].
+    ``check_cone``: raise ValueError naming the force when the squeeze at u* leaves the friction
+    cone (with the loop's margin) at some point."""
+    if geometry.gravity_in_plane != 0.0:
+        raise ValueError(
+            f"gravity_in_plane={geometry.gravity_in_plane!r}: the implemented-law design model is "
+            "derived for the horizontal hand (0, A.3); with in-plane gravity the loop's cone QP "
+            "raises the squeeze with the load, which it does not linearize (use design_model "
+            "'paper')"
+        )
+    x_o = _check_shape("x_o", np.atleast_2d(np.asarray(x_o, dtype=float)), 3)
+    n = x_o.shape[0]
+    delta = check_delta(np.broadcast_to(np.asarray(delta, dtype=float), (n,)))
+    normal_force = np.broadcast_to(np.asarray(normal_force, dtype=float), (n,))
+    _check_finite("normal_force", normal_force)
+    if (normal_force <= 0).any():
+        raise ValueError(f"normal_force={normal_force.min()!r} N must be positive (pushing)")
+    inverse_kinematics(x_o, delta, geometry)  # every point must be a grasp
+    zero = np.zeros((n, 3))
+    rhs0 = _law_rhs(x_o, zero, delta, normal_force, geometry)
+    k_u = np.zeros((n, 3, 3))
+    for k in range(3):  # rhs is affine in u: exact columns
+        e = np.zeros(3)
+        e[k] = 1.0
+        k_u[:, :, k] = _law_rhs(x_o, zero + e, delta, normal_force, geometry) - rhs0
+    u_star = -np.linalg.solve(k_u, rhs0[..., None])[..., 0]
+    if check_cone:
+        q_star = inverse_kinematics(x_o, delta, geometry)
+        check_loop_squeeze(
+            implemented_law_forces(q_star, u_star, normal_force, geometry)[1], geometry.friction
+        )
+    d_rhs = np.zeros((n, 3, 3))
+    h = 1e-30
+    for k in range(3):
+        step = np.zeros(3, dtype=complex)
+        step[k] = 1j * h
+        d_rhs[:, :, k] = np.imag(_law_rhs(x_o + step, u_star, delta, normal_force, geometry)) / h
+    m, gamma, q_star = _object_mass_at_rest(x_o, delta, geometry)
+    c_p = np.zeros((n, 3, 3))
+    c_p[:, 0, 0] = c_p[:, 1, 1] = c_p[:, 2, 2] = 1.0
+    c_p[:, 0, 2] = 0.5 * delta * np.cos(x_o[:, 2])
+    c_p[:, 1, 2] = 0.5 * delta * np.sin(x_o[:, 2])
+    c_v = _estimate_rate_map(q_star, gamma, geometry)
+    # z = C x with C = diag(C_p, C_v): z_dot = C A C^-1 z + C B u, and u = -L_c z gives
+    # C (A - B L_c C) C^-1, the loop's linearization up to a similarity.
+    a = np.zeros((n, 6, 6))
+    a[:, 0:3, 3:6] = c_p @ np.linalg.inv(c_v)
+    a[:, 3:6, 0:3] = c_v @ np.linalg.solve(m, d_rhs) @ np.linalg.inv(c_p)
+    b = np.zeros((n, 6, 3))
+    b[:, 3:6, :] = c_v @ np.linalg.solve(m, k_u)
+    x_eq = np.concatenate([XO_EQ, np.zeros(3)]) if x_eq is None else np.asarray(x_eq, float)
+    x_hat_pose = x_o.copy()
+    x_hat_pose[:, 0] += 0.5 * delta * np.sin(x_o[:, 2])
+    x_hat_pose[:, 1] -= 0.5 * delta * np.cos(x_o[:, 2])
+    x_hat_pose[:, 2] += np.arctan(delta / (2.0 * (geometry.r0 + geometry.fingertip_radius)))
+    x_hat_star = np.concatenate([x_hat_pose, zero], axis=-1)
+    v = np.zeros((n, 6))
+    v[:, 3:6] = np.einsum("nij,nj->ni", c_v, np.linalg.solve(m, rhs0[..., None])[..., 0])
+    v = v + np.einsum("nij,nj->ni", a, x_eq - x_hat_star)
+    return a, b, v, u_star

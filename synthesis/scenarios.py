@@ -32,10 +32,14 @@ from robust_dexterity.models.hand import XO_EQ, HandGeometry
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
+    LOOP_NORMAL_FORCE,
     OperatingPoints,
+    check_design_model,
     equilibrium_torques,
+    implemented_law_forces,
     inverse_kinematics,
     linearize,
+    linearize_implemented,
 )
 
 # Paper Sec. IV-B: joint operating box (rad) and object height range (m).
@@ -45,10 +49,18 @@ Q_BOX = (
 )
 Y_RANGE = (0.0365, 0.0665)
 # Proposal box for the object pose (x m, y m, theta rad). x and theta are not given by the paper;
-# with the default hand, accepted poses span x in [-41.5, 5.4] mm and theta in [-0.71, 0.66] rad.
-POSE_BOX = (np.array([-0.050, Y_RANGE[0], -0.85]), np.array([0.015, Y_RANGE[1], 0.85]))
-NORMAL_FORCE_RANGE = (0.0025, 0.01)  # N, Xi squeeze per contact (our calibration, docs/hand.md)
-F_N_NOMINAL = 0.005  # N, squeeze at the design equilibrium (our calibration, docs/hand.md)
+# with the default hand, accepted poses span x in [-39.4, 3.2] mm and theta in [-0.84, 0.75] rad.
+POSE_BOX = (np.array([-0.050, Y_RANGE[0], -1.0]), np.array([0.015, Y_RANGE[1], 1.0]))
+# Squeeze per contact. "implemented" design model: the loop's own nominal squeeze (0.2 N,
+# systems.object_controller) on the Delta grid, and half to twice it over Xi (the cone QP raises
+# it when the motion needs). "paper" (torques held): the 5 mN calibration that made the paper's
+# region feasible for that model (docs/hand.md, "Calibration").
+LOOP_SQUEEZE_RANGE = (0.5 * LOOP_NORMAL_FORCE, 2.0 * LOOP_NORMAL_FORCE)  # N
+NORMAL_FORCE_RANGE = (0.0025, 0.01)  # N, Xi squeeze of the paper model (our calibration)
+F_N_NOMINAL = 0.005  # N, design squeeze of the paper model (our calibration, docs/hand.md)
+DEFAULT_SQUEEZE = {"implemented": LOOP_NORMAL_FORCE, "paper": F_N_NOMINAL}
+DEFAULT_SQUEEZE_RANGE = {"implemented": LOOP_SQUEEZE_RANGE, "paper": NORMAL_FORCE_RANGE}
+DEFAULT_DESIGN_MODEL = "implemented"
 DELTA_GRID_SIZE = 46  # C^Delta: 46 grid points (Sec. IV-A)
 CHUNK = 8192
 KINDS = ("delta", "xi")
@@ -56,19 +68,22 @@ KINDS = ("delta", "xi")
 
 @dataclass(frozen=True)
 class ScenarioBatch:
-    """n scenarios: the linear models and the parameters that produced them."""
+    """n scenarios: the linear models and the parameters that produced them. A lean batch
+    (``lean=True`` in the samplers) keeps only A and B (what the program needs); the other
+    arrays are then None."""
 
     kind: str
     A: np.ndarray  # (n, 6, 6)
     B: np.ndarray  # (n, 6, 3), with respect to the object-level input u
-    V: np.ndarray  # (n, 6), offset of eq. (9) about x_eq = [XO_EQ, 0]
-    q: np.ndarray  # (n, 4) rad, q_*
-    x_o: np.ndarray  # (n, 3) m, m, rad, x_o*
-    delta: np.ndarray  # (n,) m
-    tau: np.ndarray  # (n, 4) N m, tau_eq = tau_*
-    normal_force: np.ndarray  # (n,) N, squeeze that defines tau
+    V: np.ndarray | None  # (n, 6), offset of eq. (9) about x_eq = [XO_EQ, 0]
+    q: np.ndarray | None  # (n, 4) rad, q_*
+    x_o: np.ndarray | None  # (n, 3) m, m, rad, x_o*
+    delta: np.ndarray | None  # (n,) m
+    tau: np.ndarray | None  # (n, 4) N m, tau_eq = tau_* (implemented: the law's torque at u*)
+    normal_force: np.ndarray | None  # (n,) N, squeeze that defines tau
     acceptance_rate: float  # accepted / proposed (1 for the Delta grid)
     seed: int | None
+    design_model: str = DEFAULT_DESIGN_MODEL  # "implemented" (law (3)) or "paper" (tau held)
 
     def __len__(self) -> int:
         return self.A.shape[0]
@@ -106,11 +121,24 @@ def in_paper_units(a, b, v=None):
     return (a_p, b_p) if v is None else (a_p, b_p, np.asarray(v) * t)
 
 
-def _batch(kind, x_o, delta, f_n, rate, seed, geometry) -> ScenarioBatch:
-    q = inverse_kinematics(x_o, delta, geometry)
-    tau = equilibrium_torques(x_o, delta, f_n, geometry)
-    a, b, v = linearize(OperatingPoints(x_o, tau, delta), geometry)
-    return ScenarioBatch(kind, a, b, v, q, x_o, delta, tau, f_n, rate, seed)
+def _batch(kind, x_o, delta, f_n, rate, seed, geometry, design_model, lean=False):
+    if design_model == "paper":
+        q = inverse_kinematics(x_o, delta, geometry)
+        tau = equilibrium_torques(x_o, delta, f_n, geometry)
+        a, b, v = linearize(OperatingPoints(x_o, tau, delta), geometry)
+    else:
+        a, b, v, u_star = linearize_implemented(x_o, delta, f_n, geometry)
+        if lean:
+            return ScenarioBatch(
+                kind, a, b, None, None, None, None, None, None, rate, seed, design_model
+            )
+        q = inverse_kinematics(x_o, delta, geometry)
+        tau = implemented_law_forces(q, u_star, f_n, geometry)[0]
+    if lean:
+        return ScenarioBatch(
+            kind, a, b, None, None, None, None, None, None, rate, seed, design_model
+        )
+    return ScenarioBatch(kind, a, b, v, q, x_o, delta, tau, f_n, rate, seed, design_model)
 
 
 def _check_squeeze(normal_force: float) -> float:
@@ -131,16 +159,19 @@ def _check_squeeze_range(normal_force_range) -> tuple[float, float]:
 def delta_grid(
     n: int = DELTA_GRID_SIZE,
     geometry: HandGeometry = DEFAULT_GEOMETRY,
-    normal_force: float = F_N_NOMINAL,
+    normal_force: float | None = None,
+    design_model: str = DEFAULT_DESIGN_MODEL,
 ):
     """The C^Delta scenarios: n evenly spaced delta in Delta at the design equilibrium (squeeze
-    ``normal_force`` N per contact)."""
+    ``normal_force`` N per contact; default: the design model's, ``DEFAULT_SQUEEZE``)."""
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
         raise ValueError(f"n={n!r} must be an integer >= 2 (the paper's grid has 46 points)")
+    check_design_model(design_model)
+    normal_force = DEFAULT_SQUEEZE[design_model] if normal_force is None else normal_force
     f_n = _check_squeeze(normal_force)
     delta = np.linspace(*DELTA_RANGE, n)
     x_o = np.tile(XO_EQ, (n, 1))
-    return _batch("delta", x_o, delta, np.full(n, f_n), 1.0, None, geometry)
+    return _batch("delta", x_o, delta, np.full(n, f_n), 1.0, None, geometry, design_model)
 
 
 def in_joint_box(q) -> np.ndarray:
@@ -166,12 +197,20 @@ def sample_scenarios(
     geometry: HandGeometry = DEFAULT_GEOMETRY,
     *,
     progress: bool = False,
-    normal_force: float = F_N_NOMINAL,
-    normal_force_range: tuple[float, float] = NORMAL_FORCE_RANGE,
+    normal_force: float | None = None,
+    normal_force_range: tuple[float, float] | None = None,
+    design_model: str = DEFAULT_DESIGN_MODEL,
+    lean: bool = False,
 ) -> ScenarioBatch:
     """n i.i.d. scenarios of Delta ("delta": delta uniform at the design equilibrium, squeeze
     ``normal_force``) or of Xi ("xi": see the module docstring, squeeze uniform on
-    ``normal_force_range``); reproducible by ``seed`` and nested in n."""
+    ``normal_force_range``); reproducible by ``seed`` and nested in n. Squeezes default to the
+    design model's (``DEFAULT_SQUEEZE``, ``DEFAULT_SQUEEZE_RANGE``). ``lean`` keeps only A, B."""
+    check_design_model(design_model)
+    if normal_force is None:
+        normal_force = DEFAULT_SQUEEZE[design_model]
+    if normal_force_range is None:
+        normal_force_range = DEFAULT_SQUEEZE_RANGE[design_model]
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r}; valid kinds are {KINDS}")
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
@@ -185,9 +224,15 @@ def sample_scenarios(
         # One draw per sample in order: the first N do not depend on n.
         delta = check_delta(rng.uniform(*DELTA_RANGE, size=n))
         x_o = np.tile(XO_EQ, (n, 1))
-        return _batch(kind, x_o, delta, np.full(n, f_n_design), 1.0, seed, geometry)
+        return _batch(
+            kind, x_o, delta, np.full(n, f_n_design), 1.0, seed, geometry, design_model, lean
+        )
 
-    parts, proposed, accepted, chunk = [], 0, 0, 0
+    names = ("A", "B") if lean else ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
+    shapes = {"A": (6, 6), "B": (6, 3), "V": (6,), "q": (4,), "x_o": (3,), "tau": (4,)}
+    # Preallocated outputs, filled chunk by chunk: no concatenation copy (peak memory = result).
+    out = {name: np.empty((n, *shapes.get(name, ()))) for name in names}
+    proposed, accepted, chunk = 0, 0, 0
     bar = None
     if progress:
         from tqdm import tqdm
@@ -199,7 +244,11 @@ def sample_scenarios(
         # Proposals count up to the last one used, so the rate does not depend on n either.
         proposed += CHUNK if accepted + keep.sum() <= n else int(take[-1]) + 1
         if take.size:
-            parts.append(_batch("xi", x_o[take], delta[take], f_n[take], 0.0, seed, geometry))
+            part = _batch(
+                "xi", x_o[take], delta[take], f_n[take], 0.0, seed, geometry, design_model, lean
+            )
+            for name in names:
+                out[name][accepted : accepted + take.size] = getattr(part, name)
         accepted += take.size
         chunk += 1
         if chunk > 10_000 and accepted == 0:
@@ -208,8 +257,11 @@ def sample_scenarios(
             bar.update(take.size)
     if bar is not None:
         bar.close()
-    fields = {
-        name: np.concatenate([getattr(p, name) for p in parts])
-        for name in ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
-    }
-    return ScenarioBatch(kind="xi", acceptance_rate=accepted / proposed, seed=seed, **fields)
+    fields = {name: out.get(name) for name in shapes.keys() | {"delta", "normal_force"}}
+    return ScenarioBatch(
+        kind="xi",
+        acceptance_rate=accepted / proposed,
+        seed=seed,
+        design_model=design_model,
+        **fields,
+    )

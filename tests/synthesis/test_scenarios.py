@@ -18,11 +18,11 @@ from robust_dexterity.synthesis.scenarios import (
 
 @pytest.fixture(scope="module")
 def xi_batch():
-    return sample_scenarios("xi", 3000, seed=7)
+    return sample_scenarios("xi", 3000, seed=7, design_model="paper")
 
 
 def test_delta_grid_is_the_papers_grid():
-    grid = delta_grid()
+    grid = delta_grid(design_model="paper")
     assert grid.A.shape == (46, 6, 6) and grid.B.shape == (46, 6, 3)
     np.testing.assert_allclose(np.diff(grid.delta), 0.0002)
     assert grid.delta[0] == DELTA_RANGE[0] and grid.delta[-1] == pytest.approx(DELTA_RANGE[1])
@@ -73,18 +73,18 @@ def test_scenarios_are_the_linearization_of_their_parameters(xi_batch):
 
 @pytest.mark.parametrize("kind", ["xi", "delta"])
 def test_seeds_reproduce_and_samples_nest(kind, xi_batch):
-    big = xi_batch if kind == "xi" else sample_scenarios(kind, 3000, seed=7)
+    big = xi_batch if kind == "xi" else sample_scenarios(kind, 3000, seed=7, design_model="paper")
     for n in (1, 17, 2500):  # 2500 spans several proposal chunks of Xi
-        small = sample_scenarios(kind, n, seed=7)
+        small = sample_scenarios(kind, n, seed=7, design_model="paper")
         np.testing.assert_array_equal(small.A, big.A[:n])
         np.testing.assert_array_equal(small.B, big.B[:n])
         np.testing.assert_array_equal(small.delta, big.delta[:n])
-    other = sample_scenarios(kind, 17, seed=8)
+    other = sample_scenarios(kind, 17, seed=8, design_model="paper")
     assert not np.array_equal(other.delta, big.delta[:17])
 
 
 def test_delta_scenarios_are_at_the_design_equilibrium():
-    s = sample_scenarios("delta", 200, seed=3)
+    s = sample_scenarios("delta", 200, seed=3, design_model="paper")
     np.testing.assert_allclose(s.x_o, np.tile(XO_EQ, (200, 1)))
     assert (s.delta >= DELTA_RANGE[0]).all() and (s.delta <= DELTA_RANGE[1]).all()
     assert np.ptp(s.delta) > 0.008  # spreads over Delta
@@ -132,3 +132,25 @@ def test_bad_squeeze_is_refused():
         delta_grid(normal_force=0.0)
     with pytest.raises(ValueError, match="normal_force_range"):
         sample_scenarios("xi", 4, normal_force_range=(0.02, 0.01))
+
+
+def test_implemented_model_scenarios():
+    """The default design model: law (3) linearized (tests/synthesis/test_implemented_model.py),
+    the loop's squeeze (0.2 N on the grid, 0.1-0.4 N over Xi); lean batches keep A and B only."""
+    grid = delta_grid()
+    assert grid.design_model == "implemented"
+    np.testing.assert_allclose(grid.normal_force, 0.2)
+    # At delta = 0 the law leaves no stiffness (the squeeze is in ker G): A = [[0, C_p C_v^-1],
+    # [0, 0]] in the estimate's coordinates, all six poles at 0 (no saddle).
+    k = int(np.argmin(np.abs(grid.delta)))
+    assert abs(grid.delta[k]) < 1e-12
+    np.testing.assert_allclose(grid.A[k, 3:, :3], 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.eigvals(grid.A[k]), 0.0, atol=1e-6)
+    xi = sample_scenarios("xi", 300, seed=7)
+    assert (xi.normal_force >= 0.1).all() and (xi.normal_force <= 0.4).all()
+    lean = sample_scenarios("xi", 300, seed=7, lean=True)
+    np.testing.assert_array_equal(lean.A, xi.A)
+    np.testing.assert_array_equal(lean.B, xi.B)
+    assert lean.x_o is None and lean.V is None
+    with pytest.raises(ValueError, match="design_model"):
+        sample_scenarios("xi", 3, design_model="torque")
