@@ -32,6 +32,7 @@ from robust_dexterity.synthesis.dregion import (
     pole_region_margins,
     verify_solution,
 )
+from robust_dexterity.synthesis.hand_dynamics import check_design_model
 from robust_dexterity.synthesis.scenario_bounds import (
     clopper_pearson_upper,
     margin,
@@ -39,7 +40,12 @@ from robust_dexterity.synthesis.scenario_bounds import (
     sample_size,
     wait_and_judge_epsilon,
 )
-from robust_dexterity.synthesis.scenarios import DELTA_GRID_SIZE, delta_grid, sample_scenarios
+from robust_dexterity.synthesis.scenarios import (
+    DEFAULT_DESIGN_MODEL,
+    DELTA_GRID_SIZE,
+    delta_grid,
+    sample_scenarios,
+)
 from scipy.linalg import matrix_balance
 
 CONTROLLERS = ("delta", "feas", "opt")
@@ -69,6 +75,9 @@ class SynthesisConfig:
     # Solve in balanced state coordinates x = T x_hat (T diagonal, powers of 2): the hand's SI model
     # mixes metres and radians so badly that (27) in raw coordinates leaves gamma* ~ -1e-6.
     balance: bool = True
+    # "implemented": the object-level dynamics under law (3) as the loop runs it (default);
+    # "paper": the torques-held linearization of eqs. (4)-(10) (docs/hand.md, "Design models").
+    design_model: str = DEFAULT_DESIGN_MODEL
 
     def __post_init__(self) -> None:
         ProgramSpec(self.region, self.mu)  # validates mu
@@ -78,6 +87,7 @@ class SynthesisConfig:
             raise ValueError(f"samples must be a positive integer or None, got {self.samples!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        check_design_model(self.design_model)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -111,12 +121,12 @@ def check_controller_name(name: str) -> str:
     return name
 
 
-def model_fingerprint() -> str:
+def model_fingerprint(design_model: str = DEFAULT_DESIGN_MODEL) -> str:
     """Hash of the hand model's linearisations on the Delta grid and a few fixed Xi samples: a gain
-    file made for another model no longer matches."""
+    file made for another model (or another design model) no longer matches."""
 
-    grid = delta_grid()
-    probe = sample_scenarios("xi", 8, seed=987_654)
+    grid = delta_grid(design_model=design_model)
+    probe = sample_scenarios("xi", 8, seed=987_654, design_model=design_model)
     digest = hashlib.sha256()
     for array in (grid.A, grid.B, probe.A, probe.B):
         digest.update(np.round(array, 9).tobytes())
@@ -173,8 +183,10 @@ def balancing_scaling(A: np.ndarray) -> np.ndarray:
 def scenarios_for(name: str, config: SynthesisConfig, n: int, *, progress: bool = False):
 
     if name == "delta":
-        return delta_grid(n)
-    return sample_scenarios("xi", n, seed=config.seed, progress=progress)
+        return delta_grid(n, design_model=config.design_model)
+    return sample_scenarios(
+        "xi", n, seed=config.seed, progress=progress, design_model=config.design_model, lean=True
+    )
 
 
 def synthesize(
@@ -187,7 +199,7 @@ def synthesize(
 ) -> ControllerGains:
     """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata."""
     check_controller_name(name)
-    fingerprint = model_fingerprint() if fingerprint is None else fingerprint
+    fingerprint = model_fingerprint(config.design_model) if fingerprint is None else fingerprint
     need = required_samples(name, config)
     n = need["N"] if (name == "delta" or config.samples is None) else config.samples
     t0 = time.perf_counter()
@@ -197,8 +209,17 @@ def synthesize(
     scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
     shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
     A_hat, B_hat = shell.balanced(batch.A, batch.B)
+    # C^Delta's grid carries no probabilistic guarantee: its support scenarios (one SDP per
+    # removal, and near-duplicate grid points) are not needed, so they are not computed.
+    find_support = name != "delta"
     result = solve_constraint_generation(
-        A_hat, B_hat, spec, solver=config.solver, seed=config.seed, progress=progress
+        A_hat,
+        B_hat,
+        spec,
+        solver=config.solver,
+        seed=config.seed,
+        progress=progress,
+        find_support=find_support,
     )
     check = verify_solution(A_hat, B_hat, result.solution, spec)
     k = int(result.support.size)
@@ -206,6 +227,7 @@ def synthesize(
     metadata = {
         "format": GAIN_FORMAT,
         "controller": name,
+        "design_model": config.design_model,
         "spec_hash": spec_hash(name, config, fingerprint),
         "model_fingerprint": fingerprint,
         "config": config.as_dict(),
@@ -215,8 +237,8 @@ def synthesize(
         "truncated": bool(n < need["N"]),
         "n_decision": need["n_decision"],
         "margin": need["margin"],
-        "support_count": k,
-        "support": result.support.tolist(),
+        "support_count": k if find_support else None,
+        "support": result.support.tolist() if find_support else None,
         "epsilon_a_priori": need["epsilon_a_priori"],
         "epsilon_a_posteriori": (
             None if (name == "delta" or beta is None) else wait_and_judge_epsilon(n, k, beta)
@@ -289,9 +311,17 @@ def validate_gains(
     }
 
 
-def validation_batch(n: int, seed: int = VALIDATION_SEED, *, progress: bool = False):
-
-    return sample_scenarios("xi", n, seed=seed, progress=progress)
+def validation_batch(
+    n: int,
+    seed: int = VALIDATION_SEED,
+    *,
+    progress: bool = False,
+    design_model: str = DEFAULT_DESIGN_MODEL,
+):
+    """Fresh Xi scenarios (A and B only) of the design model, independent of every synthesis."""
+    return sample_scenarios(
+        "xi", n, seed=seed, progress=progress, design_model=design_model, lean=True
+    )
 
 
 def region_outline(region: DRegion, n: int = 200) -> np.ndarray:

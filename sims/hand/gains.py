@@ -87,7 +87,7 @@ def load_gain_file(path, name: str, synthesis=None) -> np.ndarray:
     if name not in CONTROLLERS:
         raise ValueError(f"controller={name!r}; valid: {', '.join(CONTROLLERS)}")
     config = SynthesisConfig() if synthesis is None else synthesis
-    expected = spec_hash(name, config, model_fingerprint())
+    expected = spec_hash(name, config, model_fingerprint(config.design_model))
     gains = load_gains(path, expected)
     return gain_in_si(gains.gain, gains.metadata)
 
@@ -155,7 +155,7 @@ def load_or_synthesize(
     the current configuration and hand model, otherwise synthesized and saved there."""
     config = SynthesisConfig() if config is None else config
     check_controller_name(controller_name)
-    fingerprint = model_fingerprint()
+    fingerprint = model_fingerprint(config.design_model)
     expected = spec_hash(controller_name, config, fingerprint)
     path = gains_path(out_dir, controller_name)
     if path.exists() and not force:

@@ -7,9 +7,11 @@ unchanged), and optionally validates them on fresh samples of Xi with a pole plo
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from robust_dexterity.sims.common import add_output_args, output_dir, print_json, write_json
@@ -23,7 +25,9 @@ from robust_dexterity.synthesis.controllers import (
     validation_batch,
 )
 from robust_dexterity.synthesis.dregion import DRegion
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 from robust_dexterity.synthesis.scenario_bounds import sample_size, sample_size_optimality
+from robust_dexterity.synthesis.scenarios import DEFAULT_DESIGN_MODEL
 
 
 def register(subparsers, name: str, help_text: str) -> None:
@@ -52,6 +56,19 @@ def register(subparsers, name: str, help_text: str) -> None:
         metavar="N",
         help="validate on N fresh Xi samples (independent seed) and plot the poles (0: skip)",
     )
+    parser.add_argument(
+        "--design-model",
+        choices=DESIGN_MODELS,
+        default=DEFAULT_DESIGN_MODEL,
+        help="implemented: law (3) as the loop runs it (default); paper: torques held, eqs. (4)-(10)",
+    )
+    parser.add_argument(
+        "--export-validation",
+        default=None,
+        metavar="FILE.npz",
+        help="with --validate: write A (N,6,6), B (N,6,3), L_c (3,6) per controller, alpha, r, "
+        "theta_deg (closed loop A - B L_c)",
+    )
     parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_output_args(parser)
@@ -66,7 +83,13 @@ def config_from_args(args):
         theta_deg=default.region.theta_deg if args.theta is None else args.theta,
         r=default.region.r if args.r is None else args.r,
     )
-    changes = {"region": region, "samples": args.samples, "seed": args.seed, "solver": args.solver}
+    changes = {
+        "region": region,
+        "samples": args.samples,
+        "seed": args.seed,
+        "solver": args.solver,
+        "design_model": getattr(args, "design_model", DEFAULT_DESIGN_MODEL),
+    }
     if args.epsilon is not None:
         changes["epsilon"] = args.epsilon
     if args.beta is not None:
@@ -131,6 +154,39 @@ def plot_poles(results: list[dict], region, path, max_points: int = 20000):
     return path
 
 
+def check_export_path(path) -> Path:
+    """The export file, checked writable before any work (its folder must exist)."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"--export-validation {path}: the file must end in .npz")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir() or not os.access(folder, os.W_OK) or path.is_dir():
+        raise ValueError(f"--export-validation {path}: cannot write there (no writable folder)")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"--export-validation {path}: the file exists and is not writable")
+    return path
+
+
+def export_validation(path: Path, batch, gains: dict, config) -> Path:
+    """Writes the validation arrays in the coordinates the closed loop A - B L_c is formed in
+    (the design model's, SI; L_c in SI per controller: ``L_c`` for a single controller, and
+    ``L_c_<name>`` for each)."""
+    arrays = {
+        "A": batch.A,
+        "B": batch.B,
+        "alpha": config.region.alpha,
+        "r": config.region.r,
+        "theta_deg": config.region.theta_deg,
+        "design_model": config.design_model,
+        "controllers": np.array(list(gains)),
+    }
+    for name, g in gains.items():
+        arrays[f"L_c_{name}"] = g.gain
+    arrays["L_c"] = next(iter(gains.values())).gain
+    np.savez(path, **arrays)
+    return path
+
+
 def sample_size_line(name: str, need: dict) -> str:
     """The formula's N beside the paper's, with the reading used."""
 
@@ -153,6 +209,11 @@ def run(args) -> int:
 
     config = config_from_args(args)
     names = CONTROLLERS if args.controller == "all" else (args.controller,)
+    export = getattr(args, "export_validation", None)
+    if export is not None:
+        export = check_export_path(export)
+        if not args.validate:
+            raise ValueError(f"--export-validation {export} needs --validate N (N > 0)")
     out = output_dir(args.out)
     report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
     for name in names:
@@ -193,8 +254,12 @@ def run(args) -> int:
                 f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
             )
     if args.validate and gains:
-        batch = validation_batch(args.validate, progress=not args.no_progress)
+        batch = validation_batch(
+            args.validate, progress=not args.no_progress, design_model=config.design_model
+        )
         results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
+        if export is not None:
+            report["validation_export"] = export_validation(export, batch, gains, config)
         figure = plot_poles(results, config.region, out / "synth_poles.png")
         report["validation"] = [{k: v for k, v in r.items() if k != "poles"} for r in results]
         report["validation_figure"] = figure

@@ -55,7 +55,8 @@ def test_load_or_synthesize_reuses_and_regenerates(hand_out):
     config = SynthesisConfig()
     first = load_or_synthesize("delta", tmp_path, config)
     meta = first.metadata
-    assert meta["N"] == 46 and meta["support_count"] >= 1 and meta["certificate"] <= 1e-7
+    assert meta["N"] == 46 and meta["support_count"] is None and meta["certificate"] <= 1e-7
+    assert meta["design_model"] == "implemented"
     assert meta["gamma"] < 0 and meta["verification"]["min_pole_margin"] > 0
     again = load_or_synthesize("delta", tmp_path, config)
     assert again.metadata["created_utc"] == meta["created_utc"]  # reused, not re-solved
@@ -72,9 +73,24 @@ def test_rdex_synth_writes_gains_report_and_pole_plot(hand_out, capsys):
 
     tmp_path = hand_out
     argv = ["synth", "--controller", "delta", "--out", str(tmp_path)]
-    argv += ["--validate", "2000", "--no-progress", "--json"]
+    export = tmp_path / "validation.npz"
+    argv += ["--validate", "2000", "--no-progress", "--json", "--export-validation", str(export)]
     assert cli.main(argv) == 0
     report = json.loads(capsys.readouterr().out)
+    # The exported arrays reproduce the validation independently: poles of A - B L_c.
+    data = np.load(export)
+    assert data["A"].shape == (2000, 6, 6) and data["B"].shape == (2000, 6, 3)
+    assert data["L_c"].shape == (3, 6) and str(data["design_model"]) == "implemented"
+    poles = np.linalg.eigvals(data["A"] - data["B"] @ data["L_c"])
+    alpha, r, theta = float(data["alpha"]), float(data["r"]), np.radians(float(data["theta_deg"]))
+    inside = (
+        (poles.real < -alpha)
+        & (np.abs(poles) < r)
+        & (np.abs(poles.imag) < -poles.real * np.tan(theta))
+    )
+    exits = (~inside).any(axis=1).mean()
+    assert exits == pytest.approx(report["validation"][0]["region_exit_rate"], abs=1e-12)
+    assert poles.real.max() == pytest.approx(report["validation"][0]["max_pole_real"], rel=1e-9)
     meta = report["controllers"]["delta"]
     assert meta["N"] == 46 and meta["gamma"] < 0
     (row,) = report["validation"]
@@ -84,3 +100,15 @@ def test_rdex_synth_writes_gains_report_and_pole_plot(hand_out, capsys):
     png = tmp_path / "synth_poles.png"
     assert png.stat().st_size > 10_000
     assert (tmp_path / "synth_report.json").exists()
+
+
+@pytest.mark.parametrize("path", ["missing_dir/v.npz", "v.txt"])
+def test_unwritable_export_path_is_an_error_before_any_work(tmp_path, capsys, path):
+    from robust_dexterity.sims import cli
+
+    argv = ["synth", "--controller", "feas", "--validate", "10", "--out", str(tmp_path)]
+    argv += ["--export-validation", str(tmp_path / path)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "export-validation" in err and path.split("/")[-1] in err
+    assert not (tmp_path / "gains").exists()  # nothing was synthesized
