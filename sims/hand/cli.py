@@ -35,6 +35,7 @@ from robust_dexterity.sims.hand.scene import (
 )
 from robust_dexterity.synthesis.controllers import SynthesisConfig
 from robust_dexterity.synthesis.dregion import DRegion
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 
 CONTROLLER_CHOICES = ("delta", "feas", "opt", "nominal")
 
@@ -115,20 +116,32 @@ def run_montecarlo_command(args) -> int:
         print_json(report)
     else:
         for name, s in report["summary"].items():
+            rms = s["rms_position_error_mm"] or {"median": math.nan, "p95": math.nan}
+            low, high = s["success_ci99"]
             print(
-                f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs, grasp kept "
-                f"{s['grasp_kept_rate']:.0%}, median RMS error {s['median_rms_position_error_mm']:.2f} mm"
+                f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs (99 % CI "
+                f"{low:.0%}-{high:.0%}), grasp kept {s['grasp_kept_rate']:.0%}, RMS error median "
+                f"{rms['median']:.2f} mm, 95th pct {rms['p95']:.2f} mm"
             )
+        verdict = report["ic2_statement"]
+        print(f"'C^Delta loses stability at IC2': {verdict['verdict']} ({verdict})")
         print(f"written {path}", file=sys.stderr)
     return 0
 
 
 def _synthesis(args):
-    """The synthesis configuration: the paper's D-region unless --r / --mu change it."""
-    if args.r is None and args.mu is None:
+    """The synthesis configuration: the paper's D-region unless --r / --alpha / --mu change it, on
+    the design model of --design-model (implemented by default)."""
+    alpha = getattr(args, "alpha", None)
+    design_model = getattr(args, "design_model", None)
+    if args.r is None and args.mu is None and alpha is None and design_model is None:
         return None
 
     config = SynthesisConfig()
+    if design_model is not None:
+        config = dataclasses.replace(config, design_model=design_model)
+    if alpha is not None:
+        config = dataclasses.replace(config, region=dataclasses.replace(config.region, alpha=alpha))
     if args.r is not None:
         config = dataclasses.replace(config, region=dataclasses.replace(config.region, r=args.r))
     if args.mu is not None:
@@ -143,6 +156,15 @@ def _add_synthesis_args(parser):
     )
     parser.add_argument(
         "--mu", type=float, default=None, help="normalisation bound mu of the synthesis (1)"
+    )
+    parser.add_argument(
+        "--alpha", type=float, default=None, help="D-region decay rate of the synthesis (0.5)"
+    )
+    parser.add_argument(
+        "--design-model",
+        choices=DESIGN_MODELS,
+        default=None,
+        help="model the gains are designed on: implemented (law (3), default) or paper",
     )
 
 

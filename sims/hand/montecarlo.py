@@ -1,9 +1,10 @@
 """Monte Carlo campaign of the closed loop over the contact uncertainty delta and initial grasps.
 
 Run k draws, from ``SeedSequence(seed, spawn_key=(k,))``, delta uniform on Delta = [-4, 5] mm and an
-initial object pose with y uniform on the paper's [36.5, 66.5] mm, x = -17.5 mm + U(-5, 5) mm and
-theta U(-3, 3) deg (zero velocities; the fingers grasp the true object, IK(x_o0, delta)). Every
-controller runs every case. A run succeeds when the grasp is kept (no contact unloaded for more than
+initial grasp around the paper's IC1 (even k) or IC2 (odd k): x_o0 = the IC's pose + (U(-5, 5) mm,
+U(-3, 3) mm clipped to the paper's y range [36.5, 66.5] mm, U(-3, 3) deg), zero velocities, the
+fingers grasping the true object, IK(x_o0, delta); the target is the paper's move from there
+(``closed_loop.MOVE``). Every controller runs every case. A run succeeds when the grasp is kept (no contact unloaded for more than
 20 ms), each contact slides less than ``SLIP_TOLERANCE`` (2 mm) and the RMS tracking errors stay
 below ``RMS_TOLERANCE`` (5 mm) and ``RMS_ANGLE_TOLERANCE`` (5 deg) (see ``sims.hand_closed_loop``).
 
@@ -21,13 +22,36 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
-from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.closed_loop import (
+    INITIAL_CONDITIONS,
+    ClosedLoopConfig,
+    run_closed_loop,
+)
 from robust_dexterity.sims.hand.gains import controller_params
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.scenarios import Y_RANGE
+from scipy.stats import beta as beta_distribution
 
 X_SPREAD = 0.005  # m, +- around the paper's x_o0 = -17.5 mm
+Y_SPREAD = 0.003  # m, +- around the IC's y (clipped to the paper's range)
 THETA_SPREAD = math.radians(3.0)  # rad
+CONFIDENCE = 0.99  # two-sided Clopper-Pearson intervals of the rates
+
+
+def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE):
+    """Two-sided exact binomial interval (lower, upper) of a rate."""
+    if trials == 0:
+        return (0.0, 1.0)
+    a = 1.0 - confidence
+    lower = (
+        0.0 if successes == 0 else beta_distribution.ppf(a / 2, successes, trials - successes + 1)
+    )
+    upper = (
+        1.0
+        if successes == trials
+        else beta_distribution.ppf(1 - a / 2, successes + 1, trials - successes)
+    )
+    return (float(lower), float(upper))
 
 
 @dataclass(frozen=True)
@@ -37,6 +61,7 @@ class MonteCarloCase:
     delta: float
     initial_pose: tuple[float, float, float]
     duration: float
+    ic: int = 1  # the paper's initial condition the grasp is drawn around
 
 
 def draw_cases(runs: int, seed: int, controllers, duration: float) -> list[MonteCarloCase]:
@@ -48,21 +73,28 @@ def draw_cases(runs: int, seed: int, controllers, duration: float) -> list[Monte
     cases = []
     for k in range(runs):
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k,)))
+        ic = 1 if k % 2 == 0 else 2
+        x_ic = INITIAL_CONDITIONS[ic][1]
         delta = float(rng.uniform(*DELTA_RANGE))
+        y_low = max(Y_RANGE[0], x_ic[1] - Y_SPREAD)
+        y_high = min(Y_RANGE[1], x_ic[1] + Y_SPREAD)
         pose = (
-            -0.0175 + float(rng.uniform(-X_SPREAD, X_SPREAD)),
-            float(rng.uniform(*Y_RANGE)),
-            float(rng.uniform(-THETA_SPREAD, THETA_SPREAD)),
+            float(x_ic[0] + rng.uniform(-X_SPREAD, X_SPREAD)),
+            float(rng.uniform(y_low, y_high)),
+            float(x_ic[2] + rng.uniform(-THETA_SPREAD, THETA_SPREAD)),
         )
         for name in controllers:
-            cases.append(MonteCarloCase(k, name, delta, pose, duration))
+            cases.append(MonteCarloCase(k, name, delta, pose, duration, ic))
     return cases
 
 
 def run_case(case: MonteCarloCase, gain) -> dict:
     """One simulation (top-level, so process pools and Dask workers can pickle it)."""
     config = ClosedLoopConfig(
-        ic=1, delta=case.delta, initial_pose=np.array(case.initial_pose), duration=case.duration
+        ic=case.ic,
+        delta=case.delta,
+        initial_pose=np.array(case.initial_pose),
+        duration=case.duration,
     )
     try:
         metrics = run_closed_loop(config, controller_params(np.asarray(gain))).metrics
@@ -82,28 +114,69 @@ def run_case(case: MonteCarloCase, gain) -> dict:
     return {
         "index": case.index,
         "controller": case.controller,
+        "ic": case.ic,
         "delta_mm": case.delta * 1e3,
         "initial_pose": list(case.initial_pose),
         **{k: metrics.get(k) for k in keep},
     }
 
 
+def _rates(rows: list[dict]) -> dict:
+    n = len(rows)
+    out = {"runs": n}
+    for key in ("success", "grasp_kept"):
+        k = sum(bool(r[key]) for r in rows)
+        out[f"{key}_rate"] = k / n if n else math.nan
+        out[f"{key}_ci99"] = clopper_pearson(k, n)
+    rms = np.array([r["rms_position_error_mm"] or math.inf for r in rows if r["completed"]])
+    rms = rms[np.isfinite(rms)]
+    if rms.size:
+        q5, q50, q95 = np.percentile(rms, [5, 50, 95])
+        out["rms_position_error_mm"] = {
+            "mean": float(rms.mean()),
+            "p5": float(q5),
+            "median": float(q50),
+            "p95": float(q95),
+            "max": float(rms.max()),
+            "runs_with_a_value": int(rms.size),
+        }
+    else:
+        out["rms_position_error_mm"] = None
+    return out
+
+
 def _summarize(rows: list[dict], controllers) -> dict:
     summary = {}
     for name in controllers:
         mine = [r for r in rows if r["controller"] == name]
-        n = len(mine)
         summary[name] = {
-            "runs": n,
-            "success_rate": sum(bool(r["success"]) for r in mine) / n if n else math.nan,
-            "grasp_kept_rate": sum(bool(r["grasp_kept"]) for r in mine) / n if n else math.nan,
-            "median_rms_position_error_mm": float(
-                np.median([r["rms_position_error_mm"] or math.inf for r in mine])
-            )
-            if n
-            else math.nan,
+            **_rates(mine),
+            "by_ic": {
+                f"IC{ic}": _rates([r for r in mine if r.get("ic", 1) == ic]) for ic in (1, 2)
+            },
         }
     return summary
+
+
+def ic2_statement(summary: dict, controller: str = "delta") -> dict:
+    """The paper's "C^Delta loses stability at IC2", judged on the campaign: the fraction of IC2
+    runs of ``controller`` that lose the grasp (diverge or let go), with its 99 % interval;
+    reproduced when the interval lies above 1/2, refuted when it lies below, else inconclusive."""
+    if controller not in summary:
+        return {"verdict": "not run", "controller": controller}
+    ic2 = summary[controller]["by_ic"]["IC2"]
+    n = ic2["runs"]
+    lost = n - round(ic2["grasp_kept_rate"] * n) if n else 0
+    low, high = clopper_pearson(lost, n)
+    verdict = "reproduced" if low > 0.5 else "refuted" if high < 0.5 else "inconclusive"
+    return {
+        "controller": controller,
+        "ic2_runs": n,
+        "ic2_grasp_lost": lost,
+        "ic2_grasp_lost_rate": lost / n if n else math.nan,
+        "ic2_grasp_lost_ci99": (low, high),
+        "verdict": verdict,
+    }
 
 
 def default_workers() -> int:
@@ -183,6 +256,7 @@ def run_monte_carlo(
         "duration_s": duration,
         "controllers": list(controllers),
         **backend,
-        "summary": _summarize(rows, controllers),
+        "summary": (summary := _summarize(rows, controllers)),
+        "ic2_statement": ic2_statement(summary),
         "rows": rows,
     }

@@ -18,6 +18,9 @@ def test_draws_are_reproducible_and_inside_the_sets():
     for case in first:
         assert -0.004 <= case.delta <= 0.005
         assert 0.0365 <= case.initial_pose[1] <= 0.0665
+        ic_y = 0.0665 if case.ic == 1 else 0.0365  # drawn around IC1 (even k) or IC2 (odd k)
+        assert abs(case.initial_pose[1] - ic_y) <= 0.003 + 1e-12
+        assert case.ic == (1 if case.index % 2 == 0 else 2)
     with pytest.raises(ValueError, match="runs"):
         draw_cases(0, seed=0, controllers=("a",), duration=1.0)
 
@@ -49,6 +52,9 @@ def test_cli_montecarlo_json(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["backend"] == "serial"
     assert report["summary"]["nominal"]["runs"] == 1
+    low, high = report["summary"]["nominal"]["success_ci99"]
+    assert 0.0 <= low <= high <= 1.0
+    assert report["ic2_statement"]["verdict"] == "not run"  # C^Delta not in this campaign
     assert (tmp_path / "hand" / "montecarlo.json").exists()
 
 
@@ -64,3 +70,18 @@ def test_scheduler_address_on_loopback_equals_serial_run():
     serial = run_monte_carlo(1, GAINS, workers=1, **kwargs)
     assert remote["scheduler"].startswith("tcp://127.0.0.1:")
     assert remote["rows"] == serial["rows"]
+
+
+def test_clopper_pearson_interval_and_ic2_verdicts():
+    from robust_dexterity.sims.hand.montecarlo import clopper_pearson, ic2_statement
+
+    low, high = clopper_pearson(50, 100)
+    assert low < 0.5 < high and high - low < 0.3
+    assert clopper_pearson(0, 20)[0] == 0.0 and clopper_pearson(20, 20)[1] == 1.0
+
+    def summary(kept, n):
+        return {"delta": {"by_ic": {"IC2": {"runs": n, "grasp_kept_rate": kept / n}}}}
+
+    assert ic2_statement(summary(0, 40))["verdict"] == "reproduced"
+    assert ic2_statement(summary(40, 40))["verdict"] == "refuted"
+    assert ic2_statement(summary(2, 4))["verdict"] == "inconclusive"
