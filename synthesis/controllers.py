@@ -266,6 +266,77 @@ def synthesize(
     return ControllerGains(name, gain, sol.P, sol.Y, sol.gamma, metadata, scaling)
 
 
+def synthesize_max_decay(
+    config: SynthesisConfig = SynthesisConfig(),
+    *,
+    steps: int = 6,
+    log: Callable[[dict], None] | None = None,
+) -> ControllerGains:
+    """C^Xi_feas's program on the same scenarios (Theorem 1's N, or ``config.samples``) with the
+    decay rate alpha of the D-region pushed as far as one gain allows: bisection on alpha in
+    [config alpha, r cos(theta)) (beyond r cos(theta) the half-plane misses the disk inside the
+    sector), each step an exact constraint-generation solve with its certificate. Returns the
+    gains of the largest feasible alpha (``metadata["alpha_max"]``), named "feas"; the paper's
+    guarantee (Theorem 1, same N, same d) holds for that region."""
+    need = required_samples("feas", config)
+    n = need["N"] if config.samples is None else config.samples
+    batch = scenarios_for("feas", config, n)
+    scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
+    shell = ControllerGains("feas", np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
+    A_hat, B_hat = shell.balanced(batch.A, batch.B)
+    region = config.region
+    lo, hi = region.alpha, region.r * math.cos(region.theta) * 0.999
+    best, history = None, []
+
+    def attempt(alpha):
+        trial = DRegion(alpha=alpha, theta_deg=region.theta_deg, r=region.r)
+        try:
+            res = solve_constraint_generation(
+                A_hat,
+                B_hat,
+                ProgramSpec(trial, config.mu),
+                solver=config.solver,
+                seed=config.seed,
+                find_support=False,
+            )
+        except RuntimeError:
+            res = None
+        ok = res is not None and res.solution.gamma < 0 and res.certificate <= 1e-7
+        row = {"alpha": alpha, "feasible": ok, "gamma": None if res is None else res.solution.gamma}
+        history.append(row)
+        if log is not None:
+            log(row)
+        return res if ok else None
+
+    base = attempt(lo)
+    if base is None:
+        raise RuntimeError(f"max-decay design: the region at alpha={lo} is already infeasible")
+    best = (lo, base)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        res = attempt(mid)
+        if res is None:
+            hi = mid
+        else:
+            lo, best = mid, (mid, res)
+    alpha, res = best
+    gain = res.solution.gain / scaling[None, :]
+    metadata = {
+        "controller": "feas_max_decay",
+        "design_model": config.design_model,
+        "N": int(n),
+        "alpha_max": alpha,
+        "alpha_upper": hi,
+        "region": {"alpha": alpha, "theta_deg": region.theta_deg, "r": region.r},
+        "gamma": res.solution.gamma,
+        "certificate": res.certificate,
+        "bisection": history,
+    }
+    return ControllerGains(
+        "feas", gain, res.solution.P, res.solution.Y, res.solution.gamma, metadata, scaling
+    )
+
+
 # ---- validation on fresh samples -----------------------------------------------------------------
 
 

@@ -37,7 +37,7 @@ from robust_dexterity.synthesis.controllers import SynthesisConfig
 from robust_dexterity.synthesis.dregion import DRegion
 from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 
-CONTROLLER_CHOICES = ("delta", "feas", "opt", "nominal")
+CONTROLLER_CHOICES = ("delta", "feas", "opt", "nominal", "feas_max_decay")
 
 
 def run_sim(args) -> int:
@@ -207,7 +207,7 @@ def _add_figures(subparsers, help_text):
         "--controllers",
         nargs="+",
         choices=CONTROLLER_CHOICES,
-        default=list(CONTROLLER_CHOICES),
+        default=["delta", "feas", "opt", "nominal"],
         help="controllers to draw (delta feas opt nominal)",
     )
     parser.set_defaults(run=run_figures_command)

@@ -16,7 +16,7 @@ from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopResult,
     run_closed_loop,
 )
-from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
+from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.scene import draw_hand
 from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -29,10 +29,10 @@ from robust_dexterity.synthesis.hand_dynamics import (
 )
 from robust_dexterity.systems.object_controller import control_law
 
-COLORS = {"delta": "C3", "feas": "C0", "opt": "C2", "nominal": "C7"}
+COLORS = {"delta": "C3", "feas": "C0", "opt": "C2", "nominal": "C7", "feas_max_decay": "C4"}
 
 
-STYLES = {"delta": "--", "feas": "--", "opt": "-", "nominal": ":"}
+STYLES = {"delta": "--", "feas": "--", "opt": "-", "nominal": ":", "feas_max_decay": "-."}
 
 
 LABELS = {
@@ -40,6 +40,7 @@ LABELS = {
     "feas": r"$C^\Xi_{feas}$",
     "opt": r"$C^\Xi_{opt}$",
     "nominal": "nominal PD",
+    "feas_max_decay": r"$C^\Xi_{feas}$, largest decay",
 }
 
 
@@ -188,13 +189,19 @@ def implemented_loop_poles(result: ClosedLoopResult, params, stride: float = 0.1
 
 def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: dict | None = None):
     """Closed-loop poles along the trajectory with the D-region shaded (paper Figs. 5, 6): the
-    design model's (tau held, as the paper) and, when given, the implemented law's."""
+    paper's torques-held model and, when given, the implemented law's (the design model of the
+    default gains, ``hand_dynamics.linearize_implemented``)."""
 
     plt = _plt()
     region = DRegion() if region is None else region
-    panels = [("design model (tau held): A(xi) - B(xi) L_c", pole_sets)]
+    panels = [("paper's model (torques held, eqs. 4-10): A(xi) - B(xi) L_c", pole_sets)]
     if implemented:
-        panels.append(("law (3) as implemented, reduced model", implemented))
+        panels.append(
+            (
+                "implemented model (law (3) re-evaluated every tick; the default design model)",
+                implemented,
+            )
+        )
     fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 5), squeeze=False)
     angles = np.linspace(-region.theta, region.theta, 100)
     arc = -region.r * np.exp(1j * angles)
@@ -236,7 +243,7 @@ def run_figures(
     out_dir="out",
     *,
     duration: float = 6.0,
-    controllers=GAIN_SOURCES,
+    controllers=("delta", "feas", "opt", "nominal"),
     progress=True,
     synthesis=None,
 ) -> dict:

@@ -21,12 +21,13 @@ from robust_dexterity.synthesis.controllers import (
     model_fingerprint,
     spec_hash,
     synthesize,
+    synthesize_max_decay,
 )
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
 from robust_dexterity.synthesis.scenarios import PAPER_INPUT_SCALE, PAPER_STATE_SCALE
 from robust_dexterity.systems.object_controller import ObjectControllerParams
 
-GAIN_SOURCES = (*CONTROLLERS, "nominal")
+GAIN_SOURCES = (*CONTROLLERS, "nominal", "feas_max_decay")
 
 
 NOMINAL_OMEGA, NOMINAL_ZETA = 6.0, 0.9  # rad/s, damping: poles -5.4 +- 2.6j, inside the D-region
@@ -72,6 +73,9 @@ def controller_gain(name: str, out_dir="out", synthesis=None) -> tuple[np.ndarra
             "zeta": NOMINAL_ZETA,
         }
 
+    if name == "feas_max_decay":  # C^Xi_feas's scenarios, largest decay rate (not cached)
+        gains = synthesize_max_decay(SynthesisConfig() if synthesis is None else synthesis)
+        return gains.gain, dict(gains.metadata)
     gains = load_or_synthesize(name, out_dir, SynthesisConfig() if synthesis is None else synthesis)
     return gain_in_si(gains.gain, gains.metadata), {
         "controller": name,
