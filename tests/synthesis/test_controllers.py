@@ -12,6 +12,7 @@ from robust_dexterity.synthesis.dregion import (
     DRegion,
     pole_region_margins,
 )
+from robust_dexterity.synthesis.scenarios import sample_scenarios
 
 
 def test_required_samples():
@@ -28,6 +29,9 @@ def test_required_samples():
 
 def test_spec_hash_tracks_config_and_model():
     base = spec_hash("feas", SynthesisConfig(), "model-a")
+    assert spec_hash("feas", SynthesisConfig(design_model="paper"), "model-a") != base
+    with pytest.raises(ValueError, match="design_model"):
+        SynthesisConfig(design_model="held")
     assert base == spec_hash("feas", SynthesisConfig(), "model-a")
     assert base != spec_hash("opt", SynthesisConfig(), "model-a")
     assert base != spec_hash("feas", SynthesisConfig(region=DRegion(r=8)), "model-a")
@@ -56,3 +60,17 @@ def test_region_outline_is_the_region_boundary():
     margins = pole_region_margins(outline, region)
     assert (margins.min(axis=1) > -1e-9).all()  # on the closure
     assert (np.abs(margins.min(axis=1)) < 1e-9).all()  # and on its boundary
+
+
+def test_max_decay_design_pushes_alpha_and_keeps_the_certificate():
+    """Bisection on alpha over C^Xi_feas's scenarios (a truncated N = 12 to stay fast)."""
+    from robust_dexterity.synthesis.controllers import synthesize_max_decay
+
+    rows = []
+    gains = synthesize_max_decay(SynthesisConfig(samples=12), steps=2, log=rows.append)
+    meta = gains.metadata
+    assert meta["alpha_max"] > 0.5 and meta["certificate"] <= 1e-7 and meta["gamma"] < 0
+    assert len(rows) == 3 and rows[0]["feasible"]
+    batch = sample_scenarios("xi", 12, seed=0)
+    poles = np.linalg.eigvals(batch.A - batch.B @ gains.gain)
+    assert poles.real.max() < -meta["alpha_max"]  # the pushed decay rate holds on its scenarios

@@ -15,6 +15,15 @@ def test_hand_info_json(tmp_path, capsys):
     assert code == 0
     info = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(info["grasps"]["q_eq"], Q_EQ)
+    for ic in ("IC1", "IC2"):
+        grasp = info["grasps"][ic]
+        assert np.array(grasp["finger_1"]).shape == (3, 2)
+        assert np.array(grasp["finger_2"]).shape == (3, 2)
+        assert np.array(grasp["object_corners"]).shape == (4, 2)
+        # V-shaped hand: finger 1 (the +x face) has its base right of finger 2's.
+        assert grasp["finger_1"][0][0] > grasp["finger_2"][0][0]
+    for clear in info["clearances_mm_along_motions"].values():
+        assert clear["between_fingers_m"] > 25.0 and clear["link_to_object_m"] > 4.9
     np.testing.assert_allclose(info["grasp_map_G0"][2], [0.0175, 0.0, 0.0175, 0.0])
     a = np.array(info["at_equilibrium"]["A"])
     assert a.shape == (6, 6)
