@@ -633,12 +633,14 @@ def _finger_blocks(q, theta_plant, theta_law, geometry):
     return out
 
 
-def _law_rhs(x_o, u, delta, normal_force, geometry):
+def _law_rhs(x_o, u, delta, normal_force, geometry, q=None):
     """Gamma^T (tau + tau_g,h) + tau_g,o at rest under law (3) (the right-hand side of eq. (1),
-    M x_o_ddot = rhs at x_o_dot = 0), with tau the law's torque for the commanded world wrench u.
-    Elementwise over the batch (no matrix calls), complex-step safe."""
+    M x_o_ddot = rhs at x_o_dot = 0), with tau the law's torque for the commanded world wrench u
+    (u may carry extra leading axes, e.g. several wrenches per point). Elementwise over the batch
+    (no matrix calls), complex-step safe; ``q`` = IK(x_o, delta) when already known."""
     theta = x_o[..., 2]
-    q = inverse_kinematics(x_o, delta, geometry, check=False)
+    if q is None:
+        q = inverse_kinematics(x_o, delta, geometry, check=False)
     # The law's estimate under the closure: theta_hat = theta + atan(delta / (2 (r0 + rho))).
     theta_hat = theta + np.arctan(delta / (2.0 * (geometry.r0 + geometry.fingertip_radius)))
     blocks = _finger_blocks(q, theta, theta_hat, geometry)
@@ -673,9 +675,10 @@ def _law_rhs(x_o, u, delta, normal_force, geometry):
     return rhs + object_gravity(geometry)
 
 
-def _object_mass_at_rest(x_o, delta, geometry):
+def _object_mass_at_rest(x_o, delta, geometry, q=None):
     """(M = M_o + Gamma^T M_h Gamma (n,3,3), Gamma (n,4,3), q (n,4)) at rest (real arrays)."""
-    q = inverse_kinematics(x_o, delta, geometry, check=False)
+    if q is None:
+        q = inverse_kinematics(x_o, delta, geometry, check=False)
     jp = _contact_kinematics(q, x_o[..., 2], geometry)[1]
     w, _ = object_contact_map(x_o, delta, geometry)
     gamma = np.linalg.solve(jp, w)
@@ -741,27 +744,35 @@ def linearize_implemented(
     _check_finite("normal_force", normal_force)
     if (normal_force <= 0).any():
         raise ValueError(f"normal_force={normal_force.min()!r} N must be positive (pushing)")
-    inverse_kinematics(x_o, delta, geometry)  # every point must be a grasp
+    q_star = inverse_kinematics(x_o, delta, geometry)  # every point must be a grasp
     zero = np.zeros((n, 3))
-    rhs0 = _law_rhs(x_o, zero, delta, normal_force, geometry)
-    k_u = np.zeros((n, 3, 3))
-    for k in range(3):  # rhs is affine in u: exact columns
-        e = np.zeros(3)
-        e[k] = 1.0
-        k_u[:, :, k] = _law_rhs(x_o, zero + e, delta, normal_force, geometry) - rhs0
+    # rhs is affine in u: one pass over u = 0, e_1, e_2, e_3 gives rhs0 and the exact columns.
+    wrenches = np.concatenate([np.zeros((1, 1, 3)), np.eye(3)[:, None, :]]) + zero
+    rhs_all = _law_rhs(x_o, wrenches, delta, normal_force, geometry, q=q_star)
+    rhs0 = rhs_all[0]
+    k_u = np.moveaxis(rhs_all[1:] - rhs0, 0, -1)
     u_star = -np.linalg.solve(k_u, rhs0[..., None])[..., 0]
+    theta_hat = x_o[:, 2] + np.arctan(delta / (2.0 * (geometry.r0 + geometry.fingertip_radius)))
     if check_cone:
-        q_star = inverse_kinematics(x_o, delta, geometry)
-        check_loop_squeeze(
-            implemented_law_forces(q_star, u_star, normal_force, geometry)[1], geometry.friction
+        # The commanded contact forces at u*: G_hat^+ diag(R(theta_hat), 1)^T u* + lambda N_G.
+        ch, sh = np.cos(theta_hat), np.sin(theta_hat)
+        body = np.stack(
+            [
+                ch * u_star[:, 0] + sh * u_star[:, 1],
+                -sh * u_star[:, 0] + ch * u_star[:, 1],
+                u_star[:, 2],
+            ],
+            axis=-1,
         )
+        lam = normal_force / N_G_HAT[1, 0]
+        check_loop_squeeze(body @ G_HAT_PINV.T + lam[:, None] * N_G_HAT[:, 0], geometry.friction)
     d_rhs = np.zeros((n, 3, 3))
     h = 1e-30
     for k in range(3):
         step = np.zeros(3, dtype=complex)
         step[k] = 1j * h
         d_rhs[:, :, k] = np.imag(_law_rhs(x_o + step, u_star, delta, normal_force, geometry)) / h
-    m, gamma, q_star = _object_mass_at_rest(x_o, delta, geometry)
+    m, gamma, _ = _object_mass_at_rest(x_o, delta, geometry, q_star)
     c_p = np.zeros((n, 3, 3))
     c_p[:, 0, 0] = c_p[:, 1, 1] = c_p[:, 2, 2] = 1.0
     c_p[:, 0, 2] = 0.5 * delta * np.cos(x_o[:, 2])
@@ -778,7 +789,7 @@ def linearize_implemented(
     x_hat_pose = x_o.copy()
     x_hat_pose[:, 0] += 0.5 * delta * np.sin(x_o[:, 2])
     x_hat_pose[:, 1] -= 0.5 * delta * np.cos(x_o[:, 2])
-    x_hat_pose[:, 2] += np.arctan(delta / (2.0 * (geometry.r0 + geometry.fingertip_radius)))
+    x_hat_pose[:, 2] = theta_hat
     x_hat_star = np.concatenate([x_hat_pose, zero], axis=-1)
     v = np.zeros((n, 6))
     v[:, 3:6] = np.einsum("nij,nj->ni", c_v, np.linalg.solve(m, rhs0[..., None])[..., 0])

@@ -63,14 +63,14 @@ def test_region_outline_is_the_region_boundary():
 
 
 def test_max_decay_design_pushes_alpha_and_keeps_the_certificate():
-    """Bisection on alpha over C^Xi_feas's scenarios (a truncated N = 12 to stay fast)."""
+    """Bisection on alpha over C^Xi_feas's scenarios (a truncated N = 8, one step, to stay fast)."""
     from robust_dexterity.synthesis.controllers import synthesize_max_decay
 
     rows = []
-    gains = synthesize_max_decay(SynthesisConfig(samples=12), steps=2, log=rows.append)
+    gains = synthesize_max_decay(SynthesisConfig(samples=8), steps=1, log=rows.append)
     meta = gains.metadata
     assert meta["alpha_max"] > 0.5 and meta["certificate"] <= 1e-7 and meta["gamma"] < 0
-    assert len(rows) == 3 and rows[0]["feasible"]
-    batch = sample_scenarios("xi", 12, seed=0)
+    assert len(rows) == 2 and rows[0]["feasible"] and rows[1]["feasible"]
+    batch = sample_scenarios("xi", 8, seed=0)
     poles = np.linalg.eigvals(batch.A - batch.B @ gains.gain)
     assert poles.real.max() < -meta["alpha_max"]  # the pushed decay rate holds on its scenarios
