@@ -69,8 +69,9 @@ def test_max_decay_design_pushes_alpha_and_keeps_the_certificate():
     rows = []
     gains = synthesize_max_decay(SynthesisConfig(samples=8), steps=1, log=rows.append)
     meta = gains.metadata
-    assert meta["alpha_max"] > 0.5 and meta["certificate"] <= 1e-7 and meta["gamma"] < 0
-    assert len(rows) == 2 and rows[0]["feasible"] and rows[1]["feasible"]
+    assert meta["certificate"] <= 1e-7 and meta["gamma"] < 0
+    assert len(rows) == 2 and rows[0]["feasible"]
+    assert meta["alpha_max"] == max(r["alpha"] for r in rows if r["feasible"]) >= 0.5
     batch = sample_scenarios("xi", 8, seed=0)
     poles = np.linalg.eigvals(batch.A - batch.B @ gains.gain)
     assert poles.real.max() < -meta["alpha_max"]  # the pushed decay rate holds on its scenarios

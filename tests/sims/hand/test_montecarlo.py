@@ -85,3 +85,19 @@ def test_clopper_pearson_interval_and_ic2_verdicts():
     assert ic2_statement(summary(0, 40))["verdict"] == "reproduced"
     assert ic2_statement(summary(40, 40))["verdict"] == "refuted"
     assert ic2_statement(summary(2, 4))["verdict"] == "inconclusive"
+
+
+@pytest.mark.slow
+def test_full_campaign_of_1000_contact_simulations(tmp_path):
+    """The issue's campaign: >= 1000 contact simulations (334 draws x C^Delta, C^Xi_feas, nominal)
+    around IC1 and IC2. Hours on 2 cores; run by hand or with `pytest -m slow`."""
+    from robust_dexterity.sims.hand.gains import controller_gain
+
+    gains = {name: controller_gain(name, tmp_path)[0] for name in ("delta", "feas", "nominal")}
+    report = run_monte_carlo(334, gains, seed=0, duration=4.0, progress=False)
+    assert len(report["rows"]) >= 1000
+    for name, s in report["summary"].items():
+        low, high = s["success_ci99"]
+        assert high - low < 0.2, name  # the interval is informative at this size
+        assert s["by_ic"]["IC1"]["runs"] == 167 and s["by_ic"]["IC2"]["runs"] == 167
+    assert report["ic2_statement"]["verdict"] in ("reproduced", "refuted", "inconclusive")
