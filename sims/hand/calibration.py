@@ -61,9 +61,16 @@ def sweep_point(mass_factor: float, squeeze: float, config: SynthesisConfig) -> 
     n_feas = required_samples("feas", config)["N"]
     squeeze_range = (SQUEEZE_RANGE_RATIO[0] * squeeze, SQUEEZE_RANGE_RATIO[1] * squeeze)
     t0 = time.perf_counter()
-    grid = delta_grid(geometry=geometry, normal_force=squeeze)
+    # The sweep calibrates the paper's torques-held model (its squeeze sets the saddle rate); the
+    # implemented-law model has no such dependence (docs/hand.md, "Design models").
+    grid = delta_grid(geometry=geometry, normal_force=squeeze, design_model="paper")
     xi = sample_scenarios(
-        "xi", n_feas, seed=config.seed, geometry=geometry, normal_force_range=squeeze_range
+        "xi",
+        n_feas,
+        seed=config.seed,
+        geometry=geometry,
+        normal_force_range=squeeze_range,
+        design_model="paper",
     )
     row = {
         "mass_factor": mass_factor,
