@@ -112,7 +112,9 @@ def estimate_lipschitz(
     state_scale, input_scale, xi_scale = _scales(units)
     if not (math.isfinite(safety_factor) and safety_factor >= 1.0):
         raise ValueError(f"safety_factor={safety_factor!r} must be >= 1")
-    batch = sample_scenarios("xi", n, seed, geometry)
+    # The constants are of the paper's torques-held model (Theorem 2's setting; the squeeze range is
+    # that model's): the Xi points are drawn with its squeeze.
+    batch = sample_scenarios("xi", n, seed, geometry, design_model="paper")
     xi = np.column_stack([batch.x_o, batch.delta, batch.normal_force])
     ranges = np.array(
         [
