@@ -78,7 +78,7 @@ def test_estimated_constants_bound_nearby_pairs(estimate):
         linearize,
     )
 
-    batch = sample_scenarios("xi", 2000, seed=11)
+    batch = sample_scenarios("xi", 2000, seed=11, design_model="paper")
     rng = np.random.default_rng(12)
     xi = np.column_stack([batch.x_o, batch.delta, batch.normal_force])
     # The squeeze step is 1/75 of its range (2e-2 N for the earlier (0.5, 2) N range).
