@@ -58,6 +58,7 @@ from robust_dexterity.models.hand import FINGER_MIRRORED, OUTWARD_NORMALS, XO_EQ
 from robust_dexterity.synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
     CONTACT_DIRECTIONS,
+    fingertip_centre_jacobian,
     fingertip_centres,
     hand_jacobian,
     object_level_gravity,
@@ -143,17 +144,8 @@ class ObjectControllerParams:
 
 
 def _centre_jacobian(q, geometry: HandGeometry) -> np.ndarray:
-    """d(fingertip centres)/dq (4, 4): rows [c1x c1y c2x c2y], forward kinematics of
-    ``synthesis.hand_dynamics.fingertip_centres`` differentiated."""
-    jac = np.zeros((4, 4))
-    for i in range(2):
-        qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
-        l1, l2 = geometry.links[i]
-        sign = -1.0 if FINGER_MIRRORED[i] else 1.0
-        d_b = l2 * np.array([-sign * math.sin(qab), math.cos(qab)])
-        jac[2 * i : 2 * i + 2, 2 * i] = l1 * np.array([-sign * math.sin(qa), math.cos(qa)]) + d_b
-        jac[2 * i : 2 * i + 2, 2 * i + 1] = d_b
-    return jac
+    """d(fingertip centres)/dq (4, 4): rows [c1x c1y c2x c2y] (mounting tilt included)."""
+    return fingertip_centre_jacobian(q, geometry)
 
 
 def _distal_angle_changes(q, q_origin) -> tuple[float, float]:
@@ -347,6 +339,7 @@ class _FastLaw:
         self.sign = [-1.0 if m else 1.0 for m in FINGER_MIRRORED]
         self.links = [tuple(float(x) for x in g.links[i]) for i in range(2)]
         self.bases = [tuple(float(x) for x in g.bases[i]) for i in range(2)]
+        self.tilt = float(g.mount_tilt)
         self.rho = float(g.fingertip_radius)
         self.half = float(g.r0 + g.fingertip_radius)
         self.r0 = float(g.r0)
@@ -360,7 +353,8 @@ class _FastLaw:
         sign, rho, half = self.sign, self.rho, self.half
         cx, cy, rx, ry = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
         for i in range(2):
-            qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
+            qa = q[2 * i] + self.tilt  # the mounting tilt of the zero-angle direction
+            qab = qa + q[2 * i + 1]
             l1, l2 = self.links[i]
             ca, sa, cab, sab = math.cos(qa), math.sin(qa), math.cos(qab), math.sin(qab)
             cx[i] = self.bases[i][0] + sign[i] * (l1 * ca + l2 * cab)
@@ -411,7 +405,8 @@ class _FastLaw:
         rho, sign, dirs = self.rho, self.sign, self.dirs
         j_h = [[0.0] * 4 for _ in range(4)]
         for i in range(2):
-            qa, qab = q[2 * i], q[2 * i] + q[2 * i + 1]
+            qa = q[2 * i] + self.tilt  # the mounting tilt of the zero-angle direction
+            qab = qa + q[2 * i + 1]
             l1, l2 = self.links[i]
             ca, sa = math.cos(qa), math.sin(qa)
             bx, by = self.bases[i]

@@ -6,6 +6,7 @@ is in ``params.py``."""
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -29,8 +30,9 @@ from robust_dexterity.sims.hand.scene import (
     hand_info,
     write_grasp_figure,
 )
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 
-CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal
+CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal feas_max_decay
 
 
 def _sim_study(params: HandSimParams, ctx) -> dict:
@@ -122,11 +124,18 @@ def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
 
 
 def _montecarlo_text(report: dict) -> str:
-    return "\n".join(
-        f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs, grasp kept "
-        f"{s['grasp_kept_rate']:.0%}, median RMS error {s['median_rms_position_error_mm']:.2f} mm"
-        for name, s in report["summary"].items()
-    )
+    lines = []
+    for name, s in report["summary"].items():
+        rms = s["rms_position_error_mm"] or {"median": math.nan, "p95": math.nan}
+        low, high = s["success_ci99"]
+        lines.append(
+            f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs (99 % CI "
+            f"{low:.0%}-{high:.0%}), grasp kept {s['grasp_kept_rate']:.0%}, RMS error median "
+            f"{rms['median']:.2f} mm, 95th pct {rms['p95']:.2f} mm"
+        )
+    verdict = report["ic2_statement"]
+    lines.append(f"'C^Delta loses stability at IC2': {verdict['verdict']} ({verdict})")
+    return "\n".join(lines)
 
 
 def run_montecarlo_command(args) -> int:
@@ -153,6 +162,20 @@ def _add_synthesis_flags(parser) -> None:
         "synthesis.mu",
         type=float,
         help="normalisation bound mu of the synthesis (1)",
+    )
+    add_flag(
+        parser,
+        "--alpha",
+        "synthesis.alpha",
+        type=float,
+        help="D-region decay rate of the synthesis (paper: 0.5)",
+    )
+    add_flag(
+        parser,
+        "--design-model",
+        "synthesis.design_model",
+        choices=DESIGN_MODELS,
+        help="model the gains are designed on: implemented (law (3), default) or paper",
     )
 
 

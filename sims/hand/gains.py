@@ -21,12 +21,13 @@ from robust_dexterity.synthesis.controllers import (
     model_fingerprint,
     spec_hash,
     synthesize,
+    synthesize_max_decay,
 )
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
 from robust_dexterity.synthesis.scenarios import PAPER_INPUT_SCALE, PAPER_STATE_SCALE
 from robust_dexterity.systems.object_controller import ObjectControllerParams
 
-GAIN_SOURCES = (*CONTROLLERS, "nominal")
+GAIN_SOURCES = (*CONTROLLERS, "nominal", "feas_max_decay")
 
 
 NOMINAL_OMEGA, NOMINAL_ZETA = 6.0, 0.9  # rad/s, damping: poles -5.4 +- 2.6j, inside the D-region
@@ -72,6 +73,9 @@ def controller_gain(name: str, out_dir="out", synthesis=None) -> tuple[np.ndarra
             "zeta": NOMINAL_ZETA,
         }
 
+    if name == "feas_max_decay":  # C^Xi_feas's scenarios, largest decay rate (not cached)
+        gains = synthesize_max_decay(SynthesisConfig() if synthesis is None else synthesis)
+        return gains.gain, dict(gains.metadata)
     gains = load_or_synthesize(name, out_dir, SynthesisConfig() if synthesis is None else synthesis)
     return gain_in_si(gains.gain, gains.metadata), {
         "controller": name,
@@ -87,7 +91,7 @@ def load_gain_file(path, name: str, synthesis=None) -> np.ndarray:
     if name not in CONTROLLERS:
         raise ValueError(f"controller={name!r}; valid: {', '.join(CONTROLLERS)}")
     config = SynthesisConfig() if synthesis is None else synthesis
-    expected = spec_hash(name, config, model_fingerprint())
+    expected = spec_hash(name, config, model_fingerprint(config.design_model))
     gains = load_gains(path, expected)
     return gain_in_si(gains.gain, gains.metadata)
 
@@ -155,7 +159,7 @@ def load_or_synthesize(
     the current configuration and hand model, otherwise synthesized and saved there."""
     config = SynthesisConfig() if config is None else config
     check_controller_name(controller_name)
-    fingerprint = model_fingerprint()
+    fingerprint = model_fingerprint(config.design_model)
     expected = spec_hash(controller_name, config, fingerprint)
     path = gains_path(out_dir, controller_name)
     if path.exists() and not force:
