@@ -26,7 +26,11 @@ from robust_dexterity.sims.common import (
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
-from robust_dexterity.sims.hand.montecarlo import run_monte_carlo
+from robust_dexterity.sims.hand.montecarlo import (
+    MonteCarloInterrupted,
+    interrupt_once,
+    run_monte_carlo,
+)
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
@@ -102,14 +106,24 @@ def run_montecarlo_command(args) -> int:
 
     synthesis = _synthesis(args)
     gains = {name: controller_gain(name, args.out, synthesis)[0] for name in args.controllers}
-    report = run_monte_carlo(
-        args.runs,
-        gains,
-        seed=args.seed,
-        duration=args.duration,
-        workers=args.workers,
-        scheduler=args.scheduler,
-    )
+    try:
+        with interrupt_once():
+            report = run_monte_carlo(
+                args.runs,
+                gains,
+                seed=args.seed,
+                duration=args.duration,
+                workers=args.workers,
+                scheduler=args.scheduler,
+            )
+    except MonteCarloInterrupted as stop:
+        # Nothing is written: montecarlo.json stays as it was (a complete earlier campaign).
+        print(
+            f"rdex hand montecarlo: interrupted: {stop.done} of {stop.total} runs done, "
+            "pending runs cancelled, nothing written",
+            file=sys.stderr,
+        )
+        return 130
     path = write_json(output_dir(args.out, "hand") / "montecarlo.json", report)
     if args.json:
         print_json(report)

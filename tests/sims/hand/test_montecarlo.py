@@ -64,3 +64,147 @@ def test_scheduler_address_on_loopback_equals_serial_run():
     serial = run_monte_carlo(1, GAINS, workers=1, **kwargs)
     assert remote["scheduler"].startswith("tcp://127.0.0.1:")
     assert remote["rows"] == serial["rows"]
+
+
+# ---- Ctrl-C and unreachable schedulers (issue 13) ------------------------------------------------
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (from /proc; zombies count as gone)."""
+    import os
+
+    parents: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents.setdefault(int(fields[1]), []).append(int(entry))
+    found, todo = set(), [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _alive(pids) -> set[int]:
+    alive = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.add(pid)
+        except OSError:
+            pass
+    return alive
+
+
+def _interrupt_campaign(tmp_path, presses: int):
+    """A real `rdex hand montecarlo` with a real 2-worker process pool, interrupted by a real
+    SIGINT to its process group (what Ctrl-C in a terminal does) once the workers are busy."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    old = tmp_path / "hand" / "montecarlo.json"
+    old.parent.mkdir(parents=True)
+    old.write_text('{"earlier": "complete campaign"}\n')
+    argv = [sys.executable, "-m", "robust_dexterity.sims.cli", "hand", "montecarlo"]
+    argv += ["--runs", "20", "--workers", "2", "--controllers", "nominal", "--duration", "1.5"]
+    proc = subprocess.Popen(
+        [*argv, "--out", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while len(_descendants(proc.pid)) < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the pool never started"
+            time.sleep(0.05)
+        time.sleep(1.5)  # the workers are inside their first simulations
+        workers = _descendants(proc.pid)
+        assert proc.poll() is None, "the campaign ended before the interrupt"
+        start = time.monotonic()
+        for _ in range(presses):
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.2)
+        out, err = proc.communicate(timeout=30)
+        elapsed = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    time.sleep(0.2)
+    return proc.returncode, elapsed, out, err, _alive(workers), old.read_text()
+
+
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_stops_the_pool_at_once_and_writes_nothing(tmp_path, presses):
+    code, elapsed, out, err, orphans, old = _interrupt_campaign(tmp_path, presses)
+    assert code == 130, err
+    assert elapsed < 3.0, f"took {elapsed:.1f} s to stop"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rdex hand montecarlo: interrupted:"), err
+    assert "Traceback" not in err and out == ""
+    assert orphans == set(), f"worker processes left running: {orphans}"
+    assert old == '{"earlier": "complete campaign"}\n'
+    assert sorted(p.name for p in (tmp_path / "hand").iterdir()) == ["montecarlo.json"]
+
+
+def test_unreachable_scheduler_is_one_line_within_seconds(tmp_path, capsys):
+    import time
+
+    from robust_dexterity.sims.cli import main
+
+    start = time.monotonic()
+    argv = ["hand", "montecarlo", "--runs", "1", "--controllers", "nominal"]
+    code = main([*argv, "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path)])
+    elapsed = time.monotonic() - start
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert elapsed < 15.0
+    assert err.startswith(
+        "rdex hand: error: cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"
+    )
+    assert "--scheduler" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "hand" / "montecarlo.json").exists()
+
+
+def test_ctrl_c_on_dask_cancels_the_pending_futures():
+    """A real SIGINT to this process while a Dask campaign runs: MonteCarloInterrupted, and the
+    scheduler holds no task of the campaign afterwards."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from distributed import Client, LocalCluster
+    from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted
+
+    with (
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+        timer.start()
+        start = time.monotonic()
+        with pytest.raises(MonteCarloInterrupted) as stop:
+            run_monte_carlo(12, GAINS, seed=0, duration=1.0, client=client, progress=False)
+        assert time.monotonic() - start < 4.0
+        assert stop.value.total == 12 and stop.value.done < 12
+        deadline = time.monotonic() + 10
+        while cluster.scheduler.tasks and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not cluster.scheduler.tasks  # nothing left queued on the cluster
