@@ -241,7 +241,9 @@ def stage_synthesis(ctx: StageContext) -> Section:
                 _fmt(meta.get("epsilon_a_posteriori")),
                 _fmt(meta.get("gamma")),
                 _fmt(meta.get("solver")),
-                _fmt(meta.get("time_synthesis_s"), 3),
+                "cached"  # a reused gain file: no synthesis ran in this run
+                if meta.get("cache", {}).get("status") == "reused"
+                else _fmt(meta.get("time_synthesis_s"), 3),
                 f"{time.perf_counter() - t0:.1f}",
             ]
         )

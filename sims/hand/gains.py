@@ -4,13 +4,17 @@ gain, converted to SI for ``ObjectControllerParams``."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
-from robust_dexterity.sims.common import write_json
+from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.synthesis.controllers import (
     CONTROLLERS,
     N_INPUT,
@@ -19,11 +23,17 @@ from robust_dexterity.synthesis.controllers import (
     SynthesisConfig,
     check_controller_name,
     model_fingerprint,
+    scenarios_for,
     spec_hash,
     synthesize,
 )
+from robust_dexterity.synthesis.dregion import lmi_max_eigenvalues
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
-from robust_dexterity.synthesis.scenarios import PAPER_INPUT_SCALE, PAPER_STATE_SCALE
+from robust_dexterity.synthesis.scenarios import (
+    DELTA_GRID_SIZE,
+    PAPER_INPUT_SCALE,
+    PAPER_STATE_SCALE,
+)
 from robust_dexterity.systems.object_controller import ObjectControllerParams
 
 GAIN_SOURCES = (*CONTROLLERS, "nominal")
@@ -89,6 +99,7 @@ def load_gain_file(path, name: str, synthesis=None) -> np.ndarray:
     config = SynthesisConfig() if synthesis is None else synthesis
     expected = spec_hash(name, config, model_fingerprint())
     gains = load_gains(path, expected)
+    check_gains(gains, config, path)
     return gain_in_si(gains.gain, gains.metadata)
 
 
@@ -96,12 +107,46 @@ def controller_params(gain, **changes) -> ObjectControllerParams:
     return ObjectControllerParams(gain=gain, **changes)
 
 
-def gains_path(out_dir: Path | str, name: str) -> Path:
-    return Path(out_dir, "gains", f"{check_controller_name(name)}.json")
+# ---- the gain-file cache ------------------------------------------------------------------------
+# One file per (controller, spec): the default spec keeps the readable path gains/<name>.json, any
+# other spec gets gains/<name>-<spec_hash>.json, so a custom synthesis is never overwritten by a
+# default one in the same --out. Files are written atomically and checked before use.
+
+LMI_TOLERANCE = 1e-6  # largest LMI eigenvalue may exceed gamma by this much (rounding)
+PROBE_SCENARIOS = 256  # Xi controllers: the first scenarios of their recorded seed are re-checked
 
 
-def save_gains(gains: ControllerGains, out_dir: Path | str) -> Path:
+def gains_path(out_dir: Path | str, name: str, config: SynthesisConfig | None = None) -> Path:
+    """``<out_dir>/gains/<name>.json`` for the default spec, ``<name>-<spec_hash>.json`` for any
+    other ``config``."""
+    check_controller_name(name)
+    if config is None or config == SynthesisConfig():
+        return Path(out_dir, "gains", f"{name}.json")
+    return Path(out_dir, "gains", f"{name}-{spec_hash(name, config, model_fingerprint())}.json")
 
+
+def _write_atomic(path: Path, text: str) -> Path:
+    """Temporary file in the same folder, flushed, then os.replace: a reader sees the old file or
+    the new one, never an empty or partial one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def save_gains(
+    gains: ControllerGains, out_dir: Path | str, config: SynthesisConfig | None = None
+) -> Path:
+    """Writes the gain file of ``gains`` (atomically) where :func:`gains_path` puts ``config``."""
     payload = {
         "name": gains.name,
         "gain": gains.gain,
@@ -109,9 +154,10 @@ def save_gains(gains: ControllerGains, out_dir: Path | str) -> Path:
         "Y": gains.Y,
         "gamma": gains.gamma,
         "state_scaling": gains.state_scaling,
-        "metadata": gains.metadata,
+        "metadata": {k: v for k, v in gains.metadata.items() if k != "cache"},
     }
-    return write_json(gains_path(out_dir, gains.name), payload)
+    path = gains_path(out_dir, gains.name, config)
+    return _write_atomic(path, json.dumps(to_jsonable(payload), indent=2) + "\n")
 
 
 def load_gains(path: Path | str, expected_hash: str | None = None) -> ControllerGains:
@@ -130,7 +176,7 @@ def load_gains(path: Path | str, expected_hash: str | None = None) -> Controller
             metadata=meta,
             state_scaling=np.array(payload["state_scaling"], dtype=float),
         )
-    except (OSError, KeyError, TypeError, json.JSONDecodeError) as err:
+    except (OSError, KeyError, TypeError, ValueError, AttributeError) as err:
         raise ValueError(f"gain file {path} is not a valid gain file: {err}") from err
     if gains.gain.shape != (N_INPUT, N_STATE) or not np.isfinite(gains.gain).all():
         raise ValueError(f"gain file {path}: gain has shape {gains.gain.shape}, expected (3, 6)")
@@ -143,6 +189,47 @@ def load_gains(path: Path | str, expected_hash: str | None = None) -> Controller
     return gains
 
 
+def check_gains(gains: ControllerGains, config: SynthesisConfig, path: Path | str = "") -> None:
+    """A gain file is used only if it is what its synthesis produced: L_c = Y P^-1 (in the
+    balanced coordinates, then unscaled) and P, Y satisfy the LMIs of its region, lambda_max <=
+    gamma, on the scenarios it was made for (C^Delta: the whole Delta grid; C^Xi: the first
+    PROBE_SCENARIOS draws of its recorded seed, a subset of its N). ValueError otherwise: a
+    gain edited by hand with the hash left intact is refused."""
+    where = f"gain file {path}" if path else f"gains {gains.name}"
+    P, Y, t = gains.P, gains.Y, gains.state_scaling
+    if P.shape != (N_STATE, N_STATE) or Y.shape != (N_INPUT, N_STATE) or t.shape != (N_STATE,):
+        raise ValueError(
+            f"{where}: P {P.shape}, Y {Y.shape}, state_scaling {t.shape}; expected (6, 6), "
+            "(3, 6), (6,)"
+        )
+    if not (np.isfinite(P).all() and np.isfinite(Y).all() and np.all(t > 0)):
+        raise ValueError(f"{where}: P, Y or state_scaling is not finite and positive")
+    try:
+        expected = np.linalg.solve(P.T, Y.T).T / t[None, :]
+    except np.linalg.LinAlgError as err:
+        raise ValueError(f"{where}: P is singular ({err})") from None
+    scale = max(1.0, float(np.abs(expected).max()))
+    deviation = float(np.abs(gains.gain - expected).max())
+    if not deviation <= 1e-8 * scale:
+        raise ValueError(
+            f"{where}: the stored gain differs from Y P^-1 by {deviation:.3g} (edited by hand?)"
+        )
+    n = int(gains.metadata.get("N", PROBE_SCENARIOS))
+    n = DELTA_GRID_SIZE if gains.name == "delta" else max(1, min(n, PROBE_SCENARIOS))
+    batch = scenarios_for(gains.name, config, n)
+    A_hat, B_hat = gains.balanced(batch.A, batch.B)
+    worst = float(lmi_max_eigenvalues(A_hat, B_hat, P, Y, config.region).max())
+    if not worst <= gains.gamma + LMI_TOLERANCE:
+        raise ValueError(
+            f"{where}: P, Y break their LMIs on the {n} scenarios they were made for (largest "
+            f"eigenvalue {worst:.4g} > gamma {gains.gamma:.4g})"
+        )
+
+
+def _say(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
 def load_or_synthesize(
     controller_name: str,
     out_dir: Path | str = "out",
@@ -150,19 +237,39 @@ def load_or_synthesize(
     *,
     force: bool = False,
     progress: Callable[[dict], None] | None = None,
+    log: Callable[[str], None] | None = _say,
 ) -> ControllerGains:
-    """The gains of one controller: from ``<out_dir>/gains/<name>.json`` when its spec hash matches
-    the current configuration and hand model, otherwise synthesized and saved there."""
+    """The gains of one controller: from :func:`gains_path` when its spec hash matches the current
+    configuration and hand model and :func:`check_gains` accepts it, otherwise synthesized and
+    saved there. ``log`` (stderr by default, None: silent) is told which of the three happened;
+    ``metadata["cache"]`` says it too (``status``: reused | synthesized | regenerated, ``file``,
+    ``reason``), and is not written to the file."""
     config = SynthesisConfig() if config is None else config
     check_controller_name(controller_name)
     fingerprint = model_fingerprint()
     expected = spec_hash(controller_name, config, fingerprint)
-    path = gains_path(out_dir, controller_name)
-    if path.exists() and not force:
+    path = gains_path(out_dir, controller_name, config)
+    reason = None
+    if force:
+        reason = "--force" if path.exists() else None
+    elif path.exists():
         try:
-            return load_gains(path, expected)
-        except ValueError:
-            pass  # stale or foreign: regenerate below
+            gains = load_gains(path, expected)
+            check_gains(gains, config, path)
+        except ValueError as err:
+            stale = "was made for spec" in str(err)
+            reason = ("stale spec: " if stale else "rejected: ") + str(err)
+        else:
+            gains.metadata["cache"] = {"status": "reused", "file": str(path), "reason": None}
+            if log is not None:
+                log(f"gains {controller_name}: reused {path}")
+            return gains
     gains = synthesize(controller_name, config, fingerprint=fingerprint, progress=progress)
-    save_gains(gains, out_dir)
+    save_gains(gains, out_dir, config)
+    status = "synthesized" if reason is None else "regenerated"
+    gains.metadata["cache"] = {"status": status, "file": str(path), "reason": reason}
+    if log is not None:
+        log(
+            f"gains {controller_name}: {status} {path}" + ("" if reason is None else f" ({reason})")
+        )
     return gains

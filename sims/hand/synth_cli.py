@@ -149,6 +149,13 @@ def sample_size_line(name: str, need: dict) -> str:
     )
 
 
+def _synthesis_time(meta: dict) -> str:
+    """'synthesis 9.2 s', or 'cached (synthesized in 9.2 s at <UTC>)' for a reused gain file."""
+    if meta.get("cache", {}).get("status") == "reused":
+        return f"cached (synthesized in {meta['time_synthesis_s']:.1f} s at {meta['created_utc']})"
+    return f"synthesis {meta['time_synthesis_s']:.1f} s"
+
+
 def run(args) -> int:
 
     config = config_from_args(args)
@@ -183,14 +190,14 @@ def run(args) -> int:
         meta = dict(g.metadata)
         meta["wall_time_s"] = time.perf_counter() - t0
         meta["gain"] = g.gain
-        meta["file"] = gains_path(out, name)
+        meta["file"] = gains_path(out, name, config)
         report["controllers"][name] = meta
         if not args.json:
             print(
                 f"{name}: N={meta['N']} (required {meta['N_required']}), gamma*={meta['gamma']:.5g}, "
                 f"support {meta['support_count']}, eps a priori {meta['epsilon_a_priori']}, "
                 f"a posteriori {meta['epsilon_a_posteriori']}, "
-                f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
+                f"{_synthesis_time(meta)} -> {meta['file']}"
             )
     if args.validate and gains:
         batch = validation_batch(args.validate, progress=not args.no_progress)
