@@ -26,17 +26,14 @@ from robust_dexterity.sims.common import (
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
-from robust_dexterity.sims.hand.montecarlo import (
-    MonteCarloInterrupted,
-    interrupt_once,
-    run_monte_carlo,
-)
+from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
     hand_info,
     write_grasp_figure,
 )
+from robust_dexterity.sims.parallel import interrupt_once
 from robust_dexterity.synthesis.controllers import SynthesisConfig
 from robust_dexterity.synthesis.dregion import DRegion
 

@@ -12,26 +12,27 @@ sized to the machine (``concurrent.futures.ProcessPoolExecutor``), or on a Dask 
 (``scheduler=ADDRESS``). Each run is deterministic in its case, so both give identical results for
 the same seed. Ctrl-C stops a campaign at once: queued runs are cancelled, pool workers (which
 ignore SIGINT themselves) are terminated, and :class:`MonteCarloInterrupted` carries the finished
-rows; an unreachable scheduler is a one-line RuntimeError after ``DASK_CONNECT_TIMEOUT``.
+rows; an unreachable scheduler is a one-line RuntimeError after a 5 s connect timeout
+(``sims.parallel``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import signal
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.gains import controller_params
+from robust_dexterity.sims.parallel import TasksInterrupted, default_workers, run_tasks
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.scenarios import Y_RANGE
 
 X_SPREAD = 0.005  # m, +- around the paper's x_o0 = -17.5 mm
 THETA_SPREAD = math.radians(3.0)  # rad
+# Ctrl-C during a campaign (``done`` of ``total`` runs finished, their rows in ``results``).
+MonteCarloInterrupted = TasksInterrupted
+__all__ = ["MonteCarloInterrupted", "default_workers", "draw_cases", "run_case", "run_monte_carlo"]
 
 
 @dataclass(frozen=True)
@@ -110,142 +111,9 @@ def _summarize(rows: list[dict], controllers) -> dict:
     return summary
 
 
-def default_workers() -> int:
-    """One worker per core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-class MonteCarloInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a campaign: the pending runs were cancelled and the workers stopped.
-    ``done`` of ``total`` runs had finished (their rows are in ``rows``, the rest are None)."""
-
-    def __init__(self, done: int, total: int, rows: list):
-        super().__init__(f"interrupted after {done} of {total} runs")
-        self.done, self.total, self.rows = done, total, rows
-
-
-DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
-
-
-def _ignore_sigint() -> None:
-    """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent
-    reacts (it cancels the queue and terminates the workers); a worker interrupted mid-task would
-    break the pool and leave the parent waiting for ever."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-@contextlib.contextmanager
-def _sigint_ignored():
-    """No second Ctrl-C while the workers are being stopped (only possible in the main thread)."""
-    try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread: signals go to the main thread anyway
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-@contextlib.contextmanager
-def interrupt_once():
-    """For commands: the first Ctrl-C raises KeyboardInterrupt, every later one is ignored for the
-    rest of the process, so a second press cannot break the clean-up or the exit (it hung or
-    killed the process before). Outside the main thread it does nothing."""
-    pressed = False
-
-    def handler(signum, frame):
-        nonlocal pressed
-        pressed = True
-        # SIG_IGN, not a Python handler: the interpreter resets Python handlers to the default
-        # (die by SIGINT) while it shuts down, which a second press would then hit.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGINT, handler)
-    except ValueError:
-        yield
-        return
-    try:
-        yield
-    finally:
-        if not pressed:
-            signal.signal(signal.SIGINT, previous)
-
-
-def _stop_pool(pool: ProcessPoolExecutor, futures) -> None:
-    """Cancels the queued runs and terminates the workers now (a run in progress is lost)."""
-    for future in futures:
-        future.cancel()
-    processes = list(getattr(pool, "_processes", {}).values())  # stdlib: pid -> Process
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=1.0)
-        if process.is_alive():
-            process.kill()
-            process.join(timeout=1.0)
-
-
-def _run_pool(cases, gains, workers, rows, bar) -> None:
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
-    futures: dict = {}
-    try:
-        futures = {
-            pool.submit(run_case, case, gains[case.controller]): i for i, case in enumerate(cases)
-        }
-        for future in as_completed(futures):
-            rows[futures[future]] = future.result()
-            if bar is not None:
-                bar.update(1)
-    except BaseException:
-        with _sigint_ignored():
-            _stop_pool(pool, futures)
-        raise
-    pool.shutdown(wait=True)
-
-
-def _dask_client(scheduler: str):
-    """A client of the scheduler at ``scheduler``; RuntimeError (one line) if it cannot be
-    reached within DASK_CONNECT_TIMEOUT."""
-    from distributed import Client
-
-    try:
-        return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as err:
-        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise RuntimeError(
-            f"cannot reach the Dask scheduler at {scheduler!r} within "
-            f"{DASK_CONNECT_TIMEOUT:g} s ({reason}); start one (dask scheduler) or drop "
-            "--scheduler to use the local process pool"
-        ) from None
-
-
-def _run_dask(cases, gains, client, rows, bar) -> None:
-    from distributed import as_completed as dask_completed
-
-    futures: dict = {}
-    try:
-        futures = {
-            client.submit(run_case, case, gains[case.controller], pure=False): i
-            for i, case in enumerate(cases)
-        }
-        for future in dask_completed(list(futures)):
-            rows[futures[future]] = future.result()
-            if bar is not None:
-                bar.update(1)
-    except BaseException:
-        with _sigint_ignored():
-            if futures:
-                client.cancel(list(futures), force=True)
-        raise
+def _run_case_task(task) -> dict:
+    case, gain = task
+    return run_case(case, gain)
 
 
 def run_monte_carlo(
@@ -264,44 +132,19 @@ def run_monte_carlo(
     runs it on a Dask cluster. Rows come back in case order whatever the execution order.
 
     Ctrl-C cancels the pending runs, stops the workers (pool: terminated; Dask: futures cancelled,
-    an own client closed) and raises :class:`MonteCarloInterrupted` with the finished rows."""
+    an own client closed) and raises :class:`MonteCarloInterrupted` with the finished rows
+    (``sims.parallel.run_tasks``)."""
     controllers = tuple(gains)
     cases = draw_cases(runs, seed, controllers, duration)
-    workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
-    own = client is None and scheduler is not None
-    if own:
-        client = _dask_client(scheduler)  # before any work: a wrong address fails fast
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        # disable=None: no bar when stderr is not a terminal (logs, pipes, tests).
-        bar = tqdm(total=len(cases), desc="Monte Carlo", unit="run", disable=None)
-    rows: list[dict | None] = [None] * len(cases)
-    try:
-        if client is not None:
-            backend = {"backend": "dask", "scheduler": scheduler or str(client.scheduler.address)}
-            _run_dask(cases, gains, client, rows, bar)
-        elif workers == 1:
-            backend = {"backend": "serial", "workers": 1}
-            for i, case in enumerate(cases):
-                rows[i] = run_case(case, gains[case.controller])
-                if bar is not None:
-                    bar.update(1)
-        else:
-            backend = {"backend": "process_pool", "workers": workers}
-            _run_pool(cases, gains, workers, rows, bar)
-    except KeyboardInterrupt:
-        done = sum(r is not None for r in rows)
-        raise MonteCarloInterrupted(done, len(rows), rows) from None
-    finally:
-        if bar is not None:
-            bar.close()
-        if own:
-            with _sigint_ignored():
-                client.close(timeout=2)
+    tasks = [(case, gains[case.controller]) for case in cases]
+    rows, backend = run_tasks(
+        _run_case_task,
+        tasks,
+        workers=workers,
+        scheduler=scheduler,
+        client=client,
+        progress="Monte Carlo" if progress else None,
+    )
     return {
         "runs": runs,
         "seed": seed,

@@ -27,6 +27,7 @@ from robust_dexterity.sims.viability.arm import (
     run_arm_joint,
 )
 from robust_dexterity.sims.viability.arm import print_tables as print_arm_tables
+from robust_dexterity.sims.viability.campaign import add_campaign_subcommand
 from robust_dexterity.sims.viability.joint import STUDY_DISTURBANCES, JointStudyParams, run_study
 from robust_dexterity.sims.viability.joint import print_tables as print_joint_tables
 from robust_dexterity.synthesis.viability import DISTURBANCES, METHODS
@@ -112,6 +113,7 @@ def register(subparsers, name: str, help_text: str) -> None:
     # Baxter studies (arm-joint, arm-cartesian) live with their simulations.
 
     add_arm_subcommands(commands)
+    add_campaign_subcommand(commands)
 
 
 if __name__ == "__main__":  # pragma: no cover
