@@ -24,6 +24,7 @@ from robust_dexterity.sims.common import (
     write_json,
 )
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.faults import add_faults_subcommand
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
@@ -234,6 +235,7 @@ CLOSED_LOOP_SUBCOMMANDS = {
         "closed-loop figures: tracking, stroboscopic view, poles (Figs. 2-6)",
     ),
     "montecarlo": (_add_montecarlo, "Monte Carlo over delta and initial grasps: success rates"),
+    "faults": (add_faults_subcommand, "closed loop under encoder noise, delay, saturation, ..."),
 }
 
 

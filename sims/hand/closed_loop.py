@@ -160,12 +160,24 @@ class ClosedLoopHandles:
     reference_log: VectorLogSink
     contact_log: VectorLogSink
     visualizer: object | None
+    # With a fault hook (sims.hand.faults): what the controller read and what the plant received.
+    sensed_state_log: VectorLogSink | None = None
+    applied_torque_log: VectorLogSink | None = None
 
 
 def build_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    sensor_fault=None,
+    actuator_fault=None,
 ) -> tuple[object, ClosedLoopHandles]:
-    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat."""
+    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat.
+
+    ``sensor_fault`` / ``actuator_fault`` (optional, ``sims.hand.faults``): ``(builder, port) ->
+    port`` adding systems between the measured hand state [q, v] (8) and the controller, or between
+    the controller's joint torque (4) and the plant; both ends are then logged."""
     builder = DiagramBuilder()
     plant_config = MultibodyPlantConfig(
         time_step=config.time_step,
@@ -191,7 +203,10 @@ def build_closed_loop(
         "reference",
         TrajectorySource(reference_trajectory(config), output_derivative_order=1),
     )
-    builder.Connect(hand_state.get_output_port(), controller.GetInputPort("hand_state"))
+    sensed = hand_state.get_output_port()
+    if sensor_fault is not None:
+        sensed = sensor_fault(builder, sensed)
+    builder.Connect(sensed, controller.GetInputPort("hand_state"))
     if params.reference_size == 6:
         builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
     else:
@@ -216,7 +231,10 @@ def build_closed_loop(
         ]
         route[actuator.input_start(), k] = 1.0
     actuation = builder.AddNamedSystem("actuation", MatrixGain(route))
-    builder.Connect(controller.GetOutputPort("joint_torque"), actuation.get_input_port())
+    applied = controller.GetOutputPort("joint_torque")
+    if actuator_fault is not None:
+        applied = actuator_fault(builder, applied)
+    builder.Connect(applied, actuation.get_input_port())
     builder.Connect(actuation.get_output_port(), plant.get_actuation_input_port())
 
     monitor = builder.AddNamedSystem(
@@ -242,6 +260,10 @@ def build_closed_loop(
         contact_log=log(monitor.get_output_port(), "contact_log"),
         visualizer=None,
     )
+    if sensor_fault is not None:
+        handles.sensed_state_log = log(sensed, "sensed_state_log")
+    if actuator_fault is not None:
+        handles.applied_torque_log = log(applied, "applied_torque_log")
     if meshcat is not None:
         handles.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
     return builder.Build(), handles
@@ -275,6 +297,8 @@ class ClosedLoopResult:
     contact: np.ndarray  # (n, 2, 4) per finger: f_n, f_t, slip speed, in contact
     metrics: dict
     wall_time: float
+    sensed_state: np.ndarray | None = None  # (n, 8) with a sensor fault: the controller's input
+    applied_torque: np.ndarray | None = None  # (n, 4) with an actuator fault: the plant's input
 
 
 def _logged(sink, context):
@@ -283,14 +307,21 @@ def _logged(sink, context):
 
 
 def run_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    sensor_fault=None,
+    actuator_fault=None,
 ) -> ClosedLoopResult:
     """Builds, initializes (IC, zero velocities) and simulates one run; computes its metrics.
 
     A run whose simulation fails (the solver diverges after the grasp is lost) ends early and is
     reported with ``metrics["completed"] = False`` rather than raising."""
 
-    diagram, h = build_closed_loop(config, params, meshcat)
+    diagram, h = build_closed_loop(
+        config, params, meshcat, sensor_fault=sensor_fault, actuator_fault=actuator_fault
+    )
     context = diagram.CreateDefaultContext()
     plant_context = h.plant.GetMyMutableContextFromRoot(context)
 
@@ -341,6 +372,10 @@ def run_closed_loop(
         metrics={},
         wall_time=wall,
     )
+    if h.sensed_state_log is not None:
+        result.sensed_state = _logged(h.sensed_state_log, context)[1][:n]
+    if h.applied_torque_log is not None:
+        result.applied_torque = _logged(h.applied_torque_log, context)[1][:n]
     result.metrics = compute_metrics(result, params, completed=completed, failure=failure)
     return result
 

@@ -1,0 +1,440 @@
+"""``rdex hand faults``: the scenario controller's closed loop under faults (issue 13).
+
+Five faults, each a small system in the closed-loop diagram (``build_closed_loop``'s optional
+``sensor_fault`` / ``actuator_fault`` hooks) or a change of the true plant, never of the controller:
+
+* ``noise``: Gaussian noise of standard deviation ``level`` (rad) on the four joint encoders,
+  redrawn every controller tick (``EncoderNoise``, between the plant and the controller);
+* ``delay``: the joint torques reach the plant ``level`` controller ticks later than without the
+  fault (a ``ZeroOrderHold`` / ``DiscreteTimeDelay`` between the controller and the plant);
+* ``saturation``: each joint torque clipped to +-``level`` N m (``Saturation``);
+* ``friction``: the true Coulomb coefficient is ``level`` times the designed one (the controller
+  keeps its own ``friction``);
+* ``contact``: the true contact offset delta at the edges of Delta (the controller assumes 0):
+  ``level`` = -4 mm or +5 mm, half the runs each in the campaign.
+
+Campaign: per fault, ``runs`` draws of the Monte Carlo of ``sims.hand.montecarlo`` (delta on Delta,
+initial pose around IC1, seeds ``SeedSequence(seed, spawn_key=(k,))``) at the fault's campaign
+level (``CAMPAIGN_LEVELS``), plus the same draws without fault; a run succeeds as in the Monte Carlo
+(grasp kept, slip and RMS tracking errors within bounds). Rates come with two-sided 95 %
+Clopper-Pearson intervals. The first failure point of each fault: bisection over its severity
+(``SEVERITY``: noise 0-20 mrad, delay 0-64 ticks, saturation limit from the nominal run's peak
+torque down to 0, friction ratio 1 down to 0, delta 0 out to each edge of Delta) on the nominal
+case (IC1 pose, delta = 0), ``BISECTIONS`` steps, reported as the last level that succeeded and
+the first that failed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.primitives import DiscreteTimeDelay, Saturation, ZeroOrderHold
+from robust_dexterity.sims.common import add_output_args, output_dir, print_json, write_json
+from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.gains import controller_gain, controller_params
+from robust_dexterity.sims.hand.montecarlo import draw_cases
+from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
+from robust_dexterity.synthesis.grasp import DELTA_RANGE
+from scipy.stats import beta as beta_distribution
+
+FAULTS = ("noise", "delay", "saturation", "friction", "contact")
+# Levels of the success-rate campaign (contact: both edges of Delta).
+CAMPAIGN_LEVELS = {
+    "noise": 2e-3,  # rad
+    "delay": 1,  # ticks (1 ms)
+    "saturation": None,  # N m: half the nominal run's peak torque (measured at start)
+    "friction": 0.5,  # true / designed
+    "contact": "edges",
+}
+BISECTIONS = 7
+CONFIDENCE = 0.95
+
+
+class EncoderNoise(LeafSystem):
+    """[q, v] (8) -> [q + n_k, v]: Gaussian noise of ``std`` rad on the four encoders, a new draw
+    at every ``period`` (the controller's tick), from a table drawn at construction (``seed``), so
+    a run is reproducible and the system stateless."""
+
+    def __init__(self, std: float, period: float, duration: float, seed: int):
+        super().__init__()
+        if not (math.isfinite(std) and std >= 0):
+            raise ValueError(f"encoder noise std = {std!r} rad must be >= 0")
+        ticks = math.ceil(duration / period) + 2
+        rng = np.random.default_rng(np.random.SeedSequence(seed))
+        self._noise = np.hstack([std * rng.standard_normal((ticks, 4)), np.zeros((ticks, 4))])
+        self._period = period
+        self.DeclareVectorInputPort("hand_state", 8)
+        self.DeclareVectorOutputPort("sensed_state", 8, self._calc)
+
+    def _calc(self, context, output: BasicVector) -> None:
+        k = min(int(context.get_time() / self._period + 1e-9), len(self._noise) - 1)
+        output.SetFromVector(self.get_input_port().Eval(context) + self._noise[k])
+
+
+@dataclass(frozen=True)
+class LoopFault:
+    """One fault at one level (see the module docstring for the units)."""
+
+    kind: str = "none"
+    level: float = 0.0
+    seed: int = 0  # noise draws
+
+    def __post_init__(self) -> None:
+        if self.kind not in (*FAULTS, "none"):
+            raise ValueError(f"fault = {self.kind!r}; valid: {', '.join(FAULTS)}")
+        level = float(self.level)
+        if not math.isfinite(level):
+            raise ValueError(f"{self.kind} level = {self.level!r} must be finite")
+        if self.kind == "delay" and (level != int(level) or level < 0):
+            raise ValueError(f"delay = {self.level!r} must be a whole number of ticks >= 0")
+        if self.kind in ("noise", "saturation") and level < 0:
+            raise ValueError(f"{self.kind} level = {self.level!r} must be >= 0")
+        if self.kind == "friction" and not 0 <= level:
+            raise ValueError(f"friction ratio = {self.level!r} must be >= 0")
+
+    def hooks(self, params, duration: float) -> dict:
+        """``build_closed_loop`` keyword arguments adding this fault's system."""
+        period = params.control_period
+        if self.kind == "noise":
+
+            def sensor(builder, port):
+                noise = builder.AddNamedSystem(
+                    "encoder_noise", EncoderNoise(self.level, period, duration, self.seed)
+                )
+                builder.Connect(port, noise.get_input_port())
+                return noise.get_output_port()
+
+            return {"sensor_fault": sensor}
+        if self.kind == "delay" and self.level > 0:
+
+            def delayed(builder, port):
+                # Drake updates simultaneous discrete systems from the old values, so a
+                # zero-order hold at the controller's ticks already holds the command one tick
+                # longer, and DiscreteTimeDelay(n - 1) n ticks (measured in the tests).
+                ticks = int(self.level)
+                system = (
+                    ZeroOrderHold(period, 4)
+                    if ticks == 1
+                    else DiscreteTimeDelay(period, ticks - 1, 4)
+                )
+                delay = builder.AddNamedSystem("torque_delay", system)
+                builder.Connect(port, delay.get_input_port())
+                return delay.get_output_port()
+
+            return {"actuator_fault": delayed}
+        if self.kind == "saturation":
+
+            def saturated(builder, port):
+                limit = np.full(4, float(self.level))
+                clip = builder.AddNamedSystem("torque_saturation", Saturation(-limit, limit))
+                builder.Connect(port, clip.get_input_port())
+                return clip.get_output_port()
+
+            return {"actuator_fault": saturated}
+        return {}
+
+    def config(self, config: ClosedLoopConfig) -> ClosedLoopConfig:
+        """The true plant under this fault (friction, contact offset)."""
+        if self.kind == "friction":
+            geometry = dataclasses.replace(
+                config.geometry, friction=config.geometry.friction * self.level
+            )
+            return dataclasses.replace(config, geometry=geometry)
+        if self.kind == "contact":
+            return dataclasses.replace(config, delta=float(self.level))
+        return config
+
+
+def run_faulty(config: ClosedLoopConfig, gain, fault: LoopFault):
+    """One closed-loop run under ``fault`` (the ``ClosedLoopResult``)."""
+    params = controller_params(np.asarray(gain))
+    return run_closed_loop(fault.config(config), params, **fault.hooks(params, config.duration))
+
+
+def _metrics(config, gain, fault) -> dict:
+    try:
+        m = run_faulty(config, gain, fault).metrics
+    except (RuntimeError, ValueError) as err:
+        m = {"completed": False, "failure": str(err), "success": False, "grasp_kept": False}
+    keep = ("completed", "failure", "success", "grasp_kept", "rms_position_error_mm", "slip_mm")
+    return {k: m.get(k) for k in keep}
+
+
+def run_fault_task(task) -> dict:
+    """Top-level task: (fault, case, gain) -> one row."""
+    fault, case, gain = task
+    config = ClosedLoopConfig(
+        ic=1, delta=case.delta, initial_pose=np.array(case.initial_pose), duration=case.duration
+    )
+    row = {"fault": fault.kind, "level": fault.level, "index": case.index}
+    return {**row, **_metrics(config, gain, fault)}
+
+
+def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE):
+    """Two-sided Clopper-Pearson interval of a success probability."""
+    a = 1.0 - confidence
+    lo = 0.0 if successes == 0 else beta_distribution.ppf(a / 2, successes, trials - successes + 1)
+    hi = (
+        1.0
+        if successes == trials
+        else beta_distribution.ppf(1 - a / 2, successes + 1, trials - successes)
+    )
+    return float(lo), float(hi)
+
+
+def campaign_tasks(runs: int, seed: int, duration: float, gain, saturation: float, faults=FAULTS):
+    cases = draw_cases(runs, seed, ("c",), duration)
+    tasks = []
+    for kind in ("none", *faults):
+        for case in cases:
+            if kind == "contact":
+                level = DELTA_RANGE[case.index % 2]  # alternate the two edges
+            elif kind == "saturation":
+                level = saturation
+            else:
+                level = CAMPAIGN_LEVELS.get(kind, 0.0)
+            fault = LoopFault(kind, level, seed=case.index)
+            tasks.append((fault, case, gain))
+    return tasks
+
+
+def summarize(rows: list[dict]) -> dict:
+    out = {}
+    for kind in dict.fromkeys(r["fault"] for r in rows):
+        mine = [r for r in rows if r["fault"] == kind]
+        n, k = len(mine), sum(bool(r["success"]) for r in mine)
+        kept = sum(bool(r["grasp_kept"]) for r in mine)
+        levels = sorted({r["level"] for r in mine})
+        out[kind] = {
+            "runs": n,
+            "levels": levels,
+            "success_rate": k / n,
+            "success_interval": clopper_pearson(k, n),
+            "grasp_kept_rate": kept / n,
+            "grasp_kept_interval": clopper_pearson(kept, n),
+        }
+    return out
+
+
+# ---- first failure points ------------------------------------------------------------------------
+
+SEVERITY = {
+    "noise": lambda s, peak: 0.02 * s,  # rad
+    "delay": lambda s, peak: float(round(64 * s)),  # ticks
+    "saturation": lambda s, peak: peak * (1.0 - s),  # N m
+    "friction": lambda s, peak: 1.0 - s,  # ratio
+    "contact-": lambda s, peak: DELTA_RANGE[0] * s,  # m
+    "contact+": lambda s, peak: DELTA_RANGE[1] * s,
+}
+
+
+def _bisect_task(task) -> dict:
+    name, gain, duration, peak = task
+    kind = name.rstrip("+-")
+    config = ClosedLoopConfig(ic=1, duration=duration)
+    level = SEVERITY[name]
+    ok = lambda s: bool(_metrics(config, gain, LoopFault(kind, level(s, peak)))["success"])  # noqa: E731
+    evaluations = 2
+    if not ok(0.0):
+        return {
+            "fault": name,
+            "first_failure": level(0.0, peak),
+            "last_success": None,
+            "evaluations": 1,
+            "note": "fails without the fault",
+        }
+    if ok(1.0):
+        return {
+            "fault": name,
+            "first_failure": None,
+            "last_success": level(1.0, peak),
+            "evaluations": evaluations,
+            "note": "no failure over the searched range",
+        }
+    lo, hi = 0.0, 1.0
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if kind == "delay" and level(mid, peak) in (level(lo, peak), level(hi, peak)):
+            break  # whole ticks: the bracket is one tick wide
+        evaluations += 1
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return {
+        "fault": name,
+        "first_failure": level(hi, peak),
+        "last_success": level(lo, peak),
+        "evaluations": evaluations,
+        "note": "",
+    }
+
+
+def nominal_peak_torque(gain, duration: float) -> float:
+    """Largest |joint torque| of the fault-free nominal run (N m): the saturation scale."""
+    return float(
+        np.abs(
+            run_faulty(ClosedLoopConfig(ic=1, duration=duration), gain, LoopFault()).torque
+        ).max()
+    )
+
+
+def run_faults(
+    gain,
+    *,
+    runs: int = 200,
+    seed: int = 0,
+    duration: float = 4.0,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    bisect: bool = True,
+    progress: bool = False,
+) -> dict:
+    peak = nominal_peak_torque(gain, duration)
+    tasks = campaign_tasks(runs, seed, duration, gain, 0.5 * peak)
+    names = list(SEVERITY) if bisect else []
+    all_tasks = tasks + [(name, gain, duration, peak) for name in names]
+
+    rows, backend = run_tasks(
+        _any_task,
+        all_tasks,
+        workers=workers,
+        scheduler=scheduler,
+        progress="faults" if progress else None,
+    )
+    campaign, bisection = rows[: len(tasks)], rows[len(tasks) :]
+    return {
+        "runs": runs,
+        "seed": seed,
+        "duration_s": duration,
+        "nominal_peak_torque_Nm": peak,
+        "campaign_levels": {
+            **CAMPAIGN_LEVELS,
+            "saturation": 0.5 * peak,
+            "contact": list(DELTA_RANGE),
+        },
+        "confidence": CONFIDENCE,
+        **backend,
+        "summary": summarize(campaign),
+        "first_failure": bisection,
+        "rows": campaign,
+    }
+
+
+def _any_task(task):
+    return _bisect_task(task) if isinstance(task[0], str) else run_fault_task(task)
+
+
+# ---- command line ----------------------------------------------------------------------------
+
+UNITS = {
+    "noise": "rad",
+    "delay": "ticks",
+    "saturation": "N m",
+    "friction": "x mu",
+    "contact": "m",
+    "none": "",
+}
+
+
+def format_report(result: dict) -> str:
+    lines = [
+        f"{'fault':<11} {'level':<22} {'runs':>5} {'success':>8} {'95% CP':>16} "
+        f"{'grasp kept':>11} {'95% CP':>16}"
+    ]
+    for kind, s in result["summary"].items():
+        level = ", ".join(f"{v:g}" for v in s["levels"]) + f" {UNITS[kind]}"
+        lo, hi = s["success_interval"]
+        glo, ghi = s["grasp_kept_interval"]
+        lines.append(
+            f"{kind:<11} {level:<22} {s['runs']:>5} {s['success_rate']:>8.1%} "
+            f"[{lo:6.1%}, {hi:6.1%}] {s['grasp_kept_rate']:>11.1%} [{glo:6.1%}, {ghi:6.1%}]"
+        )
+    for b in result["first_failure"]:
+        unit = UNITS[b["fault"].rstrip("+-")]
+        first = "none" if b["first_failure"] is None else f"{b['first_failure']:.4g} {unit}"
+        last = "-" if b["last_success"] is None else f"{b['last_success']:.4g} {unit}"
+        lines.append(
+            f"first failure {b['fault']:<10}: {first} (last success {last}; "
+            f"{b['evaluations']} runs) {b['note']}"
+        )
+    return "\n".join(lines)
+
+
+def _run_command(args) -> int:
+    gain, info = controller_gain(args.controller, args.out, None)
+    out = output_dir(args.out, "hand")
+    try:
+        with interrupt_once():
+            result = run_faults(
+                gain,
+                runs=args.runs,
+                seed=args.seed,
+                duration=args.duration,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                bisect=not args.no_bisect,
+                progress=True,
+            )
+    except TasksInterrupted as stop:
+        print(
+            f"rdex hand faults: interrupted: {stop.done} of {stop.total} runs done, nothing "
+            "written",
+            file=sys.stderr,
+        )
+        return 130
+    result["controller"] = info
+    path = write_json(out / "faults.json", result)
+    if args.json:
+        print_json({k: v for k, v in result.items() if k != "rows"})
+    else:
+        print(format_report(result))
+        print(f"written {path}", file=sys.stderr)
+    return 0
+
+
+def _positive(kind):
+    def parse(text):
+        value = kind(text)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(text)
+        return value
+
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
+
+
+def _seed(text):
+    value = int(text)
+    if value < 0:
+        raise ValueError(text)
+    return value
+
+
+def add_faults_subcommand(subparsers, help_text: str = "the closed loop under faults") -> None:
+    """``rdex hand faults``."""
+    parser = subparsers.add_parser("faults", help=help_text, description=__doc__.splitlines()[0])
+    add_output_args(parser)
+    parser.add_argument(
+        "--runs", type=_positive(int), default=200, help="runs per fault, and without fault (200)"
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("delta", "feas", "nominal"),
+        default="delta",
+        help="gain (delta: C^Delta, the scenario controller over the Delta grid)",
+    )
+    parser.add_argument("--duration", type=_positive(float), default=4.0, help="seconds (4)")
+    parser.add_argument(
+        "--workers", type=_positive(int), default=None, help="processes (default: one per core)"
+    )
+    parser.add_argument(
+        "--scheduler", default=None, help="Dask scheduler ADDRESS (e.g. tcp://host:8786)"
+    )
+    parser.add_argument("--seed", type=_seed, default=0, help="campaign seed (0)")
+    parser.add_argument(
+        "--no-bisect", action="store_true", help="skip the first-failure bisections"
+    )
+    parser.set_defaults(run=_run_command)
