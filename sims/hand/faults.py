@@ -39,6 +39,7 @@ from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import draw_cases
 from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
+from robust_dexterity.sims.report import Section, Table
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from scipy.stats import beta as beta_distribution
 
@@ -325,6 +326,50 @@ def run_faults(
 
 def _any_task(task):
     return _bisect_task(task) if isinstance(task[0], str) else run_fault_task(task)
+
+
+def report_section(result: dict) -> Section:
+    """The campaign as a section of the HTML report (``sims.report``), for ``rdex demo``."""
+    rows = []
+    for kind, summary in result["summary"].items():
+        lo, hi = summary["success_interval"]
+        glo, ghi = summary["grasp_kept_interval"]
+        rows.append(
+            [
+                kind,
+                ", ".join(f"{v:g}" for v in summary["levels"]) + f" {UNITS[kind]}",
+                str(summary["runs"]),
+                f"{summary['success_rate']:.1%} [{lo:.1%}, {hi:.1%}]",
+                f"{summary['grasp_kept_rate']:.1%} [{glo:.1%}, {ghi:.1%}]",
+            ]
+        )
+    first = []
+    for b in result["first_failure"]:
+        unit = UNITS[b["fault"].rstrip("+-")]
+        first.append(
+            [
+                b["fault"],
+                "none in range"
+                if b["first_failure"] is None
+                else f"{b['first_failure']:.4g} {unit}",
+                "-" if b["last_success"] is None else f"{b['last_success']:.4g} {unit}",
+                str(b["evaluations"]),
+            ]
+        )
+    section = Section(
+        "Faults in the hand loop",
+        f"The closed loop under faults ({result['runs']} runs per fault, {result['duration_s']:g} s "
+        "each; success = grasp kept, slip and RMS tracking within bounds), two-sided "
+        f"{result['confidence']:.0%} Clopper-Pearson intervals; first failure points by bisection "
+        "on the nominal case (docs/closed_loop.md).",
+    )
+    section.tables.append(
+        Table(["fault", "level", "runs", "success [CI]", "grasp kept [CI]"], rows)
+    )
+    section.tables.append(
+        Table(["fault", "first failure", "last success", "runs"], first, "bisection")
+    )
+    return section
 
 
 # ---- command line ----------------------------------------------------------------------------

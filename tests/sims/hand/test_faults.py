@@ -77,3 +77,19 @@ def test_a_small_campaign_gives_rates_with_intervals():
     assert 0.0 <= lo <= summary["none"]["success_rate"] <= hi <= 1.0
     assert clopper_pearson(0, 10)[0] == 0.0 and clopper_pearson(10, 10)[1] == 1.0
     assert clopper_pearson(100, 200) == pytest.approx((0.4286, 0.5714), abs=1e-3)
+
+
+def test_report_section_lists_every_fault():
+    from robust_dexterity.sims.hand.faults import report_section
+
+    rows = [
+        {"fault": kind, "level": 0.0, "index": 0, "success": True, "grasp_kept": True}
+        for kind in ("none", "noise")
+    ]
+    result = {"summary": summarize(rows), "runs": 1, "duration_s": 1.0, "confidence": 0.95}
+    result["first_failure"] = [
+        {"fault": "delay", "first_failure": 7.0, "last_success": 6.0, "evaluations": 8, "note": ""}
+    ]
+    section = report_section(result)
+    assert [r[0] for r in section.tables[0].rows] == ["none", "noise"]
+    assert section.tables[1].rows == [["delay", "7 ticks", "6 ticks", "8"]]
