@@ -180,31 +180,43 @@ def test_unreachable_scheduler_is_one_line_within_seconds(tmp_path, capsys):
     assert not (tmp_path / "hand" / "montecarlo.json").exists()
 
 
-def test_ctrl_c_on_dask_cancels_the_pending_futures():
-    """A real SIGINT to this process while a Dask campaign runs: MonteCarloInterrupted, and the
-    scheduler holds no task of the campaign afterwards."""
-    import os
-    import signal
-    import threading
-    import time
+_DASK_INTERRUPT = """
+import os, signal, threading, time
+from distributed import Client, LocalCluster
+from robust_dexterity.sims.hand.gains import nominal_gain
+from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
 
-    from distributed import Client, LocalCluster
-    from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted
-
-    with (
-        LocalCluster(
-            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
-        timer.start()
-        start = time.monotonic()
-        with pytest.raises(MonteCarloInterrupted) as stop:
-            run_monte_carlo(12, GAINS, seed=0, duration=1.0, client=client, progress=False)
-        assert time.monotonic() - start < 4.0
-        assert stop.value.total == 12 and stop.value.done < 12
+with (
+    LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    as cluster,
+    Client(cluster) as client,
+):
+    threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+    start = time.monotonic()
+    try:
+        run_monte_carlo(12, {"nominal": nominal_gain()}, duration=1.0, client=client, progress=False)
+    except MonteCarloInterrupted as stop:
+        elapsed = time.monotonic() - start
         deadline = time.monotonic() + 10
         while cluster.scheduler.tasks and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not cluster.scheduler.tasks  # nothing left queued on the cluster
+        print(stop.done, stop.total, round(elapsed, 2), len(cluster.scheduler.tasks))
+"""
+
+
+def test_ctrl_c_on_dask_cancels_the_pending_futures():
+    """A real SIGINT to a process running a Dask campaign: MonteCarloInterrupted, and the
+    scheduler holds no task of the campaign afterwards. In its own process: run inside the
+    shared pytest process after the hand CLI tests, the signal once never reached Python (cause
+    not found; alone it always did)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", _DASK_INTERRUPT], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    done, total, elapsed, left = out.stdout.split()
+    assert int(total) == 12 and int(done) < 12
+    assert float(elapsed) < 4.0  # from the campaign's start, the SIGINT came at 1.5 s
+    assert int(left) == 0  # nothing left queued on the cluster
