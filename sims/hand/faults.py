@@ -20,7 +20,7 @@ level (``CAMPAIGN_LEVELS``), plus the same draws without fault; a run succeeds a
 Clopper-Pearson intervals. The first failure point of each fault: bisection over its severity
 (``SEVERITY``: noise 0-20 mrad, delay 0-64 ticks, saturation limit from the nominal run's peak
 torque down to 0, friction ratio 1 down to 0, delta 0 out to each edge of Delta) on the nominal
-case (IC1 pose, delta = 0), ``BISECTIONS`` steps, reported as the last level that succeeded and
+case (IC1 pose, delta = 0), ``BISECTIONS`` steps (``--bisections``), reported as the last level that succeeded and
 the first that failed.
 """
 
@@ -235,7 +235,7 @@ SEVERITY = {
 
 
 def _bisect_task(task) -> dict:
-    name, gain, duration, peak = task
+    name, gain, duration, peak, bisections = task
     kind = name.rstrip("+-")
     config = ClosedLoopConfig(ic=1, duration=duration)
     level = SEVERITY[name]
@@ -258,7 +258,7 @@ def _bisect_task(task) -> dict:
             "note": "no failure over the searched range",
         }
     lo, hi = 0.0, 1.0
-    for _ in range(BISECTIONS):
+    for _ in range(bisections):
         mid = 0.5 * (lo + hi)
         if kind == "delay" and level(mid, peak) in (level(lo, peak), level(hi, peak)):
             break  # whole ticks: the bracket is one tick wide
@@ -291,12 +291,14 @@ def run_faults(
     workers: int | None = None,
     scheduler: str | None = None,
     bisect: bool = True,
+    bisections: int = BISECTIONS,
     progress: bool = False,
 ) -> dict:
     peak = nominal_peak_torque(gain, duration)
     tasks = campaign_tasks(runs, seed, duration, gain, 0.5 * peak)
     names = list(SEVERITY) if bisect else []
-    all_tasks = tasks + [(name, gain, duration, peak) for name in names]
+    # The bisections (several runs each, in sequence) first, so they do not trail the pool.
+    all_tasks = [(name, gain, duration, peak, bisections) for name in names] + tasks
 
     rows, backend = run_tasks(
         _any_task,
@@ -305,12 +307,13 @@ def run_faults(
         scheduler=scheduler,
         progress="faults" if progress else None,
     )
-    campaign, bisection = rows[: len(tasks)], rows[len(tasks) :]
+    bisection, campaign = rows[: len(names)], rows[len(names) :]
     return {
         "runs": runs,
         "seed": seed,
         "duration_s": duration,
         "nominal_peak_torque_Nm": peak,
+        "bisections": bisections,
         "campaign_levels": {
             **CAMPAIGN_LEVELS,
             "saturation": 0.5 * peak,
@@ -421,6 +424,7 @@ def _run_command(args) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 bisect=not args.no_bisect,
+                bisections=args.bisections,
                 progress=True,
             )
     except TasksInterrupted as stop:
@@ -481,5 +485,11 @@ def add_faults_subcommand(subparsers, help_text: str = "the closed loop under fa
     parser.add_argument("--seed", type=_seed, default=0, help="campaign seed (0)")
     parser.add_argument(
         "--no-bisect", action="store_true", help="skip the first-failure bisections"
+    )
+    parser.add_argument(
+        "--bisections",
+        type=_positive(int),
+        default=BISECTIONS,
+        help=f"bisection steps per fault ({BISECTIONS})",
     )
     parser.set_defaults(run=_run_command)

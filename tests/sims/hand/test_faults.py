@@ -93,3 +93,15 @@ def test_report_section_lists_every_fault():
     section = report_section(result)
     assert [r[0] for r in section.tables[0].rows] == ["none", "noise"]
     assert section.tables[1].rows == [["delay", "7 ticks", "6 ticks", "8"]]
+
+
+def test_bisection_brackets_the_first_failure_of_saturation():
+    """Zero torque lets the grasp go (no squeeze), the full peak keeps it: the bisection returns a
+    bracket inside (0, peak) whose ends are a success and a failure."""
+    from robust_dexterity.sims.hand.faults import _bisect_task, nominal_peak_torque
+
+    peak = nominal_peak_torque(GAIN, 0.3)
+    found = _bisect_task(("saturation", GAIN, 0.3, peak, 3))
+    assert found["fault"] == "saturation" and found["evaluations"] == 5
+    assert 0.0 <= found["first_failure"] < found["last_success"] <= peak
+    assert found["last_success"] - found["first_failure"] == pytest.approx(peak / 8)
