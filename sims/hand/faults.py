@@ -18,7 +18,7 @@ initial pose around IC1, seeds ``SeedSequence(seed, spawn_key=(k,))``) at the fa
 level (``CAMPAIGN_LEVELS``), plus the same draws without fault; a run succeeds as in the Monte Carlo
 (grasp kept, slip and RMS tracking errors within bounds). Rates come with two-sided 95 %
 Clopper-Pearson intervals. The first failure point of each fault: bisection over its severity
-(``SEVERITY``: noise 0-20 mrad, delay 0-64 ticks, saturation limit from the nominal run's peak
+(``SEVERITY``: noise 0-100 mrad, delay 0-256 ticks, saturation limit from the nominal run's peak
 torque down to 0, friction ratio 1 down to 0, delta 0 out to each edge of Delta) on the nominal
 case (IC1 pose, delta = 0), ``BISECTIONS`` steps (``--bisections``), reported as the last level that succeeded and
 the first that failed.
@@ -225,8 +225,8 @@ def summarize(rows: list[dict]) -> dict:
 # ---- first failure points ------------------------------------------------------------------------
 
 SEVERITY = {
-    "noise": lambda s, peak: 0.02 * s,  # rad
-    "delay": lambda s, peak: float(round(64 * s)),  # ticks
+    "noise": lambda s, peak: 0.1 * s,  # rad
+    "delay": lambda s, peak: float(round(256 * s)),  # ticks
     "saturation": lambda s, peak: peak * (1.0 - s),  # N m
     "friction": lambda s, peak: 1.0 - s,  # ratio
     "contact-": lambda s, peak: DELTA_RANGE[0] * s,  # m
