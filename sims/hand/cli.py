@@ -14,9 +14,10 @@ from robust_dexterity.models.hand import Q_EQ, XO_EQ, set_hand_state
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
 from robust_dexterity.sims.common import print_json
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.faults import FAULTS_COMMAND
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
-from robust_dexterity.sims.hand.montecarlo import run_monte_carlo
+from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
 from robust_dexterity.sims.hand.params import (
     HandFiguresParams,
     HandInfoParams,
@@ -30,6 +31,7 @@ from robust_dexterity.sims.hand.scene import (
     hand_info,
     write_grasp_figure,
 )
+from robust_dexterity.sims.parallel import interrupt_once
 from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 
 CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal feas_max_decay
@@ -113,14 +115,15 @@ def run_figures_command(args) -> int:
 def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
     synthesis = params.synthesis.synthesis()
     gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
-    return run_monte_carlo(
-        params.runs,
-        gains,
-        seed=params.seed,
-        duration=params.duration,
-        workers=params.workers,
-        scheduler=params.scheduler,
-    )
+    with interrupt_once():  # a second Ctrl-C cannot interrupt the clean-up
+        return run_monte_carlo(
+            params.runs,
+            gains,
+            seed=params.seed,
+            duration=params.duration,
+            workers=params.workers,
+            scheduler=params.scheduler,
+        )
 
 
 def _montecarlo_text(report: dict) -> str:
@@ -139,6 +142,19 @@ def _montecarlo_text(report: dict) -> str:
 
 
 def run_montecarlo_command(args) -> int:
+    try:
+        return _run_montecarlo(args)
+    except MonteCarloInterrupted as stop:
+        # Nothing is written: montecarlo.json stays as it was (a complete earlier campaign).
+        print(
+            f"rdex hand montecarlo: interrupted: {stop.done} of {stop.total} runs done, "
+            "pending runs cancelled, nothing written",
+            file=sys.stderr,
+        )
+        return 130
+
+
+def _run_montecarlo(args) -> int:
     return run_study_command(
         args,
         _montecarlo_study,
@@ -374,4 +390,5 @@ COMMANDS = {
         run=run_montecarlo_command,
         uses_gains=True,
     ),
+    "faults": FAULTS_COMMAND,
 }

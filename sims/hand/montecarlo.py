@@ -11,14 +11,15 @@ below ``RMS_TOLERANCE`` (5 mm) and ``RMS_ANGLE_TOLERANCE`` (5 deg) (see ``sims.h
 The simulations are independent and bound by the Python interpreter, so they run on a process pool
 sized to the machine (``concurrent.futures.ProcessPoolExecutor``), or on a Dask distributed cluster
 (``scheduler=ADDRESS``). Each run is deterministic in its case, so both give identical results for
-the same seed.
+the same seed. Ctrl-C stops a campaign at once: queued runs are cancelled, pool workers (which
+ignore SIGINT themselves) are terminated, and :class:`MonteCarloInterrupted` carries the finished
+rows; an unreachable scheduler is a one-line RuntimeError after a 5 s connect timeout
+(``sims.parallel``).
 """
 
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,7 @@ from robust_dexterity.sims.hand.closed_loop import (
     run_closed_loop,
 )
 from robust_dexterity.sims.hand.gains import controller_params
+from robust_dexterity.sims.parallel import TasksInterrupted, default_workers, run_tasks
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.scenarios import Y_RANGE
 from scipy.stats import beta as beta_distribution
@@ -52,6 +54,11 @@ def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE)
         else beta_distribution.ppf(1 - a / 2, successes + 1, trials - successes)
     )
     return (float(lower), float(upper))
+
+
+# Ctrl-C during a campaign (``done`` of ``total`` runs finished, their rows in ``results``).
+MonteCarloInterrupted = TasksInterrupted
+__all__ = ["MonteCarloInterrupted", "default_workers", "draw_cases", "run_case", "run_monte_carlo"]
 
 
 @dataclass(frozen=True)
@@ -179,12 +186,9 @@ def ic2_statement(summary: dict, controller: str = "delta") -> dict:
     }
 
 
-def default_workers() -> int:
-    """One worker per core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+def _run_case_task(task) -> dict:
+    case, gain = task
+    return run_case(case, gain)
 
 
 def run_monte_carlo(
@@ -200,56 +204,22 @@ def run_monte_carlo(
 ) -> dict:
     """The campaign: ``gains`` maps controller name -> L_c (SI). Local process pool by default;
     ``scheduler`` (an address such as tcp://host:8786) or ``client`` (a dask.distributed Client)
-    runs it on a Dask cluster. Rows come back in case order whatever the execution order."""
+    runs it on a Dask cluster. Rows come back in case order whatever the execution order.
+
+    Ctrl-C cancels the pending runs, stops the workers (pool: terminated; Dask: futures cancelled,
+    an own client closed) and raises :class:`MonteCarloInterrupted` with the finished rows
+    (``sims.parallel.run_tasks``)."""
     controllers = tuple(gains)
     cases = draw_cases(runs, seed, controllers, duration)
-    workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(cases), desc="Monte Carlo", unit="run")
-    rows: list[dict | None] = [None] * len(cases)
-    if scheduler is not None or client is not None:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-
-        own = client is None
-        client = Client(scheduler) if own else client
-        try:
-            futures = {
-                client.submit(run_case, case, gains[case.controller], pure=False): i
-                for i, case in enumerate(cases)
-            }
-            for future in dask_completed(list(futures)):
-                rows[futures[future]] = future.result()
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            if own:
-                client.close()
-        backend = {"backend": "dask", "scheduler": scheduler or str(client.scheduler.address)}
-    elif workers == 1:
-        for i, case in enumerate(cases):
-            rows[i] = run_case(case, gains[case.controller])
-            if bar is not None:
-                bar.update(1)
-        backend = {"backend": "serial", "workers": 1}
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {
-                pool.submit(run_case, case, gains[case.controller]): i
-                for i, case in enumerate(cases)
-            }
-            for future in as_completed(futures):
-                rows[futures[future]] = future.result()
-                if bar is not None:
-                    bar.update(1)
-        backend = {"backend": "process_pool", "workers": workers}
-    if bar is not None:
-        bar.close()
+    tasks = [(case, gains[case.controller]) for case in cases]
+    rows, backend = run_tasks(
+        _run_case_task,
+        tasks,
+        workers=workers,
+        scheduler=scheduler,
+        client=client,
+        progress="Monte Carlo" if progress else None,
+    )
     return {
         "runs": runs,
         "seed": seed,

@@ -56,7 +56,9 @@ def synthesis_stage(ctx: StageContext, samples: int | None) -> Section:
                 fmt(meta.get("epsilon_a_posteriori")),
                 fmt(meta.get("gamma")),
                 fmt(meta.get("solver")),
-                fmt(meta.get("time_synthesis_s"), 3),
+                "cached"  # a reused gain file: no synthesis ran in this run
+                if meta.get("cache", {}).get("status") == "reused"
+                else fmt(meta.get("time_synthesis_s"), 3),
                 f"{time.perf_counter() - t0:.1f}",
             ]
         )

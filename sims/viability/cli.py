@@ -20,6 +20,7 @@ from robust_dexterity.sims.viability.arm import (
     run_arm_joint,
 )
 from robust_dexterity.sims.viability.arm import print_tables as print_arm_tables
+from robust_dexterity.sims.viability.campaign import CAMPAIGN_COMMAND
 from robust_dexterity.sims.viability.joint import STUDY_DISTURBANCES, JointStudyParams, run_study
 from robust_dexterity.sims.viability.joint import print_tables as print_joint_tables
 from robust_dexterity.sims.viability.robot import ROBOT_COMMAND
@@ -193,6 +194,7 @@ COMMANDS = {
         meshcat="show the multibody runs live, save replays",
     ),
     "robot": ROBOT_COMMAND,
+    "campaign": CAMPAIGN_COMMAND,
 }
 
 
