@@ -107,8 +107,12 @@ class PlayArmParams:
     poll_period: float = 0.05  # s simulated between two reads of the sliders
     warning_fraction: float = 0.05  # of the joint's range: the orange band inside each bound
     record: bool = False
+    # s of simulated time recorded from the start (a replay stays <= 10 MB: docs/play.md)
+    record_seconds: float = 12.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.record_seconds) and self.record_seconds > 0):
+            raise ValueError(f"record_seconds={self.record_seconds!r} s must be positive")
         if self.robot not in ROBOTS:
             raise ValueError(f"robot={self.robot!r}; valid: {', '.join(ROBOTS)}")
         if self.method not in METHODS:
@@ -380,10 +384,16 @@ def run_play_arm(
     reset()
     if params.record:
         h.visualizer.StartRecording(set_transforms_while_recording=True)
+    recording = params.record
     start = time.perf_counter()
     steps_per_poll = round(params.poll_period / params.dt)
     try:
         while params.duration is None or context.get_time() < params.duration - 1e-9:
+            if recording and context.get_time() >= params.record_seconds - 1e-9:
+                # The replay embeds every recorded frame: stop at the window so it stays small.
+                h.visualizer.StopRecording()
+                recording = False
+                event("recording stopped", after_s=params.record_seconds)
             t_next = context.get_time() + steps_per_poll * params.dt
             if params.duration is not None:
                 t_next = min(t_next, params.duration)
@@ -442,6 +452,7 @@ def run_play_arm(
     finally:
         result.wall_time = time.perf_counter() - start
     if params.record:
-        h.visualizer.StopRecording()
+        if recording:
+            h.visualizer.StopRecording()
         h.visualizer.PublishRecording()
     return result

@@ -65,7 +65,14 @@ def _register_session(parser) -> None:
         "record",
         action="store_const",
         const=True,
-        help="save a replay HTML under --out/play",
+        help="save a replay HTML under --out/play (the first --record-seconds of the session)",
+    )
+    add_flag(
+        parser,
+        "--record-seconds",
+        "record_seconds",
+        type=float,
+        help="simulated seconds recorded from the start (12: a replay stays under 10 MB)",
     )
 
 

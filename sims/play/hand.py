@@ -95,8 +95,12 @@ class PlayHandParams:
     debounce: float = 0.5  # s of wall time the region sliders must rest before a synthesis
     force_scale: float = 0.05  # m per N of drawn contact force
     record: bool = False  # record the session for a replay (MeshcatVisualizer recording)
+    # s of simulated time recorded from the start (a replay stays <= 10 MB: docs/play.md)
+    record_seconds: float = 12.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.record_seconds) and self.record_seconds > 0):
+            raise ValueError(f"record_seconds={self.record_seconds!r} s must be positive")
         if self.ic not in INITIAL_CONDITIONS:
             raise ValueError(f"ic={self.ic!r}; valid initial conditions: 1, 2")
         check_delta(self.delta_mm * 1e-3, name="delta (mm -> m)")
@@ -453,9 +457,15 @@ def run_play_hand(
     start_episode(delta_mm)
     if params.record:
         h.visualizer.StartRecording(set_transforms_while_recording=True)
+    recording = params.record
     wall_start = time.perf_counter()
     try:
         while params.duration is None or context.get_time() < params.duration - 1e-9:
+            if recording and context.get_time() >= params.record_seconds - 1e-9:
+                # The replay embeds every recorded frame: stop at the window so it stays small.
+                h.visualizer.StopRecording()
+                recording = False
+                event("recording stopped", after_s=params.record_seconds)
             t_next = context.get_time() + params.poll_period
             if params.duration is not None:
                 t_next = min(t_next, params.duration)
@@ -578,6 +588,7 @@ def run_play_hand(
         if own_synthesizer:
             synthesizer.close()
     if params.record:
-        h.visualizer.StopRecording()
+        if recording:
+            h.visualizer.StopRecording()
         h.visualizer.PublishRecording()
     return result
