@@ -12,16 +12,12 @@ import io
 import sys
 
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
-from robust_dexterity.sims.viability.arm import (
-    PLANTS,
-    ArmCartesianParams,
-    ArmJointParams,
-    run_arm_cartesian,
-    run_arm_joint,
-)
-from robust_dexterity.sims.viability.arm import print_tables as print_arm_tables
+from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
+from robust_dexterity.sims.viability.arm_study import print_tables as print_arm_tables
+from robust_dexterity.sims.viability.arm_study import run_arm_cartesian, run_arm_joint
 from robust_dexterity.sims.viability.joint import STUDY_DISTURBANCES, JointStudyParams, run_study
 from robust_dexterity.sims.viability.joint import print_tables as print_joint_tables
+from robust_dexterity.sims.viability.plant import PLANTS
 from robust_dexterity.synthesis.viability import DISTURBANCES, METHODS
 
 

@@ -20,16 +20,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from robust_dexterity.models.checks import check_count, check_finite, check_positive, check_range
-from robust_dexterity.models.single_joint import add_single_joint
 from robust_dexterity.sims.common import pyplot, save_figure, save_replay
 
 # The same violation table as the Baxter studies (one line per method).
+from robust_dexterity.sims.viability.plant import (
+    PLANTS,
+    add_acceleration_plant,
+    check_plant_kind,
+    single_joint_model,
+)
 from robust_dexterity.sims.viability.tables import format_table
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
@@ -44,11 +47,7 @@ from robust_dexterity.synthesis.viability import (
     upper_bound_terms,
     violation_summary,
 )
-from robust_dexterity.systems.acceleration_plant import (
-    HeldDisturbance,
-    IdealAccelerationPlant,
-    InverseDynamicsTorque,
-)
+from robust_dexterity.systems.acceleration_plant import HeldDisturbance
 from robust_dexterity.systems.viability_filter import RobustViabilityFilter, ViabilityFilterParams
 
 STUDY_DISTURBANCES = ("random", "max", "sign")  # Figs. 2.6-2.7, 2.8-2.9, 2.10-2.11
@@ -131,9 +130,6 @@ def simulate_loop(params: JointStudyParams, method: str, kind: str) -> JointRun:
     return JointRun(method, kind, "ideal", dt * np.arange(n + 1), q, v, a, w, lb, ub)
 
 
-PLANTS = ("ideal", "multibody")
-
-
 @dataclass
 class JointDiagramHandles:
     filter: object
@@ -147,42 +143,19 @@ class JointDiagramHandles:
 
 
 def _add_plant(builder, params: JointStudyParams, plant_kind: str, meshcat):
-    """The joint: ``(state output, acceleration input, disturbance input, plant system)``.
-
-    ``ideal``: ``q'' = a + w`` (``IdealAccelerationPlant``). ``multibody``: the one-link
-    ``MultibodyPlant`` of ``models/single_joint.sdf`` (continuous), driven by the
-    inverse-dynamics torque ``M (a + w)`` held over the period (``InverseDynamicsTorque``); the link
-    turns about the vertical, so neither gravity nor Coriolis terms act and the held torque gives
-    exactly the held acceleration.
-    """
-
-    if plant_kind == "ideal":
-        plant = builder.AddNamedSystem(
-            "joint", IdealAccelerationPlant(1, q0=params.q0, v0=params.v0)
-        )
-        return (
-            plant.GetOutputPort("state"),
-            plant.GetInputPort("acceleration"),
-            plant.GetInputPort("disturbance"),
-            plant,
-        )
-
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    add_single_joint(plant)
-    plant.Finalize()
-    plant.SetDefaultPositions([params.q0])
-    joint = plant.GetJointByName("joint")
-    joint.set_default_angle(params.q0)
-    torque = builder.AddNamedSystem("inverse_dynamics", InverseDynamicsTorque(plant, params.dt))
-    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
-    builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-    return (
-        plant.get_state_output_port(),
-        torque.GetInputPort("acceleration"),
-        torque.GetInputPort("disturbance"),
-        plant,
+    """The joint, the station of ``plant.py``: ``ideal`` ``q'' = a + w`` or ``multibody``, the
+    one-link continuous ``MultibodyPlant`` of ``models/single_joint.sdf`` driven by the
+    inverse-dynamics torque ``M (a + w)`` held over the period."""
+    return add_acceleration_plant(
+        builder,
+        plant_kind,
+        q0=[params.q0],
+        v0=[params.v0],
+        model=single_joint_model,
+        time_step=0.0,
+        torque_period=params.dt,
+        meshcat=meshcat,
+        name="joint",
     )
 
 
@@ -193,8 +166,7 @@ def build_joint_diagram(
     the held disturbance. Returns ``(diagram, handles)``; the logs sample every control period.
     """
 
-    if plant_kind not in PLANTS:
-        raise ValueError(f"plant = {plant_kind!r}; valid: {', '.join(PLANTS)}")
+    check_plant_kind(plant_kind)
     builder = DiagramBuilder()
     dt = params.dt
     filt = builder.AddNamedSystem(
@@ -206,7 +178,12 @@ def build_joint_diagram(
     push = builder.AddNamedSystem(
         "disturbance", HeldDisturbance([params.w_max], dt, kind, seed=params.seed)
     )
-    state, acceleration_in, disturbance_in, plant = _add_plant(builder, params, plant_kind, meshcat)
+    station = _add_plant(builder, params, plant_kind, meshcat)
+    state, acceleration_in, disturbance_in = (
+        station.state,
+        station.acceleration,
+        station.disturbance,
+    )
     builder.Connect(request.get_output_port(), filt.GetInputPort("desired_acceleration"))
     builder.Connect(state, filt.GetInputPort("state"))
     builder.Connect(state, push.GetInputPort("state"))
@@ -214,7 +191,7 @@ def build_joint_diagram(
     builder.Connect(push.GetOutputPort("disturbance"), disturbance_in)
     handles = JointDiagramHandles(
         filter=filt,
-        plant=plant,
+        plant=station.plant,
         disturbance=push,
         state_log=LogVectorOutput(state, builder, dt),
         command_log=LogVectorOutput(filt.GetOutputPort("acceleration"), builder, dt),

@@ -9,12 +9,8 @@ from pathlib import Path
 import numpy as np
 from robust_dexterity.sims.common import output_dir, write_json
 from robust_dexterity.sims.report import Comparison, Section, StageContext, Table, fmt
-from robust_dexterity.sims.viability.arm import (
-    ArmCartesianParams,
-    ArmJointParams,
-    run_arm_cartesian,
-    run_arm_joint,
-)
+from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
+from robust_dexterity.sims.viability.arm_study import run_arm_cartesian, run_arm_joint
 from robust_dexterity.sims.viability.joint import JointStudyParams, run_study
 from robust_dexterity.synthesis.viability import JointLimits, discrete_time_condition
 

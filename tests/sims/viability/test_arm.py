@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from robust_dexterity.models import baxter
-from robust_dexterity.sims.viability import arm
+from robust_dexterity.sims.viability import arm, arm_study
 from robust_dexterity.synthesis.viability import (
     VIOLATION_TOLERANCE,
     JointLimits,
@@ -25,7 +25,7 @@ from robust_dexterity.systems.acceleration_plant import (
 def _ideal_joint(method, kind, duration=2.0):
     params = arm.ArmJointParams(duration=duration, disturbance=arm.DisturbanceParams(kind=kind))
     diagram, handles = arm.build_arm_joint_diagram(params, method, "ideal")
-    return arm.violation_metrics(arm.simulate(diagram, handles, params.duration))
+    return arm_study.violation_metrics(arm.simulate(diagram, handles, params.duration))
 
 
 @pytest.mark.parametrize("kind", ["max", "sign"])
@@ -63,7 +63,9 @@ def test_cartesian_robust_has_no_violation_and_naive_violates(kind):
     metrics = {}
     for method in ("robust", "naive"):
         diagram, handles = arm.build_arm_cartesian_diagram(params, method, "ideal")
-        metrics[method] = arm.violation_metrics(arm.simulate(diagram, handles, params.duration))
+        metrics[method] = arm_study.violation_metrics(
+            arm.simulate(diagram, handles, params.duration)
+        )
     assert metrics["robust"]["steps_in_violation"] == 0
     assert metrics["naive"]["steps_in_violation"] > 0
 
@@ -86,7 +88,7 @@ def test_ideal_plant_is_the_exact_discrete_double_integrator(q, v, a, w, dt):
     context = simulator.get_mutable_context()
     plant.GetInputPort("acceleration").FixValue(context, a)
     plant.GetInputPort("disturbance").FixValue(context, w)
-    arm.ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
+    ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
     simulator.AdvanceTo(dt)
     x = plant.GetOutputPort("state").Eval(context)
     q1, v1 = step_double_integrator(q, v, np.add(a, w), dt)
@@ -127,7 +129,7 @@ def test_inverse_dynamics_torque_realizes_the_acceleration_at_the_sample(torque_
 
 def test_multibody_run_simulates_and_reports_the_gap():
     params = arm.ArmJointParams(duration=0.3)
-    result = arm.run_arm_joint(
+    result = arm_study.run_arm_joint(
         params, methods=["robust"], plants=["multibody"], out_dir=_tmp(), progress=False
     )
     entry = result["plants"]["multibody"]
@@ -182,7 +184,7 @@ def test_bad_choices_are_clear_errors():
     with pytest.raises(ValueError, match=r"disturbance seed = -1 must be an integer >= 0"):
         arm.DisturbanceParams(kind="random", seed=-1)
     with pytest.raises(ValueError, match="plant"):
-        arm.run_arm_joint(arm.ArmJointParams(duration=0.1), ["robust"], ["rigid"], _tmp())
+        arm_study.run_arm_joint(arm.ArmJointParams(duration=0.1), ["robust"], ["rigid"], _tmp())
     with pytest.raises(ValueError, match="side"):
         arm.ArmCartesianParams(side="middle")
 
