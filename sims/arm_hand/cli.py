@@ -11,6 +11,7 @@ from robust_dexterity.sims.arm_hand.study import (
     run_arm_hand,
 )
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.synthesis.viability import DISTURBANCES
 
 
@@ -57,8 +58,10 @@ def register(parser) -> None:
 
 
 def run(args) -> int:
+    typed = {}
+
     def study(params, ctx):
-        return run_arm_hand(
+        typed["result"] = run_arm_hand(
             params,
             ctx.out,
             ctx.meshcat,
@@ -66,9 +69,12 @@ def run(args) -> int:
             progress=not args.no_progress,
             gain_dir=ctx.root,
         )
+        # The command's tail adds the file's path to the printed JSON: it gets the plain dict.
+        return to_jsonable(typed["result"])
 
-    def text(result: dict) -> str:
-        return "\n".join([format_summary(result), *(f"figure: {f}" for f in result["figures"])])
+    def text(_payload: dict) -> str:
+        result = typed["result"]
+        return "\n".join([format_summary(result), *(f"figure: {f}" for f in result.figures)])
 
     return run_study_command(
         args,

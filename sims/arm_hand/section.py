@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from robust_dexterity.sims.arm_hand.study import ArmHandParams, run_arm_hand
+from robust_dexterity.sims.arm_hand.study import ArmHandParams, ArmHandResult, run_arm_hand
 from robust_dexterity.sims.common import output_dir, write_json
 from robust_dexterity.sims.report import Section, StageContext, Table, fmt
 
@@ -27,7 +27,7 @@ def arm_hand_stage(ctx: StageContext, params: ArmHandParams, baseline: bool = Tr
     return arm_hand_section(result)
 
 
-def arm_hand_section(result: dict) -> Section:
+def arm_hand_section(result: ArmHandResult) -> Section:
     """The arm-hand section from ``run_arm_hand``'s result."""
     section = Section(
         "Beyond both sources: Baxter carrying the two-finger hand",
@@ -42,23 +42,23 @@ def arm_hand_section(result: dict) -> Section:
         "(50 rad/s). Each runs with the arm moving and with the arm still; the difference is "
         "what the object-level model's fixed-base assumption costs (docs/demo.md).",
     )
-    if "scenario_gain" in result:
-        section.text += f"\n\nScenario controller gain: {result['scenario_gain']}."
+    if result.scenario_gain is not None:
+        section.text += f"\n\nScenario controller gain: {result.scenario_gain}."
     rows = []
-    for name, entry in result["runs"].items():
-        a, h, palm = entry["arm"], entry["hand"], entry["palm"]
+    for name, entry in result.runs.items():
+        a, h, palm = entry.arm, entry.hand, entry.palm
         rows.append(
             [
                 name,
-                "completed" if entry["completed"] else f"stopped: {entry['failure']}",
-                fmt(a["max_position_violation"], 3),
-                fmt(a["max_velocity_violation"], 3),
-                fmt(h["rms_position_error_mm"], 3),
-                fmt(h["rms_rotation_error_deg"], 3),
-                fmt(h["max_cone_ratio"], 3),
-                fmt(h["grasp_kept"]),
-                fmt(h["rotation_tracked"]),
-                fmt(palm["max_in_plane_acceleration"], 3),
+                "completed" if entry.completed else f"stopped: {entry.failure}",
+                fmt(a.max_position_violation, 3),
+                fmt(a.max_velocity_violation, 3),
+                fmt(h.rms_position_error_mm, 3),
+                fmt(h.rms_rotation_error_deg, 3),
+                fmt(h.max_cone_ratio, 3),
+                fmt(h.grasp_kept),
+                fmt(h.rotation_tracked),
+                fmt(palm.max_in_plane_acceleration, 3),
             ]
         )
     section.tables.append(
@@ -78,15 +78,15 @@ def arm_hand_section(result: dict) -> Section:
             rows,
         )
     )
-    for controller, cost in result.get("fixed_base_cost", {}).items():
+    for controller, cost in (result.fixed_base_cost or {}).items():
         section.text += (
             f"\n\n{controller}: the moving base costs "
-            f"{cost['rms_position_error_increase_mm']:+.2f} mm and "
-            f"{cost['rms_rotation_error_increase_deg']:+.2f} deg of RMS tracking error and "
-            f"{cost['max_cone_ratio_increase']:+.2f} of friction-cone usage against the "
+            f"{cost.rms_position_error_increase_mm:+.2f} mm and "
+            f"{cost.rms_rotation_error_increase_deg:+.2f} deg of RMS tracking error and "
+            f"{cost.max_cone_ratio_increase:+.2f} of friction-cone usage against the "
             "arm-still run."
         )
-    section.figures += [Path(f) for f in result["figures"]]
-    if result.get("replay"):
-        section.links.append(("Meshcat replay: Baxter carrying the hand", Path(result["replay"])))
+    section.figures += [Path(f) for f in result.figures]
+    if result.replay:
+        section.links.append(("Meshcat replay: Baxter carrying the hand", Path(result.replay)))
     return section

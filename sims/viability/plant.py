@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
 from robust_dexterity.models import baxter
 from robust_dexterity.models.checks import check_count, check_positive, check_range
@@ -33,6 +34,7 @@ from robust_dexterity.systems.acceleration_plant import (
     IdealAccelerationPlant,
     InverseDynamicsTorque,
 )
+from robust_dexterity.systems.mounted_hand import ArmComputedTorque
 
 PLANTS = ("ideal", "multibody")
 
@@ -75,16 +77,30 @@ class DisturbanceParams:
         return ratio * limits.a_max, capped
 
 
+def _default_plant_config() -> MultibodyPlantConfig:
+    # stiction_tolerance: MultibodyPlant's own default (the config's is 1e-4), as before the
+    # config was nested; the other fields' defaults equal the plant's.
+    return MultibodyPlantConfig(time_step=1e-3, stiction_tolerance=1e-3)
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    # What ResetIntegratorFromFlags(simulator, "runge_kutta3", 1e-3) set up before.
+    return SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=1e-3, accuracy=1e-3)
+
+
 @dataclass
 class MultibodyParams:
-    """The real-plant run. ``time_step = 0`` is a continuous plant (error-controlled RK3 with
-    ``max_step``); ``time_step > 0`` a discrete (SAP) plant. A discrete plant samples its input at
-    the same instant the filter updates, and Drake's simultaneous discrete updates read the old
-    command: the first plant step of each period still applies the previous torque (measured in
-    docs/baxter.md)."""
+    """The real-plant run, with Drake's own configs: ``plant`` (``MultibodyPlantConfig``, applied
+    by ``AddMultibodyPlant``) with ``time_step = 0`` a continuous plant, integrated as
+    ``simulator`` says (``SimulatorConfig``, applied by ``ApplySimulatorConfig``:
+    error-controlled RK3 with steps up to 1 ms); ``time_step > 0`` a discrete plant (then
+    ``simulator`` is not used). A discrete plant samples its input at the same instant the
+    filter updates, and Drake's simultaneous discrete updates read the old command: the first
+    plant step of each period still applies the previous torque (measured in docs/baxter.md)."""
 
-    time_step: float = 1e-3  # s, discrete plant as on a real controller loop
-    max_step: float = 1e-3  # s, integrator step bound when time_step = 0
+    # Discrete plant of 1 ms, as on a real controller loop.
+    plant: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
     log_period: float = 1e-3  # s, violations on the real plant are measured on these samples
     # Period at which the inverse-dynamics torque is recomputed from the held acceleration.
     # None: once per control period (the torque is held, as the thesis' controller would); a
@@ -92,11 +108,24 @@ class MultibodyParams:
     torque_period: float | None = None
 
     def __post_init__(self) -> None:
-        check_positive("time_step (0: continuous plant)", self.time_step, "s", allow_zero=True)
-        for name in ("max_step", "log_period"):
-            check_positive(name, getattr(self, name), "s")
+        check_positive(
+            "multibody.plant.time_step (0: continuous plant)",
+            self.plant.time_step,
+            "s",
+            allow_zero=True,
+        )
+        check_positive("multibody.simulator.max_step_size", self.simulator.max_step_size, "s")
+        check_positive("log_period", self.log_period, "s")
         if self.torque_period is not None:
             check_positive("torque_period (or None)", self.torque_period, "s")
+
+
+def fixed_step_rk2(dt: float) -> SimulatorConfig:
+    """Fixed-step RK2 with the control period as step: exact for an acceleration constant over
+    each period (the ideal plant, the one-link joint)."""
+    return SimulatorConfig(
+        integration_scheme="runge_kutta2", max_step_size=dt, use_error_control=False
+    )
 
 
 @dataclass
@@ -142,7 +171,7 @@ def add_acceleration_plant(
     q0,
     v0=None,
     model: Callable[[MultibodyPlant], None] = single_joint_model,
-    time_step: float = 0.0,
+    plant_config: MultibodyPlantConfig | None = None,
     torque_period: float = 0.1,
     meshcat=None,
     name: str = "acceleration_plant",
@@ -150,7 +179,8 @@ def add_acceleration_plant(
     """Adds the ``ideal`` or ``multibody`` plant of ``len(q0)`` joints starting at ``(q0, v0)``.
 
     ``multibody``: ``model(plant)`` adds and finalizes the model (:func:`single_joint_model`,
-    :func:`baxter_arm_model`); ``time_step`` 0 is a continuous plant; the inverse-dynamics torque
+    :func:`baxter_arm_model`) on a plant made by ``AddMultibodyPlant(plant_config)`` (default: a
+    continuous plant); the inverse-dynamics torque
     is recomputed every ``torque_period`` (s) from the held ``a + w`` and the sampled state;
     ``meshcat`` shows the plant. The default velocities are zero (a nonzero ``v0`` on the
     multibody plant is set in the simulator's context by the caller).
@@ -166,7 +196,8 @@ def add_acceleration_plant(
             ideal.GetInputPort("disturbance"),
             ideal,
         )
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
+    config = plant_config or MultibodyPlantConfig(time_step=0.0, stiction_tolerance=1e-3)
+    plant, scene_graph = AddMultibodyPlant(config, builder)
     model(plant)
     plant.SetDefaultPositions(q0)
     torque = builder.AddNamedSystem(
@@ -190,3 +221,33 @@ def check_divides(name: str, period: float, dt: float) -> None:
     """A sampling period that must divide the control period ``dt``."""
     if not math.isclose(dt / period, round(dt / period), rel_tol=1e-9):
         raise ValueError(f"{name} = {period} must divide the control period dt = {dt}")
+
+
+def add_arm_torque_loop(
+    builder: DiagramBuilder, plant: MultibodyPlant, arm: baxter.BaxterHandles, torque_period: float
+) -> AccelerationPlant:
+    """The same station on a plant that holds more than Baxter (the arm carrying the hand): the
+    arm's ``[q, v]`` from the per-instance state port of Baxter's model instance (exactly its 14
+    arm joints), and :class:`ArmComputedTorque` (``M[arm, arm] (a + w) + bias[arm]`` of the whole
+    plant, so the load the arm carries is in its torque) into Baxter's per-instance actuation
+    port. Other instances' actuation goes to the plant's full actuation port (Drake sums both)."""
+    if plant.num_velocities(arm.model_instance) != baxter.NUM_ARM_JOINTS:
+        raise RuntimeError(
+            f"Baxter's model instance has {plant.num_velocities(arm.model_instance)} velocities, "
+            f"expected its {baxter.NUM_ARM_JOINTS} arm joints"
+        )
+    torque = builder.AddNamedSystem(
+        "arm_computed_torque", ArmComputedTorque(plant, arm.velocity_indices, torque_period)
+    )
+    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
+    builder.Connect(
+        torque.GetOutputPort("arm_actuation"), plant.get_actuation_input_port(arm.model_instance)
+    )
+    return AccelerationPlant(
+        "multibody",
+        plant.get_state_output_port(arm.model_instance),
+        torque.GetInputPort("acceleration"),
+        torque.GetInputPort("disturbance"),
+        plant,
+        None,
+    )

@@ -28,8 +28,11 @@ arm_joint:
     seed: 0
     injected_fraction: 1.0
   multibody:
-    time_step: 0.001
-    max_step: 0.001
+    plant: {time_step: 0.001, stiction_tolerance: 0.001}  # Drake's MultibodyPlantConfig
+    simulator:  # Drake's SimulatorConfig, for a continuous plant (plant.time_step 0)
+      integration_scheme: runge_kutta3
+      max_step_size: 0.001
+      accuracy: 0.001
     log_period: 0.001
 arm_cartesian:
   duration: 4.0
@@ -46,8 +49,11 @@ arm_cartesian:
     seed: 0
     injected_fraction: 1.0
   multibody:
-    time_step: 0.001
-    max_step: 0.001
+    plant: {time_step: 0.001, stiction_tolerance: 0.001}  # Drake's MultibodyPlantConfig
+    simulator:  # Drake's SimulatorConfig, for a continuous plant (plant.time_step 0)
+      integration_scheme: runge_kutta3
+      max_step_size: 0.001
+      accuracy: 0.001
     log_period: 0.001
 hand_model:
   lipschitz_samples: 2000
@@ -61,7 +67,11 @@ kernels:
   double_pendulum: true
 arm_hand:
   duration: 6.0
-  time_step: 0.001
+  plant:  # Drake's MultibodyPlantConfig
+    time_step: 0.001
+    discrete_contact_approximation: sap
+    contact_model: point
+    stiction_tolerance: 0.001
   log_period: 0.002
   palm_offset: 0.02
   hand_plane_level: true

@@ -1,19 +1,22 @@
 """Baxter carrying the hand: the diagram builds, simulates, keeps the arm's joint bounds and the
-grasp (sims/arm_hand.py)."""
+grasp (sims/arm_hand/)."""
 
 import numpy as np
 import pytest
 from pydrake.multibody.tree import MultibodyForces
 from robust_dexterity.models import baxter
 from robust_dexterity.models.hand import Q_EQ, XO_EQ
+from robust_dexterity.sims.arm_hand.diagram import build_arm_hand_diagram, simulate_arm_hand
+from robust_dexterity.sims.arm_hand.params import ArmHandParams
 from robust_dexterity.sims.arm_hand.study import (
-    ArmHandParams,
+    ArmHandResult,
+    FixedBaseCost,
+    RunSummary,
     arm_metrics,
-    build_arm_hand_diagram,
     hand_metrics,
     palm_acceleration,
-    simulate_arm_hand,
 )
+from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.synthesis.hand_dynamics import control_torques
 
 
@@ -35,10 +38,10 @@ def test_scenario_controller_holds_the_object_with_the_arm_still():
     run = simulate_arm_hand(diagram, handles, params.duration)
     assert run.failure is None
     metrics = hand_metrics(run)
-    assert metrics["both_contacts_fraction"] == 1.0
-    assert metrics["max_cone_ratio"] < 1.0
-    assert metrics["max_position_error_mm"] < 5.0
-    assert arm_metrics(run)["max_position_violation"] == 0.0
+    assert metrics.both_contacts_fraction == 1.0
+    assert metrics.max_cone_ratio < 1.0
+    assert metrics.max_position_error_mm < 5.0
+    assert arm_metrics(run).max_position_violation == 0.0
 
 
 def _scenario_run(base_compensation: str, duration: float = 1.5):
@@ -57,23 +60,23 @@ def test_scenario_controller_keeps_the_grasp_with_the_arm_moving():
     run = _scenario_run("commanded")
     assert run.failure is None
     metrics = hand_metrics(run)
-    assert metrics["both_contacts_fraction"] == 1.0
-    assert metrics["max_cone_ratio"] < 0.9  # never at the cone's edge: no sliding
-    assert metrics["sliding_fraction"] == 0.0
-    assert metrics["max_position_error_mm"] < 2.0
-    assert abs(metrics["final_rotation_error_deg"]) < 1.0
-    assert metrics["max_normal_force"] > 1.0  # the squeeze rose against the base's load
+    assert metrics.both_contacts_fraction == 1.0
+    assert metrics.max_cone_ratio < 0.9  # never at the cone's edge: no sliding
+    assert metrics.sliding_fraction == 0.0
+    assert metrics.max_position_error_mm < 2.0
+    assert abs(metrics.final_rotation_error_deg) < 1.0
+    assert metrics.max_normal_force > 1.0  # the squeeze rose against the base's load
     arm = arm_metrics(run)
-    assert arm["max_position_violation"] == 0.0 and arm["max_velocity_violation"] <= 1e-9
-    assert palm_acceleration(run)["max_in_plane_acceleration"] > 5.0  # the base really moves
+    assert arm.max_position_violation == 0.0 and arm.max_velocity_violation <= 1e-9
+    assert palm_acceleration(run).max_in_plane_acceleration > 5.0  # the base really moves
 
 
 def test_without_the_base_feedforward_the_scenario_controller_loses_the_object():
     """The fixed-base design (gravity and velocity terms only) on the same disturbed path."""
     metrics = hand_metrics(_scenario_run("none"))
-    assert not metrics["grasp_kept"]
-    assert metrics["sliding_fraction"] > 0.01
-    assert metrics["max_position_error_mm"] > 20.0
+    assert not metrics.grasp_kept
+    assert metrics.sliding_fraction > 0.01
+    assert metrics.max_position_error_mm > 20.0
 
 
 def test_compensation_is_the_inverse_dynamics_at_the_estimated_object_pose():
@@ -140,8 +143,8 @@ def test_one_plant_holds_arm_hand_and_object(moving_run):
 
 def test_arm_moves_and_keeps_its_joint_bounds(moving_run):
     metrics = arm_metrics(moving_run)
-    assert metrics["max_position_violation"] == 0.0
-    assert metrics["max_velocity_violation"] <= 1e-9
+    assert metrics.max_position_violation == 0.0
+    assert metrics.max_velocity_violation <= 1e-9
     # The arm really moves (the wrist path and the adversarial disturbance).
     travelled = np.abs(moving_run.q_arm[:, -1] - moving_run.q_arm[:, 0]).max()
     assert travelled > 0.05
@@ -149,9 +152,9 @@ def test_arm_moves_and_keeps_its_joint_bounds(moving_run):
 
 def test_hand_keeps_the_grasp_and_the_cones(moving_run):
     metrics = hand_metrics(moving_run)
-    assert metrics["both_contacts_fraction"] == 1.0
-    assert metrics["max_cone_ratio"] < 1.0
-    assert metrics["max_position_error_mm"] < 5.0
+    assert metrics.both_contacts_fraction == 1.0
+    assert metrics.max_cone_ratio < 1.0
+    assert metrics.max_position_error_mm < 5.0
     # The object moved along the reference (the move starts at 0.5 s).
     assert moving_run.x_o[0, -1] - XO_EQ[0] > 0.005
 
@@ -188,7 +191,7 @@ def test_bad_parameters_are_named():
 
 def test_random_disturbance_follows_its_seed():
     """arm.disturbance.seed reaches the arm's disturbance source (it was once fixed at 0)."""
-    from robust_dexterity.sims.viability.arm import DisturbanceParams
+    from robust_dexterity.sims.viability.plant import DisturbanceParams
 
     final = []
     for seed in (0, 0, 1):
@@ -250,3 +253,90 @@ def test_cli_writes_metrics_and_figures(tmp_path, capsys):
     disturbance = json.loads(capsys.readouterr().out)["params"]["arm"]["disturbance"]
     assert (disturbance["kind"], disturbance["seed"]) == ("random", 3)
     assert list(payload["runs"]) == ["scenario, arm moving"]
+
+
+def test_typed_result_has_the_json_of_the_old_dict(moving_run):
+    """to_jsonable(ArmHandResult) is the dict run_arm_hand built before its result was typed:
+    the same keys in the same order, the same values, the optional entries absent while None."""
+    import dataclasses
+
+    arm, hand, palm = (f(moving_run) for f in (arm_metrics, hand_metrics, palm_acceleration))
+    params = dataclasses.asdict(moving_run.handles.params)
+    entry = RunSummary("stand_in", False, True, None, arm, hand, palm, 2.0, 0.5)
+    cost = FixedBaseCost(0.1, 0.2, 0.3)
+    result = ArmHandResult(params=params, runs={"stand_in, arm moving": entry})
+    result.w_max, result.w_max_capped_joints = {"left_s0": 1.0}, ["left_e0"]
+    result.fixed_base_cost, result.figures = {"stand_in": cost}, ["a.png"]
+    # The dict-building of before (sims/arm_hand/study.py, run_arm_hand), on the same values.
+    old_arm = {
+        "max_position_violation": arm.max_position_violation,
+        "max_velocity_violation": arm.max_velocity_violation,
+        "min_position_margin": arm.min_position_margin,
+        "max_speed_fraction_of_v_max": arm.max_speed_fraction_of_v_max,
+        "joint_closest_to_its_limit": arm.joint_closest_to_its_limit,
+    }
+    old_hand = {
+        k: getattr(hand, k)
+        for k in (
+            "rms_position_error_mm",
+            "max_position_error_mm",
+            "final_position_error_mm",
+            "rms_rotation_error_deg",
+            "final_rotation_error_deg",
+            "both_contacts_fraction",
+            "max_cone_ratio",
+            "sliding_fraction",
+            "max_normal_force",
+            "grasp_kept",
+            "rotation_tracked",
+            "simulated_time_s",
+        )
+    }
+    old_palm = {
+        "max_in_plane_acceleration": palm.max_in_plane_acceleration,
+        "max_inertial_force_over_weight": palm.max_inertial_force_over_weight,
+    }
+    old = {
+        "params": params,
+        "runs": {
+            "stand_in, arm moving": {
+                "controller": "stand_in",
+                "arm_still": False,
+                "completed": True,
+                "failure": None,
+                "arm": old_arm,
+                "hand": old_hand,
+                "palm": old_palm,
+                "realtime_factor": 2.0,
+                "wall_time_s": 0.5,
+            }
+        },
+        "w_max": {"left_s0": 1.0},
+        "w_max_capped_joints": ["left_e0"],
+        "fixed_base_cost": {
+            "stand_in": {
+                "rms_position_error_increase_mm": 0.1,
+                "rms_rotation_error_increase_deg": 0.2,
+                "max_cone_ratio_increase": 0.3,
+            }
+        },
+        "figures": ["a.png"],
+    }
+    new = to_jsonable(result)
+    assert new == to_jsonable(old)
+    assert list(new) == list(old) and list(new["runs"]["stand_in, arm moving"]) == list(
+        old["runs"]["stand_in, arm moving"]
+    )
+    assert list(new["runs"]["stand_in, arm moving"]["hand"]) == list(old_hand)
+    # With Meshcat and the scenario controller the optional entries appear, in the old order.
+    result.scenario_gain, result.replay = "nominal", "r.html"
+    assert list(to_jsonable(result)) == [
+        "params",
+        "runs",
+        "scenario_gain",
+        "w_max",
+        "w_max_capped_joints",
+        "replay",
+        "fixed_base_cost",
+        "figures",
+    ]
