@@ -27,11 +27,26 @@ def output_dir(root: Path, *parts: str) -> Path:
     return path
 
 
+# Metadata of a dataclass field (default None) that to_jsonable leaves out while it is None: the
+# optional entries of a study's typed result (a replay only with Meshcat, say):
+# ``replay: Path | None = field(default=None, metadata=OMIT_IF_NONE)``.
+OMIT_IF_NONE = {"omit_if_none": True}
+
+
 def to_jsonable(value: Any) -> Any:
     """Numpy arrays, scalars, dataclasses and paths to plain JSON types; NaN and inf stay visible
     as strings rather than becoming invalid JSON."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return to_jsonable(dataclasses.asdict(value))
+        # Field by field (not dataclasses.asdict) so that a field marked omit_if_none() (an
+        # optional entry of a study's result) is left out while None, as a dict would leave it.
+        return {
+            f.name: to_jsonable(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if not (f.metadata.get("omit_if_none") and getattr(value, f.name) is None)
+        }
+    if hasattr(type(value), "__fields__") and not isinstance(value, type):
+        # Drake's serializable configs (MultibodyPlantConfig, SimulatorConfig) nested in params.
+        return {f.name: to_jsonable(getattr(value, f.name)) for f in type(value).__fields__}
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):

@@ -15,7 +15,7 @@ import sys
 import timeit
 
 from robust_dexterity.sims.common import bench_main
-from robust_dexterity.sims.kernels.study import DOUBLE_PENDULUM_BOX, double_pendulum_dynamics
+from robust_dexterity.sims.kernels.study import double_pendulum_box, double_pendulum_dynamics
 from robust_dexterity.synthesis import kernels as K
 
 TARGET_CERTIFIED_MS = 10.0
@@ -41,7 +41,7 @@ def run(quick: bool = False) -> dict:
     }
 
     double = double_pendulum_dynamics()
-    box = DOUBLE_PENDULUM_BOX
+    box = double_pendulum_box()
     certificate = _best_of(
         lambda: K.certify_invariant_set(
             double, box["q_min"], box["q_max"], box["v_max"], 1e-3, 0.05

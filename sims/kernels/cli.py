@@ -10,6 +10,7 @@ from fractions import Fraction
 
 import numpy as np
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.sims.kernels.params import (
     METHODS,
     DoublePendulumParams,
@@ -70,7 +71,10 @@ def _pendulum_text(report: dict) -> str:
 def _run_pendulum(args) -> int:
     return run_study_command(
         args,
-        lambda p, ctx: pendulum_report(p.length, p.method, p.threshold, ctx.out, p.cells),
+        # The command's tail adds to the printed payload: it gets the plain dict.
+        lambda p, ctx: to_jsonable(
+            pendulum_report(p.length, p.method, p.threshold, ctx.out, p.cells)
+        ),
         folder=FOLDER,
         json_name=lambda p, report: f"kernel_pendulum_l{p.length:g}.json",
         text=_pendulum_text,
@@ -98,8 +102,10 @@ def _register_double_pendulum(parser) -> None:
 def _run_double_pendulum(args) -> int:
     return run_study_command(
         args,
-        lambda p, ctx: double_pendulum_report(
-            ctx.out, num_sims=p.sims, duration=p.duration, meshcat=ctx.meshcat
+        lambda p, ctx: to_jsonable(
+            double_pendulum_report(
+                ctx.out, num_sims=p.sims, duration=p.duration, meshcat=ctx.meshcat
+            )
         ),
         folder=FOLDER,
         json_name="kernel_double_pendulum.json",
@@ -118,7 +124,7 @@ def _gilbert_tan_text(report: dict) -> str:
 def _run_gilbert_tan(args) -> int:
     return run_study_command(
         args,
-        lambda p, ctx: gilbert_tan_report(ctx.out),
+        lambda p, ctx: to_jsonable(gilbert_tan_report(ctx.out)),
         folder=FOLDER,
         json_name="kernel_gilbert_tan.json",
         text=_gilbert_tan_text,

@@ -6,6 +6,12 @@ from pathlib import Path
 
 from robust_dexterity.sims.common import output_dir, write_json
 from robust_dexterity.sims.kernels.params import KernelParams
+from robust_dexterity.sims.kernels.results import (
+    DoublePendulumResult,
+    GilbertTanResult,
+    PendulumResult,
+    scalar_entries,
+)
 from robust_dexterity.sims.kernels.study import (
     double_pendulum_report,
     gilbert_tan_report,
@@ -29,7 +35,9 @@ def kernels_stage(ctx: StageContext, p: KernelParams) -> Section:
     return kernels_section(results, folder)
 
 
-def kernels_section(results: dict, folder: Path) -> Section:
+def kernels_section(
+    results: dict[str, PendulumResult | GilbertTanResult | DoublePendulumResult], folder: Path
+) -> Section:
     """The kernels' section from the reports of ``study.py`` (``folder``: their figures)."""
     section = Section(
         "Viability kernels under torque limits (thesis chapter 3)",
@@ -38,11 +46,11 @@ def kernels_section(results: dict, folder: Path) -> Section:
         "length that reproduces the thesis' 'ground truth' 1.92 rad/s (docs/kernels.md).",
     )
     rows = []
-    for name, report in results.items():
-        if not name.startswith("pendulum"):
+    for report in results.values():
+        if not isinstance(report, PendulumResult):
             continue
-        length = report["length_m"]
-        exact = report["exact"]["v_max_viable_at_q0"]
+        length = report.length_m
+        exact = report.exact.v_max_viable_at_q0
         section.comparisons.append(
             Comparison(
                 f"largest viable velocity at q = 0, exact, l = {length:g} m",
@@ -57,27 +65,27 @@ def kernels_section(results: dict, folder: Path) -> Section:
                 ),
             )
         )
-        for run in report.get("bravo", []):
-            fraction = run["threshold_fraction"]
-            if run.get("thesis_boxes") is not None:
+        for run in report.bravo or []:
+            fraction = run.threshold_fraction
+            if run.thesis_boxes is not None:
                 section.comparisons.append(
                     Comparison(
                         f"extended Bravo box count, threshold 1/{round(1 / fraction)}, l = {length:g} m",
-                        str(run["boxes"]),
-                        str(run["thesis_boxes"]),
+                        str(run.boxes),
+                        str(run.thesis_boxes),
                         "the thesis' list management (Alg. 8 discards a kept box with its areas, "
                         "Alg. 9 re-analyzes whole strips) is not recoverable from the text and "
                         "ours refines more, so we keep more, more accurate boxes (docs/kernels.md)"
-                        if run["boxes"] != run["thesis_boxes"]
+                        if run.boxes != run.thesis_boxes
                         else "",
                     )
                 )
-            if run.get("thesis_v_at_q0") is not None:
+            if run.thesis_v_at_q0 is not None:
                 section.comparisons.append(
                     Comparison(
                         f"extended Bravo v at q = 0, threshold 1/{round(1 / fraction)}, l = {length:g} m",
-                        fmt(run["v_at_q0_approx"]),
-                        fmt(run["thesis_v_at_q0"]),
+                        fmt(run.v_at_q0_approx),
+                        fmt(run.thesis_v_at_q0),
                         "the thesis' value is for its (l = 2 m) pendulum and its own box lists; "
                         "at l = 1.5 m the exact kernel reaches the bound 2.0 at q = 0, and the "
                         "literal Alg. 8 can discard the top-left strip (docs/kernels.md)"
@@ -89,27 +97,27 @@ def kernels_section(results: dict, folder: Path) -> Section:
             rows.append(
                 [
                     f"l = {length:g}, Bravo 1/{round(1 / fraction)}",
-                    str(run["boxes"]),
-                    fmt(run["v_at_q0_approx"]),
-                    fmt(run["gap_at_q0_percent"], 3),
-                    fmt(run["seconds"], 3),
+                    str(run.boxes),
+                    fmt(run.v_at_q0_approx),
+                    fmt(run.gap_at_q0_percent, 3),
+                    fmt(run.seconds, 3),
                 ]
             )
-            if run.get("figure"):
-                section.figures.append(Path(run["figure"]))
-        certified = report.get("certified")
+            if run.figure:
+                section.figures.append(Path(run.figure))
+        certified = report.certified
         if certified:
             rows.append(
                 [
-                    f"l = {length:g}, certified ({certified['cells']} cells)",
-                    str(certified["boxes"]),
-                    fmt(certified["v_at_q0_approx"]),
-                    fmt(certified["worst_gap_percent"], 3),
-                    fmt(certified["seconds"], 3),
+                    f"l = {length:g}, certified ({certified.cells} cells)",
+                    str(certified.boxes),
+                    fmt(certified.v_at_q0_approx),
+                    fmt(certified.worst_gap_percent, 3),
+                    fmt(certified.seconds, 3),
                 ]
             )
-            if certified.get("figure"):
-                section.figures.append(Path(certified["figure"]))
+            if certified.figure:
+                section.figures.append(Path(certified.figure))
     section.tables.append(
         Table(
             ["method", "boxes", "v at q = 0 [rad/s]", "gap [%]", "time [s]"],
@@ -121,15 +129,12 @@ def kernels_section(results: dict, folder: Path) -> Section:
     for name in ("gilbert_tan", "double_pendulum"):
         if name in results:
             report = results[name]
-            flat = {k: v for k, v in report.items() if isinstance(v, int | float | str | bool)}
+            flat = scalar_entries(report)
             section.tables.append(
                 Table(["quantity", "value"], [[k, fmt(v)] for k, v in flat.items()], name)
             )
-            section.figures += [
-                Path(v)
-                for k, v in report.items()
-                if k.endswith("figure") and isinstance(v, str | Path)
-            ]
+            if report.figure is not None:
+                section.figures.append(Path(report.figure))
     already = set(section.figures)
     section.figures += [f for f in sorted(folder.glob("*.png")) if f not in already]
     return section

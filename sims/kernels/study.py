@@ -20,11 +20,22 @@ from pydrake.multibody.plant import MultibodyPlant
 from robust_dexterity.models.pendulums import add_double_pendulum, add_simple_pendulum
 from robust_dexterity.sims.common import pyplot, save_figure
 from robust_dexterity.sims.kernels.params import METHODS
+from robust_dexterity.sims.kernels.results import (
+    BravoRun,
+    BruteForce,
+    CertifiedRun,
+    CertifiedSetSummary,
+    DoublePendulumResult,
+    ExactKernel,
+    GilbertTanResult,
+    InvariantFilterRun,
+    PendulumResult,
+    SimulationSummary,
+)
 from robust_dexterity.sims.kernels.simulate import simulate_torque_limited
 from robust_dexterity.synthesis import kernels as K
 from robust_dexterity.synthesis.intervals import PlantIntervalDynamics
 
-DOUBLE_PENDULUM_BOX = {"q_min": -0.6, "q_max": 0.6, "v_max": 2.0}  # as in double_pendulum.sdf
 DOUBLE_PENDULUM_DT = 1e-3  # s, filter period
 DOUBLE_PENDULUM_TORQUE_DISTURBANCE = 0.05  # N m per joint
 # the authorities of the invariant sets (synthesis.kernels.certify_invariant_set)
@@ -162,51 +173,51 @@ def pendulum_report(
     threshold: float | None,
     out_dir: Path | None,
     num_cells: int = 1000,
-) -> dict:
+) -> PendulumResult:
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
     params = K.PendulumParameters(length=length)
     dynamics = K.pendulum_dynamics(params)
     start = time.perf_counter()
     exact = K.exact_kernel_boundary(params)
-    report: dict = {
-        "length_m": length,
-        "mass_kg": params.mass,
-        "torque_limit_Nm": params.torque_limit,
-        "q_range_rad": [params.q_min, params.q_max],
-        "v_range_rad_s": [params.v_min, params.v_max],
-        "exact": {
-            "v_max_viable_at_q0": float(exact.v_upper[0]),
-            "braking_boundary_at_q0_uncapped": float(exact.boundary_upper[0]),
-            "closed_form_v_at_q0": float(K.energy_boundary(params, params.q_min)),
-            "integration_vs_closed_form_max_error": exact.closed_form_error,
-            "seconds": time.perf_counter() - start,
-        },
-    }
+    report = PendulumResult(
+        length_m=length,
+        mass_kg=params.mass,
+        torque_limit_Nm=params.torque_limit,
+        q_range_rad=[params.q_min, params.q_max],
+        v_range_rad_s=[params.v_min, params.v_max],
+        exact=ExactKernel(
+            v_max_viable_at_q0=float(exact.v_upper[0]),
+            braking_boundary_at_q0_uncapped=float(exact.boundary_upper[0]),
+            closed_form_v_at_q0=float(K.energy_boundary(params, params.q_min)),
+            integration_vs_closed_form_max_error=exact.closed_form_error,
+            seconds=time.perf_counter() - start,
+        ),
+    )
     if method in ("bravo", "all"):
         fractions = K.THRESHOLD_FRACTIONS if threshold is None else (threshold,)
         runs = []
         for fraction in fractions:
             result = K.extended_bravo(params, fraction, dynamics=dynamics)
             gap = K.worst_case_gap(exact, result.coverage)
-            entry = {
-                "threshold_fraction": fraction,
-                "boxes": len(result.boxes),
-                "thesis_boxes": K.THESIS_BOX_COUNTS.get(fraction),
-                "v_at_q0_exact": gap["exact_at_q_min"],
-                "v_at_q0_approx": gap["approx_at_q_min"],
-                "gap_at_q0_percent": gap["gap_at_q_min_percent"],
-                "thesis_v_at_q0": K.THESIS_WORST_POINT.get(fraction),
-                "inside_exact": bool(
+            entry = BravoRun(
+                threshold_fraction=fraction,
+                boxes=len(result.boxes),
+                thesis_boxes=K.THESIS_BOX_COUNTS.get(fraction),
+                v_at_q0_exact=gap["exact_at_q_min"],
+                v_at_q0_approx=gap["approx_at_q_min"],
+                gap_at_q0_percent=gap["gap_at_q_min_percent"],
+                thesis_v_at_q0=K.THESIS_WORST_POINT.get(fraction),
+                inside_exact=bool(
                     all(
                         b.v_max <= min(params.v_max, float(K.energy_boundary(params, b.q_max)))
                         for b in result.boxes
                     )
                 ),
-                "seconds": result.seconds,
-            }
+                seconds=result.seconds,
+            )
             if out_dir is not None:
-                entry["figure"] = _plot_boxes(
+                entry.figure = _plot_boxes(
                     params,
                     exact,
                     result,
@@ -215,25 +226,25 @@ def pendulum_report(
                     f"{len(result.boxes)} boxes, gap at q=0 {gap['gap_at_q_min_percent']:.2f} %",
                 )
             runs.append(entry)
-        report["bravo"] = runs
+        report.bravo = runs
     if method in ("certified", "all"):
         certified = K.certified_pendulum_kernel(params, num_cells, dynamics=dynamics)
         # the timing of a warm call (the first one also pays numpy's first-use costs)
         certified = K.certified_pendulum_kernel(params, num_cells, dynamics=dynamics)
         gap = K.worst_case_gap(exact, certified.upper)
-        entry = {
-            "cells": num_cells,
-            "v_at_q0_exact": gap["exact_at_q_min"],
-            "v_at_q0_approx": gap["approx_at_q_min"],
-            "gap_at_q0_percent": gap["gap_at_q_min_percent"],
-            "worst_gap_percent": gap["worst_gap_percent"],
-            "inside_exact": gap["inside_exact"],
-            "seconds": certified.seconds,
-            "mpmath_verified": K.verify_certified_kernel_mpmath(certified),
-            "boxes": num_cells,
-        }
+        entry = CertifiedRun(
+            cells=num_cells,
+            v_at_q0_exact=gap["exact_at_q_min"],
+            v_at_q0_approx=gap["approx_at_q_min"],
+            gap_at_q0_percent=gap["gap_at_q_min_percent"],
+            worst_gap_percent=gap["worst_gap_percent"],
+            inside_exact=gap["inside_exact"],
+            seconds=certified.seconds,
+            mpmath_verified=K.verify_certified_kernel_mpmath(certified),
+            boxes=num_cells,
+        )
         if out_dir is not None:
-            entry["figure"] = _plot_certified(
+            entry.figure = _plot_certified(
                 params,
                 exact,
                 certified,
@@ -241,25 +252,31 @@ def pendulum_report(
                 f"certified inner kernel, l = {length:g} m, {num_cells} cells: worst gap "
                 f"{gap['worst_gap_percent']:.3f} %, {1e3 * certified.seconds:.2f} ms",
             )
-        report["certified"] = entry
+        report.certified = entry
     if method in ("certified", "all"):
-        report["invariant_filter"] = pendulum_invariant_report(params, dynamics, exact)
-    summary = report.get("certified") or (report.get("bravo") or [None])[-1]
-    report["v_max_viable_at_q0_exact"] = report["exact"]["v_max_viable_at_q0"]
+        report.invariant_filter = pendulum_invariant_report(params, dynamics, exact)
+    summary = report.certified or (report.bravo or [None])[-1]
+    report.v_max_viable_at_q0_exact = report.exact.v_max_viable_at_q0
     if summary is not None:
-        report["v_max_viable_at_q0_approx"] = summary["v_at_q0_approx"]
-        report["worst_gap_percent"] = summary.get("worst_gap_percent", summary["gap_at_q0_percent"])
-        report["box_count"] = summary["boxes"]
-        report["seconds"] = summary["seconds"]
+        report.v_max_viable_at_q0_approx = summary.v_at_q0_approx
+        report.worst_gap_percent = (
+            summary.worst_gap_percent
+            if isinstance(summary, CertifiedRun)
+            else summary.gap_at_q0_percent
+        )
+        report.box_count = summary.boxes
+        report.seconds = summary.seconds
     else:
-        report["v_max_viable_at_q0_approx"] = report["v_max_viable_at_q0_exact"]
-        report["worst_gap_percent"] = 0.0
-        report["box_count"] = 0
-        report["seconds"] = report["exact"]["seconds"]
+        report.v_max_viable_at_q0_approx = report.v_max_viable_at_q0_exact
+        report.worst_gap_percent = 0.0
+        report.box_count = 0
+        report.seconds = report.exact.seconds
     return report
 
 
-def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) -> dict:
+def pendulum_invariant_report(
+    params, dynamics, exact, duration: float = 2.0
+) -> dict[str, InvariantFilterRun]:
     """Chapter 2's kernel with interval-certified authority, invariant under the torque-aware
     filter (discrete time), simulated from its boundary at ``q = q_min``: with chapter 2's
     symmetric authority (eq. 3.12) and with the asymmetric one (braking up and down differ)."""
@@ -292,10 +309,10 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
             duration,
             disturbance_kind="sign",
         )
-        report[name] = {
-            "dt_s": certified.dt,
-            "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-            "accel_down_range": [
+        report[name] = InvariantFilterRun(
+            dt_s=certified.dt,
+            torque_disturbance_Nm=DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+            accel_down_range=[
                 float(
                     np.min(certified.down_cells)
                     if certified.down_cells
@@ -303,26 +320,44 @@ def pendulum_invariant_report(params, dynamics, exact, duration: float = 2.0) ->
                 ),
                 float(certified.accel_down[0]),
             ],
-            "accel_up_range": [
+            accel_up_range=[
                 float(np.min(certified.up_cells) if certified.up_cells else certified.accel_up[0]),
                 float(certified.accel_up[0]),
             ],
-            "w_max": float(certified.w_max[0]),
-            "discrete_time_condition": certified.condition_satisfied,
-            "v_at_q0": v_edge,
-            "gap_at_q0_percent": 100.0 * (exact_v - v_edge) / exact_v,
-            "worst_gap_percent": float(
+            w_max=float(certified.w_max[0]),
+            discrete_time_condition=certified.condition_satisfied,
+            v_at_q0=v_edge,
+            gap_at_q0_percent=100.0 * (exact_v - v_edge) / exact_v,
+            worst_gap_percent=float(
                 100.0
                 * np.max(
                     (exact.v_upper[:-1] - certified.velocity_range(exact.q[:-1, None])[1][:, 0])
                     / exact.v_upper[:-1]
                 )
             ),
-            "simulation_max_limit_violation": run.max_limit_violation,
-            "simulation_left_set": run.left_certified_set,
-            "simulation_saturation_acted": run.saturation_acted,
-        }
+            simulation_max_limit_violation=run.max_limit_violation,
+            simulation_left_set=run.left_certified_set,
+            simulation_saturation_acted=run.saturation_acted,
+        )
     return report
+
+
+def double_pendulum_box() -> dict[str, float]:
+    """The state box the double-pendulum study certifies: the joint limits of
+    ``models/double_pendulum.sdf`` read from the plant, one interval shared by both joints
+    (``q_min``, ``q_max`` in rad, ``v_max`` in rad/s)."""
+    plant = MultibodyPlant(0.0)
+    add_double_pendulum(plant)
+    plant.Finalize()
+    q_lo, q_hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    v_lo, v_hi = plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits()
+    shared = all(np.all(x == x[0]) for x in (q_lo, q_hi, v_hi)) and np.array_equal(v_lo, -v_hi)
+    if not shared:
+        raise ValueError(
+            f"double_pendulum.sdf: the study needs one box for both joints, got q in "
+            f"[{q_lo}, {q_hi}], v in [{v_lo}, {v_hi}]"
+        )
+    return {"q_min": float(q_lo[0]), "q_max": float(q_hi[0]), "v_max": float(v_hi[0])}
 
 
 @functools.lru_cache(maxsize=1)
@@ -350,7 +385,7 @@ def sample_certified_states(certified, count: int, rng) -> tuple[np.ndarray, np.
 def certify_double_pendulum(dynamics, authority: str) -> K.CertifiedInvariantSet:
     """The double pendulum's certified invariant set on its box, with one of
     ``DOUBLE_PENDULUM_AUTHORITIES`` ("symmetric" or "position_dependent")."""
-    box = DOUBLE_PENDULUM_BOX
+    box = double_pendulum_box()
     return K.certify_invariant_set(
         dynamics,
         box["q_min"],
@@ -364,10 +399,10 @@ def certify_double_pendulum(dynamics, authority: str) -> K.CertifiedInvariantSet
 
 def double_pendulum_report(
     out_dir: Path | None, *, num_sims: int = 6, duration: float = 2.0, meshcat=None
-) -> dict:
+) -> DoublePendulumResult:
 
     dynamics = double_pendulum_dynamics()
-    box = DOUBLE_PENDULUM_BOX
+    box = double_pendulum_box()
     sets = {name: certify_double_pendulum(dynamics, name) for name in DOUBLE_PENDULUM_AUTHORITIES}
     certified = sets["position_dependent"]  # the least conservative; simulated below
     start = time.perf_counter()
@@ -395,87 +430,83 @@ def double_pendulum_report(
             meshcat=meshcat if k == 0 else None,
         )
         runs.append(run)
-    report = {
-        "state_box": box,
-        "dt_s": DOUBLE_PENDULUM_DT,
-        "torque_disturbance_Nm": DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
-        "effort_limits_Nm": dynamics.effort_upper,
-        "certified": {
-            name: {
-                # per joint, the smallest and largest certified authority over the cells
-                "accel_down_min": np.min(c.down_cells, axis=1) if c.down_cells else c.accel_down,
-                "accel_down_max": c.accel_down,
-                "accel_up_min": np.min(c.up_cells, axis=1) if c.up_cells else c.accel_up,
-                "accel_up_max": c.accel_up,
-                "w_max": c.w_max,
-                "cells": c.num_cells,
-                "discrete_time_condition": c.condition_satisfied,
-                "seconds": c.seconds,
-                "grid_states_inside": int(members[name].sum()),
-                "share_of_viable_percent": float(100.0 * members[name].sum() / union.sum()),
-            }
+    at_zero = np.all(np.abs(grid_q) < 1e-9, axis=1) & (np.abs(grid_v[:, 1]) < 1e-9)
+    viable_speeds = grid_v[at_zero & brute & (grid_v[:, 0] >= 0), 0]
+    share = float(100.0 * inside.sum() / union.sum())
+    report = DoublePendulumResult(
+        state_box=box,
+        dt_s=DOUBLE_PENDULUM_DT,
+        torque_disturbance_Nm=DOUBLE_PENDULUM_TORQUE_DISTURBANCE,
+        effort_limits_Nm=dynamics.effort_upper,
+        certified={
+            name: CertifiedSetSummary(
+                accel_down_min=np.min(c.down_cells, axis=1) if c.down_cells else c.accel_down,
+                accel_down_max=c.accel_down,
+                accel_up_min=np.min(c.up_cells, axis=1) if c.up_cells else c.accel_up,
+                accel_up_max=c.accel_up,
+                w_max=c.w_max,
+                cells=c.num_cells,
+                discrete_time_condition=c.condition_satisfied,
+                seconds=c.seconds,
+                grid_states_inside=int(members[name].sum()),
+                share_of_viable_percent=float(100.0 * members[name].sum() / union.sum()),
+            )
             for name, c in sets.items()
         },
-        "brute_force": {
-            "grid_points_per_dim": BRUTE_FORCE_POINTS,
-            "grid_states": len(brute),
-            "viable_by_braking": int(brute.sum()),
-            "seconds": brute_seconds,
-        },
-        "grid_states_in_certified_set": int(inside.sum()),
-        "grid_states_viable_union": int(union.sum()),
-        "certified_share_of_viable_percent": float(100.0 * inside.sum() / union.sum()),
-        "certified_not_found_by_braking": int((inside & ~brute).sum()),
-        "simulations": {
-            "runs": num_sims,
-            "duration_s": duration,
-            "max_limit_violation": max(r.max_limit_violation for r in runs),
-            "left_certified_set": any(r.left_certified_set for r in runs),
-            "saturation_acted": any(r.saturation_acted for r in runs),
-            "peak_torque_fraction": float(
+        brute_force=BruteForce(
+            grid_points_per_dim=BRUTE_FORCE_POINTS,
+            grid_states=len(brute),
+            viable_by_braking=int(brute.sum()),
+            seconds=brute_seconds,
+        ),
+        grid_states_in_certified_set=int(inside.sum()),
+        grid_states_viable_union=int(union.sum()),
+        certified_share_of_viable_percent=share,
+        certified_not_found_by_braking=int((inside & ~brute).sum()),
+        simulations=SimulationSummary(
+            runs=num_sims,
+            duration_s=duration,
+            max_limit_violation=max(r.max_limit_violation for r in runs),
+            left_certified_set=any(r.left_certified_set for r in runs),
+            saturation_acted=any(r.saturation_acted for r in runs),
+            peak_torque_fraction=float(
                 max(np.max(np.abs(r.commanded_torque) / dynamics.effort_upper) for r in runs)
             ),
-        },
-    }
-    # CLI summary keys, as for the pendulum (velocity at q = 0 of joint 1, others at rest;
-    # the "exact" value is the brute-force grid's, an inner estimate)
-    at_zero = np.all(np.abs(grid_q) < 1e-9, axis=1) & (np.abs(grid_v[:, 1]) < 1e-9)
-    report["v_max_viable_at_q0_approx"] = float(certified.velocity_range(np.zeros(2))[1][0])
-    viable_speeds = grid_v[at_zero & brute & (grid_v[:, 0] >= 0), 0]
-    report["v_max_viable_at_q0_exact"] = float(viable_speeds.max()) if viable_speeds.size else 0.0
-    report["worst_gap_percent"] = 100.0 - report["certified_share_of_viable_percent"]
-    report["box_count"] = certified.num_cells
-    report["seconds"] = certified.seconds
+        ),
+        v_max_viable_at_q0_approx=float(certified.velocity_range(np.zeros(2))[1][0]),
+        v_max_viable_at_q0_exact=float(viable_speeds.max()) if viable_speeds.size else 0.0,
+        worst_gap_percent=100.0 - share,
+        box_count=certified.num_cells,
+        seconds=certified.seconds,
+    )
     if out_dir is not None:
-        report["figure"] = _plot_double_pendulum(
+        report.figure = _plot_double_pendulum(
             certified, grid_q, grid_v, brute, runs[0], out_dir / "kernel_double_pendulum.png"
         )
     return report
 
 
-def gilbert_tan_report(out_dir: Path | None) -> dict:
+def gilbert_tan_report(out_dir: Path | None) -> GilbertTanResult:
     result = K.gilbert_tan_kernel()
     start = time.perf_counter()
     q = result.q
     closed = np.minimum(np.sqrt(2.0 * 10.0 * (2.0 - q)), 5.0)
     closed_seconds = time.perf_counter() - start
     interior = q < 2.0
-    report = {
-        "limits_q_v_a": [2.0, 5.0, 10.0],
-        "dt_s": 0.05,
-        "horizon_t_star": result.horizon,
-        "linear_programs": result.num_lps,
-        "seconds": result.seconds,
-        "closed_form_seconds": closed_seconds,
-        # positions are constrained at the samples only, so the discrete set may exceed the
-        # continuous-time kernel slightly; both signs are reported
-        "max_relative_shortfall_vs_continuous_kernel_percent": float(
+    report = GilbertTanResult(
+        limits_q_v_a=[2.0, 5.0, 10.0],
+        dt_s=0.05,
+        horizon_t_star=result.horizon,
+        linear_programs=result.num_lps,
+        seconds=result.seconds,
+        closed_form_seconds=closed_seconds,
+        max_relative_shortfall_vs_continuous_kernel_percent=float(
             100.0 * np.max((closed[interior] - result.v_max_viable[interior]) / closed[interior])
         ),
-        "max_relative_excess_vs_continuous_kernel_percent": float(
+        max_relative_excess_vs_continuous_kernel_percent=float(
             100.0 * np.max((result.v_max_viable[interior] - closed[interior]) / closed[interior])
         ),
-    }
+    )
     if out_dir is not None:
-        report["figure"] = _plot_gilbert_tan(result, out_dir / "kernel_gilbert_tan.png")
+        report.figure = _plot_gilbert_tan(result, out_dir / "kernel_gilbert_tan.png")
     return report

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 from robust_dexterity.models import baxter
@@ -38,6 +38,7 @@ from robust_dexterity.sims.viability.plant import (
     baxter_arm_model,
     check_divides,
     check_plant_kind,
+    fixed_step_rk2,
 )
 from robust_dexterity.synthesis.viability import JointLimits
 from robust_dexterity.systems.acceleration_plant import HeldDisturbance
@@ -142,7 +143,7 @@ class ArmDiagramHandles:
     plant: MultibodyPlant | None = None  # the simulated MultibodyPlant (multibody runs)
     acceleration_log: object | None = None  # multibody: the plant's real accelerations
     log_period: float = 0.0  # of state_log
-    max_step: float = 1e-3  # integrator step bound of a continuous multibody plant
+    simulator: SimulatorConfig | None = None  # integrator of a continuous multibody plant
     ee_frame: object = None  # Cartesian: the driven end-effector frame (of model_plant)
     model_plant: MultibodyPlant | None = None  # Cartesian: the kinematic model of the QP
     ee_target: RigidTransform | None = None
@@ -179,7 +180,7 @@ def _add_arm_plant(
         plant_kind,
         q0=q0,
         model=baxter_arm_model(simplified_visuals=meshcat is not None),
-        time_step=mb.time_step,
+        plant_config=mb.plant,
         torque_period=torque_period,
         meshcat=meshcat,
         name="ideal_acceleration_plant",
@@ -222,7 +223,7 @@ def _connect_and_log(
             LogVectorOutput(station.real_acceleration, builder, log_period) if multibody else None
         ),
         log_period=log_period,
-        max_step=mb.max_step,
+        simulator=mb.simulator,
     )
 
 
@@ -391,7 +392,7 @@ def simulate(diagram, handles: ArmDiagramHandles, duration: float, meshcat=None)
 
     The ideal plant is integrated by fixed-step RK2 with the control period as step (exact for
     the piecewise-constant acceleration); a continuous multibody plant by RK3 with
-    ``max_step``; a discrete one by its own time step.
+    ``MultibodyParams.simulator``; a discrete one by its own time step.
     """
     dt = handles.dt
     steps = round(duration / dt)
@@ -399,10 +400,9 @@ def simulate(diagram, handles: ArmDiagramHandles, duration: float, meshcat=None)
         raise ValueError(f"duration = {duration} is shorter than one control period {dt}")
     simulator = Simulator(diagram)
     if handles.plant_kind == "ideal":
-        ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
-        simulator.get_mutable_integrator().set_fixed_step_mode(True)
+        ApplySimulatorConfig(fixed_step_rk2(dt), simulator)
     elif handles.plant is not None and handles.plant.time_step() == 0.0:
-        ResetIntegratorFromFlags(simulator, "runge_kutta3", handles.max_step)
+        ApplySimulatorConfig(handles.simulator, simulator)
     simulator.Initialize()
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from robust_dexterity.models import baxter
-from robust_dexterity.sims.common import save_replay
+from robust_dexterity.sims.common import OMIT_IF_NONE, save_replay
 from robust_dexterity.sims.viability.arm import (
     PLANTS,
     ArmCartesianParams,
@@ -29,7 +30,7 @@ from robust_dexterity.sims.viability.arm_figures import (
     plot_joint_time,
     plot_state_space,
 )
-from robust_dexterity.sims.viability.tables import format_table
+from robust_dexterity.sims.viability.tables import ViolationRow, format_table
 from robust_dexterity.synthesis.viability import (
     METHODS,
     discrete_time_condition,
@@ -111,29 +112,60 @@ def acceleration_gap(run: ArmRun) -> dict:
 # ------------------------------------------------------------------------------------------------
 
 
-def _table_row(metrics: dict) -> dict:
-    return {
-        "max_position_violation": metrics["max_position_violation"],
-        "max_velocity_violation": metrics["max_velocity_violation"],
-        "steps_in_violation": metrics["steps_in_violation"],
-        "steps": metrics["steps"],
-        "worst_joint": metrics["worst_joint"],
-    }
+@dataclass
+class GapSummary:
+    """The multibody plant's gap to ``q'' = a + w`` (:func:`acceleration_gap`), per method."""
+
+    max_instantaneous: float  # rad/s^2
+    max_per_step: float  # rad/s^2
+    max_per_step_joint: str
+    max_per_step_over_a_max: float
+    worst_joint: str  # relative to a_max
+    per_step: dict[str, float]  # rad/s^2, per joint
+    covering_ratio: dict[str, float]  # w_max / a_max that would cover it, per joint
+    covered_by_admissible_w_max: bool
 
 
-def _gap_summary(gap: dict) -> dict:
-    return {
-        "max_instantaneous": gap["max_instantaneous"],
-        "max_per_step": gap["max_per_step"],
-        "max_per_step_joint": gap["max_per_step_joint"],
-        "max_per_step_over_a_max": gap["max_per_step_over_a_max"],
-        "worst_joint": gap["worst_joint"],
-        "per_step": dict(zip(baxter.ARM_JOINT_NAMES, gap["per_step"], strict=True)),
-        "covering_ratio": dict(zip(baxter.ARM_JOINT_NAMES, gap["covering_ratio"], strict=True)),
-        "covered_by_admissible_w_max": bool(
+@dataclass
+class PlantEntry:
+    """One plant's tables (per method); the optional entries are left out of the JSON while
+    None."""
+
+    table: dict[str, ViolationRow] = field(default_factory=dict)
+    realtime_factor: dict[str, float] = field(default_factory=dict)
+    acceleration_gap: dict[str, GapSummary] | None = field(default=None, metadata=OMIT_IF_NONE)
+    replays: dict[str, Path] | None = field(default=None, metadata=OMIT_IF_NONE)
+    plotted_joint: str | None = field(default=None, metadata=OMIT_IF_NONE)  # Cartesian
+
+
+@dataclass
+class ArmStudyResult:
+    """:func:`run_arm_joint` / :func:`run_arm_cartesian`'s result (its JSON: ``<name>.json``)."""
+
+    scenario: str  # arm_joint | arm_cartesian
+    disturbance: str
+    name: str  # <scenario>_<disturbance>, the stem of the files
+    params: dict  # dataclasses.asdict of the params (q0 None spelled out)
+    plants: dict[str, PlantEntry] = field(default_factory=dict)
+    w_max: dict[str, float] = field(default_factory=dict)  # the filter's, per joint
+    injected_w_max: dict[str, float] = field(default_factory=dict)
+    w_max_capped_joints: list[str] = field(default_factory=list)
+    figures: list[Path] = field(default_factory=list)
+
+
+def _gap_summary(gap: dict) -> GapSummary:
+    return GapSummary(
+        max_instantaneous=gap["max_instantaneous"],
+        max_per_step=gap["max_per_step"],
+        max_per_step_joint=gap["max_per_step_joint"],
+        max_per_step_over_a_max=gap["max_per_step_over_a_max"],
+        worst_joint=gap["worst_joint"],
+        per_step=dict(zip(baxter.ARM_JOINT_NAMES, gap["per_step"], strict=True)),
+        covering_ratio=dict(zip(baxter.ARM_JOINT_NAMES, gap["covering_ratio"], strict=True)),
+        covered_by_admissible_w_max=bool(
             np.all(gap["covering_ratio"] <= gap["admissible_ratio"] + 1e-12)
         ),
-    }
+    )
 
 
 def _check_choice(name: str, value: str, valid) -> None:
@@ -155,39 +187,42 @@ def _run_scenario(kind: str, params, methods, plants, out_dir: Path, meshcat, pr
     # File names carry the disturbance kind: the thesis shows both max (Figs. 2.12-2.17) and
     # velocity-sign (Figs. 2.18-2.32) runs.
     stem = f"{label}_{params.disturbance.kind}"
-    result: dict = {
-        "scenario": label,
-        "disturbance": params.disturbance.kind,
-        "name": stem,
-        "params": _params_summary(params),
-        "plants": {},
-    }
+    result = ArmStudyResult(
+        scenario=label,
+        disturbance=params.disturbance.kind,
+        name=stem,
+        params=_params_summary(params),
+    )
     for plant, method in tqdm(jobs, desc=label, file=sys.stderr, disable=not progress):
         live = meshcat if plant == "multibody" else None
         diagram, handles = build(params, method, plant, live)
         run = simulate(diagram, handles, params.duration, meshcat=live)
         runs[plant][method] = run
-        entry = result["plants"].setdefault(plant, {"table": {}, "realtime_factor": {}})
-        entry["table"][method] = _table_row(violation_metrics(run))
-        entry["realtime_factor"][method] = run.realtime_factor
+        entry = result.plants.setdefault(plant, PlantEntry())
+        entry.table[method] = ViolationRow.from_metrics(violation_metrics(run))
+        entry.realtime_factor[method] = run.realtime_factor
         if plant == "multibody":
-            entry.setdefault("acceleration_gap", {})[method] = _gap_summary(acceleration_gap(run))
+            if entry.acceleration_gap is None:
+                entry.acceleration_gap = {}
+            entry.acceleration_gap[method] = _gap_summary(acceleration_gap(run))
             if live is not None:
                 replay = save_replay(live, out_dir / f"{stem}_{method}_replay.html")
-                entry.setdefault("replays", {})[method] = replay
+                if entry.replays is None:
+                    entry.replays = {}
+                entry.replays[method] = replay
                 live.DeleteRecording()
-        result["w_max"] = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
-        result["injected_w_max"] = dict(
+        result.w_max = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
+        result.injected_w_max = dict(
             zip(baxter.ARM_JOINT_NAMES, handles.injected_w_max, strict=True)
         )
-        result["w_max_capped_joints"] = handles.capped_joints
+        result.w_max_capped_joints = handles.capped_joints
     figures = []
     for plant, by_method in runs.items():
         if kind == "joint":
             joint = params.target_joint
         else:
             joint = _most_violated_joint(by_method)
-            result["plants"][plant]["plotted_joint"] = baxter.ARM_JOINT_NAMES[joint]
+            result.plants[plant].plotted_joint = baxter.ARM_JOINT_NAMES[joint]
         title = f"Baxter {label.replace('_', ' ')}, {plant} plant, {params.disturbance.kind} w"
         figures.append(
             plot_joint_time(by_method, joint, out_dir / f"{stem}_{plant}_time.png", title)
@@ -197,7 +232,7 @@ def _run_scenario(kind: str, params, methods, plants, out_dir: Path, meshcat, pr
         )
         if kind == "cartesian":
             figures.append(plot_cartesian(by_method, out_dir / f"{stem}_{plant}_ee.png", title))
-    result["figures"] = figures
+    result.figures = figures
     return result
 
 
@@ -225,7 +260,7 @@ def run_arm_joint(
     out_dir: Path = Path("out"),
     meshcat=None,
     progress: bool = True,
-) -> dict:
+) -> ArmStudyResult:
     """Joint-space test on the chosen plants; returns tables, gaps and figure paths."""
     params = params or ArmJointParams()
     return _run_scenario(
@@ -240,7 +275,7 @@ def run_arm_cartesian(
     out_dir: Path = Path("out"),
     meshcat=None,
     progress: bool = True,
-) -> dict:
+) -> ArmStudyResult:
     """Cartesian test on the chosen plants; returns tables, gaps and figure paths."""
     params = params or ArmCartesianParams()
     return _run_scenario(
@@ -248,26 +283,21 @@ def run_arm_cartesian(
     )
 
 
-def print_tables(result: dict, file=None) -> None:
+def print_tables(result: ArmStudyResult, file=None) -> None:
     file = file or sys.stdout
-    for plant, entry in result["plants"].items():
-        print(
-            format_table(
-                f"{result.get('name', result['scenario'])} on the {plant} plant", entry["table"]
-            ),
-            file=file,
-        )
-        for method, gap in entry.get("acceleration_gap", {}).items():
+    for plant, entry in result.plants.items():
+        print(format_table(f"{result.name} on the {plant} plant", entry.table), file=file)
+        for method, gap in (entry.acceleration_gap or {}).items():
             print(
-                f"  {method}: real vs ideal acceleration: max gap {gap['max_instantaneous']:.3g} "
-                f"rad/s^2 (instantaneous), {gap['max_per_step']:.3g} rad/s^2 per step on "
-                f"{gap['max_per_step_joint']}; relative to a_max, worst on {gap['worst_joint']} "
-                f"({gap['max_per_step_over_a_max']:.2f} a_max); an admissible w_max covers it: "
-                f"{'yes' if gap['covered_by_admissible_w_max'] else 'no'}",
+                f"  {method}: real vs ideal acceleration: max gap {gap.max_instantaneous:.3g} "
+                f"rad/s^2 (instantaneous), {gap.max_per_step:.3g} rad/s^2 per step on "
+                f"{gap.max_per_step_joint}; relative to a_max, worst on {gap.worst_joint} "
+                f"({gap.max_per_step_over_a_max:.2f} a_max); an admissible w_max covers it: "
+                f"{'yes' if gap.covered_by_admissible_w_max else 'no'}",
                 file=file,
             )
-    if result.get("w_max_capped_joints"):
+    if result.w_max_capped_joints:
         print(
-            f"  w_max capped to the admissible ratio (2.28) on {result['w_max_capped_joints']}",
+            f"  w_max capped to the admissible ratio (2.28) on {result.w_max_capped_joints}",
             file=file,
         )

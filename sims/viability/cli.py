@@ -12,6 +12,7 @@ import io
 import sys
 
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
 from robust_dexterity.sims.viability.arm_study import print_tables as print_arm_tables
 from robust_dexterity.sims.viability.arm_study import run_arm_cartesian, run_arm_joint
@@ -21,17 +22,29 @@ from robust_dexterity.sims.viability.plant import PLANTS
 from robust_dexterity.synthesis.viability import DISTURBANCES, METHODS
 
 
-def _text(print_tables):
-    def text(result: dict) -> str:
-        tables = io.StringIO()
-        print_tables(result, file=tables)
-        lines = [tables.getvalue().rstrip("\n")]
-        lines += [f"figure: {f}" for f in result["figures"]]
-        lines += [f"replay: {r}" for r in result.get("replays", [])]
-        lines.append(f"table: {result['table_file']}")
-        return "\n".join(lines)
+class _Typed:
+    """Keeps a study's typed result for the text summary; the command's tail (which adds the
+    JSON file's path to the printed payload) gets the plain dict, ``to_jsonable(result)``."""
 
-    return text
+    def __init__(self, print_tables):
+        self.print_tables = print_tables
+        self.result = None
+
+    def study(self, run):
+        def study(params, ctx):
+            self.result = run(params, ctx)
+            return to_jsonable(self.result)
+
+        return study
+
+    def text(self, payload: dict) -> str:
+        tables = io.StringIO()
+        self.print_tables(self.result, file=tables)
+        lines = [tables.getvalue().rstrip("\n")]
+        lines += [f"figure: {f}" for f in payload["figures"]]
+        lines += [f"replay: {r}" for r in payload.get("replays", [])]
+        lines.append(f"table: {payload['table_file']}")
+        return "\n".join(lines)
 
 
 def _register_joint(parser) -> None:
@@ -66,6 +79,8 @@ def _run_joint(args) -> int:
     if args.meshcat and "multibody" not in plants:
         raise ValueError("--meshcat shows the multibody runs: use --plant multibody or both")
 
+    typed = _Typed(print_joint_tables)
+
     def study(params, ctx):
         return run_study(
             params,
@@ -80,11 +95,11 @@ def _run_joint(args) -> int:
 
     return run_study_command(
         args,
-        study,
+        typed.study(study),
         folder="viability_joint",
         json_name="single_joint.json",
         file_key="table_file",
-        text=_text(print_joint_tables),
+        text=typed.text,
     )
 
 
@@ -119,7 +134,7 @@ def _register_arm(parser) -> None:
     add_flag(
         parser,
         "--plant-time-step",
-        "multibody.time_step",
+        "multibody.plant.time_step",
         type=float,
         help="multibody plant time step, 0 for a continuous plant (1e-3 s)",
     )
@@ -143,6 +158,8 @@ def _run_arm(kind: str):
         if args.meshcat and "multibody" not in plants:
             raise ValueError("--meshcat shows the multibody runs: use --plant multibody or both")
 
+        typed = _Typed(print_arm_tables)
+
         def study(params, ctx):
             return runner(
                 params, methods, plants, ctx.out, ctx.meshcat, progress=not args.no_progress
@@ -150,11 +167,11 @@ def _run_arm(kind: str):
 
         return run_study_command(
             args,
-            study,
+            typed.study(study),
             folder="viability_arm",  # the same folder as `rdex demo`
             json_name=lambda params, result: f"{result['name']}.json",
             file_key="table_file",
-            text=_text(print_arm_tables),
+            text=typed.text,
         )
 
     return run

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from robust_dexterity.models.checks import check_count, check_finite, check_positive, check_range
@@ -31,9 +31,10 @@ from robust_dexterity.sims.viability.plant import (
     PLANTS,
     add_acceleration_plant,
     check_plant_kind,
+    fixed_step_rk2,
     single_joint_model,
 )
-from robust_dexterity.sims.viability.tables import format_table
+from robust_dexterity.sims.viability.tables import ViolationRow, format_table
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
     METHODS,
@@ -152,7 +153,6 @@ def _add_plant(builder, params: JointStudyParams, plant_kind: str, meshcat):
         q0=[params.q0],
         v0=[params.v0],
         model=single_joint_model,
-        time_step=0.0,
         torque_period=params.dt,
         meshcat=meshcat,
         name="joint",
@@ -217,8 +217,7 @@ def simulate_diagram(
 
     diagram, handles = build_joint_diagram(params, method, kind, plant_kind, meshcat)
     simulator = Simulator(diagram)
-    ResetIntegratorFromFlags(simulator, "runge_kutta2", params.dt)
-    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    ApplySimulatorConfig(fixed_step_rk2(params.dt), simulator)
     if plant_kind == "multibody":
         plant_context = handles.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
         handles.plant.SetPositionsAndVelocities(plant_context, [params.q0, params.v0])
@@ -449,6 +448,26 @@ def plot_region_maps(path: Path) -> Path:
 # ------------------------------------------------------------------------------------------------
 
 
+@dataclass
+class JointViolationRow(ViolationRow):
+    """A method's line of the single joint's table, with the largest position reached."""
+
+    max_position: float = 0.0  # rad
+
+
+@dataclass
+class JointStudyResult:
+    """:func:`run_study`'s result (its JSON: ``single_joint.json``)."""
+
+    scenario: str  # "single_joint"
+    params: dict  # dataclasses.asdict(JointStudyParams) and w_max
+    # tables[plant][disturbance][method]
+    tables: dict[str, dict[str, dict[str, JointViolationRow]]]
+    diagram_step_consistency: dict[str, float]  # largest per-step difference, per plant
+    figures: list[Path] = field(default_factory=list)
+    replays: list[Path] = field(default_factory=list)
+
+
 def run_study(
     params: JointStudyParams | None = None,
     methods=METHODS,
@@ -458,7 +477,7 @@ def run_study(
     progress: bool = False,
     plants=PLANTS,
     meshcat=None,
-) -> dict:
+) -> JointStudyResult:
     """Every method under every disturbance on each plant, as Drake diagrams, each step checked
     against the exact double integrator and the bounds.
 
@@ -479,7 +498,7 @@ def run_study(
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-    tables: dict[str, dict[str, dict[str, dict]]] = {}
+    tables: dict[str, dict[str, dict[str, JointViolationRow]]] = {}
     runs: dict[str, dict[str, dict[str, JointRun]]] = {}
     consistency: dict[str, float] = {}
     replays: list[Path] = []
@@ -500,28 +519,28 @@ def run_study(
             replays.append(replay)
         consistency[plant] = max(consistency.get(plant, 0.0), step_consistency(run, params))
         runs.setdefault(plant, {}).setdefault(kind, {})[method] = run
-        tables.setdefault(plant, {}).setdefault(kind, {})[method] = violation_metrics(run, params)
-    result = {
-        "scenario": "single_joint",
-        "params": {**dataclasses.asdict(params), "w_max": params.w_max},
-        "tables": tables,
-        "diagram_step_consistency": consistency,
-        "figures": [],
-        "replays": replays,
-    }
+        row = JointViolationRow(**violation_metrics(run, params))
+        tables.setdefault(plant, {}).setdefault(kind, {})[method] = row
+    result = JointStudyResult(
+        scenario="single_joint",
+        params={**dataclasses.asdict(params), "w_max": params.w_max},
+        tables=tables,
+        diagram_step_consistency=consistency,
+        replays=replays,
+    )
     if figures and out_dir is not None:
         for plant, by_kind in runs.items():
             for kind, by_method in by_kind.items():
-                result["figures"].append(
+                result.figures.append(
                     plot_time(by_method, params, out_dir / f"joint_{plant}_time_{kind}.png")
                 )
-                result["figures"].append(
+                result.figures.append(
                     plot_state_space(
                         by_method, params, out_dir / f"joint_{plant}_state_space_{kind}.png"
                     )
                 )
-        result["figures"].append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
-        result["figures"].append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
+        result.figures.append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
+        result.figures.append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
     return result
 
 
@@ -531,10 +550,10 @@ PLANT_TITLE = {
 }
 
 
-def print_tables(result: dict, file=None) -> None:
+def print_tables(result: JointStudyResult, file=None) -> None:
     file = file or sys.stdout
-    p = result["params"]
-    for plant, by_kind in result["tables"].items():
+    p = result.params
+    for plant, by_kind in result.tables.items():
         for kind, rows in by_kind.items():
             title = (
                 f"single joint, {PLANT_TITLE[plant]}, disturbance {kind}, w_max = "
@@ -544,6 +563,6 @@ def print_tables(result: dict, file=None) -> None:
             print(format_table(title, rows), file=file)
         print(
             f"  {plant}: Drake diagram vs the exact double integrator and the bounds, per step: "
-            f"max |difference| = {result['diagram_step_consistency'][plant]:.2e}",
+            f"max |difference| = {result.diagram_step_consistency[plant]:.2e}",
             file=file,
         )

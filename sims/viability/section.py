@@ -10,37 +10,30 @@ import numpy as np
 from robust_dexterity.sims.common import output_dir, write_json
 from robust_dexterity.sims.report import Comparison, Section, StageContext, Table, fmt
 from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
-from robust_dexterity.sims.viability.arm_study import run_arm_cartesian, run_arm_joint
-from robust_dexterity.sims.viability.joint import JointStudyParams, run_study
+from robust_dexterity.sims.viability.arm_study import (
+    ArmStudyResult,
+    run_arm_cartesian,
+    run_arm_joint,
+)
+from robust_dexterity.sims.viability.joint import JointStudyParams, JointStudyResult, run_study
+from robust_dexterity.sims.viability.tables import ViolationRow
 from robust_dexterity.synthesis.viability import JointLimits, discrete_time_condition
 
 
-def _violation_table(title: str, rows: dict) -> Table:
+def _violation_table(title: str, rows: dict[str, ViolationRow]) -> Table:
     return Table(
         ["method", "max position violation [rad]", "max velocity violation [rad/s]", "steps"],
         [
             [
                 method,
-                fmt(row["max_position_violation"], 3),
-                fmt(row["max_velocity_violation"], 3),
-                f"{row['steps_in_violation']} / {row['steps']}",
+                fmt(row.max_position_violation, 3),
+                fmt(row.max_velocity_violation, 3),
+                f"{row.steps_in_violation} / {row.steps}",
             ]
             for method, row in rows.items()
         ],
         title,
     )
-
-
-def _violation_row_sets(tables, prefix: str = ""):
-    """(title, {method: row}) for every level of ``tables`` whose values are violation rows (the
-    studies nest them by plant and/or disturbance)."""
-    if not isinstance(tables, dict) or not tables:
-        return
-    if all(isinstance(v, dict) and "max_position_violation" in v for v in tables.values()):
-        yield prefix or "all", tables
-        return
-    for key, value in tables.items():
-        yield from _violation_row_sets(value, f"{prefix}, {key}" if prefix else str(key))
 
 
 def joint_stage(ctx: StageContext, params: JointStudyParams) -> Section:
@@ -51,7 +44,7 @@ def joint_stage(ctx: StageContext, params: JointStudyParams) -> Section:
     return joint_section(result)
 
 
-def joint_section(result: dict) -> Section:
+def joint_section(result: JointStudyResult) -> Section:
     """The single joint's section from ``run_study``'s result."""
     section = Section(
         "Robust viability: single joint (thesis Sec. 2.4.1, Figs. 2.1, 2.4-2.11)",
@@ -61,10 +54,12 @@ def joint_section(result: dict) -> Section:
         "limits under disturbance and the robust bounds keeping them.",
     )
     robust_steps = {}
-    for title, rows in _violation_row_sets(result["tables"]):
-        section.tables.append(_violation_table(title, rows))
-        if "robust" in rows:
-            robust_steps[title] = rows["robust"]["steps_in_violation"]
+    for plant, by_kind in result.tables.items():
+        for kind, rows in by_kind.items():
+            title = f"{plant}, {kind}"
+            section.tables.append(_violation_table(title, rows))
+            if "robust" in rows:
+                robust_steps[title] = rows["robust"].steps_in_violation
     for title, steps in robust_steps.items():
         in_thesis = "multibody" not in title
         section.comparisons.append(
@@ -82,9 +77,14 @@ def joint_section(result: dict) -> Section:
         Comparison("alpha_1 of example (2.29)", fmt(alpha_1, 3), "0.382"),
         Comparison("alpha_2 of example (2.29)", fmt(alpha_2, 4), "2.618"),
     ]
-    section.figures += [Path(f) for f in result.get("figures", [])]
-    section.links += [(f"replay {Path(r).stem}", Path(r)) for r in result.get("replays", [])]
+    section.figures += [Path(f) for f in result.figures]
+    section.links += [(f"replay {Path(r).stem}", Path(r)) for r in result.replays]
     return section
+
+
+def _robust_row(result: ArmStudyResult, plant: str) -> ViolationRow | None:
+    entry = result.plants.get(plant)
+    return entry.table.get("robust") if entry is not None else None
 
 
 def arm_stage(
@@ -108,7 +108,7 @@ def arm_stage(
     return arm_section(results)
 
 
-def arm_section(results: dict) -> Section:
+def arm_section(results: dict[str, ArmStudyResult]) -> Section:
     """Baxter's section from the results of ``run_arm_joint`` and ``run_arm_cartesian``."""
     section = Section(
         "Robust viability: Baxter in joint and Cartesian space (thesis Sec. 2.4.2)",
@@ -118,48 +118,48 @@ def arm_section(results: dict) -> Section:
         "(docs/baxter.md).",
     )
     for name, result in results.items():
-        for plant, entry in result["plants"].items():
-            section.tables.append(_violation_table(f"{name}, {plant} plant", entry["table"]))
-            for method, gap in entry.get("acceleration_gap", {}).items():
+        for plant, entry in result.plants.items():
+            section.tables.append(_violation_table(f"{name}, {plant} plant", entry.table))
+            for method, gap in (entry.acceleration_gap or {}).items():
                 if method != "robust":
                     continue
                 section.text += (
                     f"\n\n{name}, multibody plant, robust: the real acceleration differs from "
-                    f"a + w by up to {gap['max_per_step']:.3g} rad/s^2 per step "
-                    f"({gap['max_per_step_joint']}); an admissible w_max covers it: "
-                    f"{'yes' if gap['covered_by_admissible_w_max'] else 'no'}."
+                    f"a + w by up to {gap.max_per_step:.3g} rad/s^2 per step "
+                    f"({gap.max_per_step_joint}); an admissible w_max covers it: "
+                    f"{'yes' if gap.covered_by_admissible_w_max else 'no'}."
                 )
-            for label, replay in entry.get("replays", {}).items():
+            for label, replay in (entry.replays or {}).items():
                 section.links.append((f"replay {name} {label}", Path(replay)))
-        real = result["plants"].get("multibody", {}).get("table", {}).get("robust")
+        real = _robust_row(result, "multibody")
         if real is not None:
             section.comparisons.append(
                 Comparison(
                     f"{name}, Baxter MultibodyPlant, robust: max position violation [rad]",
-                    fmt(real["max_position_violation"], 3),
+                    fmt(real.max_position_violation, 3),
                     "- (the thesis simulates the ideal plant only)",
                     ""
-                    if real["steps_in_violation"] == 0
+                    if real.steps_in_violation == 0
                     else "the real plant's acceleration differs from a + w (torque held over the "
                     "period, M and the bias change within it): that gap is a disturbance the "
                     "filter was not told about (docs/baxter.md)",
                 )
             )
-        ideal = result["plants"].get("ideal", {}).get("table", {}).get("robust")
+        ideal = _robust_row(result, "ideal")
         if ideal is not None:
             section.comparisons.append(
                 Comparison(
                     f"{name}, ideal plant, robust: steps in violation",
-                    str(ideal["steps_in_violation"]),
+                    str(ideal.steps_in_violation),
                     "0 (Figs. 2.18-2.23, 2.26-2.32)",
-                    "" if ideal["steps_in_violation"] == 0 else "see docs/baxter.md",
+                    "" if ideal.steps_in_violation == 0 else "see docs/baxter.md",
                 )
             )
-        section.figures += [Path(f) for f in result.get("figures", [])]
-        if result.get("w_max_capped_joints"):
+        section.figures += [Path(f) for f in result.figures]
+        if result.w_max_capped_joints:
             section.text += (
                 f"\n\n{name}: w_max capped to the admissible ratio of (2.28) on "
-                f"{', '.join(result['w_max_capped_joints'])} (the thesis states the conditions "
+                f"{', '.join(result.w_max_capped_joints)} (the thesis states the conditions "
                 "verified; at this dt they are not for these joints)."
             )
     return section

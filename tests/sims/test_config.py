@@ -58,3 +58,23 @@ def test_bad_value_is_an_error_naming_it():
 def test_missing_file_is_an_error(tmp_path):
     with pytest.raises(ValueError, match="no configuration file"):
         load_config(tmp_path / "absent.yaml")
+
+
+def test_drake_configs_nest_and_old_keys_are_unknown():
+    """The plants' Drake configs are nested (MultibodyPlantConfig, SimulatorConfig): their fields
+    load at the new paths, and the flat keys of before are unknown keys, named."""
+    config = loads_typed(
+        "arm_hand: {plant: {time_step: 0.002}}\n"
+        "arm_joint: {multibody: {plant: {time_step: 0.0}, simulator: {max_step_size: 0.0005}}}",
+        DemoConfig,
+    )
+    assert config.arm_hand.plant.time_step == 0.002
+    assert config.arm_hand.plant.contact_model == "point"  # the nested default is kept
+    assert config.arm_joint.multibody.plant.time_step == 0.0
+    assert config.arm_joint.multibody.simulator.max_step_size == 0.0005
+    assert config.arm_joint.multibody.simulator.integration_scheme == "runge_kutta3"
+    for old in ("arm_hand: {time_step: 0.001}", "arm_joint: {multibody: {max_step: 0.001}}"):
+        with pytest.raises(ValueError, match="time_step|max_step"):
+            loads_typed(old, DemoConfig)
+    with pytest.raises(ValueError, match="plant.time_step"):
+        loads_typed("arm_hand: {plant: {time_step: 0.0}}", DemoConfig)

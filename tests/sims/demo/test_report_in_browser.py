@@ -84,7 +84,7 @@ def test_arm_hand_replay_draws_the_scene(tmp_path):
         ArmHandParams(duration=0.2), tmp_path / "run", Meshcat(), baseline=False, progress=False
     )
     # Baxter fills a large part of the view; its COLLADA meshes render slowly in software.
-    _check_replay_draws(result["replay"], tmp_path, 0.01, budget_ms=60000, timeout_s=900)
+    _check_replay_draws(result.replay, tmp_path, 0.01, budget_ms=60000, timeout_s=900)
 
 
 def test_demo_report_images_load(demo_output, tmp_path):

@@ -11,8 +11,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from robust_dexterity.models.pendulums import add_double_pendulum, add_simple_pendulum
 from robust_dexterity.sims.kernels.simulate import simulate_torque_limited
 from robust_dexterity.sims.kernels.study import (
-    DOUBLE_PENDULUM_BOX,
     certify_double_pendulum,
+    double_pendulum_box,
     sample_certified_states,
 )
 from robust_dexterity.synthesis import kernels as K
@@ -161,7 +161,7 @@ def test_too_large_disturbance_is_rejected(dynamics):
 def test_conservatism_against_coarse_brute_force(dynamics, certified):
     """A 5^4 grid: braking with saturated torques (three strategies) finds viable states; the
     certified set is a real but conservative part of what is viable."""
-    box = DOUBLE_PENDULUM_BOX
+    box = double_pendulum_box()
     q, v, brute = K.brute_force_viable(
         dynamics, box["q_min"], box["q_max"], box["v_max"], points_per_dim=5
     )
@@ -192,7 +192,7 @@ def test_position_dependent_authority_is_monotone_and_larger(certified, position
 def test_position_dependent_bounds_never_conflict_on_the_set(position_dependent):
     """On a 9^4 grid, at every state of the set the filter's bounds are consistent and within
     the authority of the state's cell."""
-    box = DOUBLE_PENDULUM_BOX
+    box = double_pendulum_box()
     axes = [np.linspace(box["q_min"], box["q_max"], 9)] * 2 + [
         np.linspace(-box["v_max"], box["v_max"], 9)
     ] * 2

@@ -309,3 +309,35 @@ def test_asymmetric_bounds_never_conflict_on_the_set(params, position_cells):
     g = params.gravity_torque * np.sin(q[inside])
     assert np.all(lb >= (-params.torque_limit - g) / params.inertia - 1e-12)
     assert np.all(ub <= (params.torque_limit - g) / params.inertia + 1e-12)
+
+
+def test_typed_results_have_the_json_of_the_old_reports():
+    """to_jsonable of the typed results has the keys, in order, of the report dicts of before;
+    the optional entries (a method not run, a figure without an output folder) are absent."""
+    from robust_dexterity.sims.common import to_jsonable
+    from robust_dexterity.sims.kernels.study import gilbert_tan_report, pendulum_report
+
+    report = pendulum_report(2.0, "bravo", 1 / 50, None)
+    payload = to_jsonable(report)
+    assert list(payload) == [
+        "length_m", "mass_kg", "torque_limit_Nm", "q_range_rad", "v_range_rad_s", "exact",
+        "bravo", "v_max_viable_at_q0_exact", "v_max_viable_at_q0_approx", "worst_gap_percent",
+        "box_count", "seconds",
+    ]  # fmt: skip
+    assert list(payload["exact"]) == [
+        "v_max_viable_at_q0", "braking_boundary_at_q0_uncapped", "closed_form_v_at_q0",
+        "integration_vs_closed_form_max_error", "seconds",
+    ]  # fmt: skip
+    assert list(payload["bravo"][0]) == [
+        "threshold_fraction", "boxes", "thesis_boxes", "v_at_q0_exact", "v_at_q0_approx",
+        "gap_at_q0_percent", "thesis_v_at_q0", "inside_exact", "seconds",
+    ]  # fmt: skip
+    # The summary of before: the last Bravo run's values.
+    assert payload["worst_gap_percent"] == report.bravo[-1].gap_at_q0_percent
+    assert payload["box_count"] == report.bravo[-1].boxes
+    gilbert = to_jsonable(gilbert_tan_report(None))
+    assert list(gilbert) == [
+        "limits_q_v_a", "dt_s", "horizon_t_star", "linear_programs", "seconds",
+        "closed_form_seconds", "max_relative_shortfall_vs_continuous_kernel_percent",
+        "max_relative_excess_vs_continuous_kernel_percent",
+    ]  # fmt: skip

@@ -132,13 +132,57 @@ def test_multibody_run_simulates_and_reports_the_gap():
     result = arm_study.run_arm_joint(
         params, methods=["robust"], plants=["multibody"], out_dir=_tmp(), progress=False
     )
-    entry = result["plants"]["multibody"]
-    row = entry["table"]["robust"]
-    assert row["steps"] == 6
-    assert np.isfinite(row["max_position_violation"]) and row["max_position_violation"] >= 0
-    gap = entry["acceleration_gap"]["robust"]
-    assert np.isfinite(gap["max_per_step"]) and gap["max_per_step"] > 0
-    assert set(gap["covering_ratio"]) == set(baxter.ARM_JOINT_NAMES)
+    entry = result.plants["multibody"]
+    row = entry.table["robust"]
+    assert row.steps == 6
+    assert np.isfinite(row.max_position_violation) and row.max_position_violation >= 0
+    gap = entry.acceleration_gap["robust"]
+    assert np.isfinite(gap.max_per_step) and gap.max_per_step > 0
+    assert set(gap.covering_ratio) == set(baxter.ARM_JOINT_NAMES)
+    _check_json_as_before(result)
+
+
+def _check_json_as_before(result):
+    """to_jsonable(ArmStudyResult) is the dict _run_scenario built before its result was typed:
+    the same keys in the same order, the optional entries absent when not run."""
+    from robust_dexterity.sims.common import to_jsonable
+
+    payload = to_jsonable(result)
+    assert list(payload) == [
+        "scenario", "disturbance", "name", "params", "plants", "w_max", "injected_w_max",
+        "w_max_capped_joints", "figures",
+    ]  # fmt: skip
+    for plant, entry in result.plants.items():
+        keys = ["table", "realtime_factor"]
+        keys += ["acceleration_gap"] * (plant == "multibody")
+        keys += ["replays"] * (entry.replays is not None)
+        keys += ["plotted_joint"] * (result.scenario == "arm_cartesian")
+        assert list(payload["plants"][plant]) == keys
+        for method, row in entry.table.items():
+            # The row of before: the five entries of _table_row, in its order.
+            assert payload["plants"][plant]["table"][method] == {
+                "max_position_violation": row.max_position_violation,
+                "max_velocity_violation": row.max_velocity_violation,
+                "steps_in_violation": row.steps_in_violation,
+                "steps": row.steps,
+                "worst_joint": row.worst_joint,
+            }
+        for gap in payload["plants"][plant].get("acceleration_gap", {}).values():
+            assert list(gap) == [
+                "max_instantaneous", "max_per_step", "max_per_step_joint",
+                "max_per_step_over_a_max", "worst_joint", "per_step", "covering_ratio",
+                "covered_by_admissible_w_max",
+            ]  # fmt: skip
+    assert payload["params"]["q0"] == "middle of every joint's range"
+
+
+def test_cartesian_result_json_as_before():
+    params = arm.ArmCartesianParams(duration=0.05)
+    result = arm_study.run_arm_cartesian(
+        params, methods=["naive"], plants=["ideal"], out_dir=_tmp(), progress=False
+    )
+    assert result.plants["ideal"].plotted_joint in baxter.ARM_JOINT_NAMES
+    _check_json_as_before(result)
 
 
 def _tmp():

@@ -167,3 +167,23 @@ def test_diagram_and_numpy_loop_agree_on_the_smooth_case():
     np.testing.assert_allclose(run.q, loop.q, atol=1e-12)
     np.testing.assert_allclose(run.a, loop.a, atol=1e-10)
     assert run.q.max() > 1.9  # it does get close to the bound
+
+
+def test_typed_result_json_as_before(tmp_path):
+    """to_jsonable(JointStudyResult) is the dict run_study built before its result was typed."""
+    from robust_dexterity.sims.common import to_jsonable
+    from robust_dexterity.sims.viability.joint import run_study
+
+    params = JointStudyParams(steps=5)
+    result = run_study(params, ["robust"], ["max"], tmp_path, figures=False, plants=["ideal"])
+    payload = to_jsonable(result)
+    assert list(payload) == [
+        "scenario", "params", "tables", "diagram_step_consistency", "figures", "replays",
+    ]  # fmt: skip
+    row = result.tables["ideal"]["max"]["robust"]
+    run = simulate_diagram(params, "robust", "max", "ideal")
+    # The row of before: violation_metrics' dict, in its order.
+    assert payload["tables"]["ideal"]["max"]["robust"] == violation_metrics(run, params)
+    assert list(payload["tables"]["ideal"]["max"]["robust"]) == list(violation_metrics(run, params))
+    assert row.max_position == payload["tables"]["ideal"]["max"]["robust"]["max_position"]
+    assert payload["params"]["w_max"] == params.w_max
