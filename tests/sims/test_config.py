@@ -74,7 +74,7 @@ def test_drake_configs_nest_and_old_keys_are_unknown():
     assert config.arm_joint.multibody.simulator.max_step_size == 0.0005
     assert config.arm_joint.multibody.simulator.integration_scheme == "runge_kutta3"
     for old in ("arm_hand: {time_step: 0.001}", "arm_joint: {multibody: {max_step: 0.001}}"):
-        with pytest.raises(ValueError, match="time_step|max_step"):
+        with pytest.raises(ValueError, match=r"time_step|max_step"):
             loads_typed(old, DemoConfig)
-    with pytest.raises(ValueError, match="plant.time_step"):
+    with pytest.raises(ValueError, match=r"plant\.time_step"):
         loads_typed("arm_hand: {plant: {time_step: 0.0}}", DemoConfig)
