@@ -272,12 +272,12 @@ def test_pendulum_invariant_set_under_the_torque_aware_filter(params):
     }[params.length]
     assert set(report) == set(measured)
     for name, entry in report.items():
-        assert entry["discrete_time_condition"]
-        assert entry["simulation_max_limit_violation"] == 0.0
-        assert not entry["simulation_left_set"]
-        assert not entry["simulation_saturation_acted"]
-        assert entry["gap_at_q0_percent"] == pytest.approx(measured[name][0], abs=1.0)
-        assert entry["worst_gap_percent"] == pytest.approx(measured[name][1], abs=1.0)
+        assert entry.discrete_time_condition
+        assert entry.simulation_max_limit_violation == 0.0
+        assert not entry.simulation_left_set
+        assert not entry.simulation_saturation_acted
+        assert entry.gap_at_q0_percent == pytest.approx(measured[name][0], abs=1.0)
+        assert entry.worst_gap_percent == pytest.approx(measured[name][1], abs=1.0)
 
 
 @pytest.mark.parametrize("position_cells", [None, 50], ids=["asymmetric", "position-dependent"])
