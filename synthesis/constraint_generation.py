@@ -182,22 +182,33 @@ def _generate(
     history: list[dict] | None,
     progress: Callable[[dict], None] | None,
     drop_inactive: float | None = None,
+    stop: Callable[[LMISolution], bool] | None = None,
 ) -> tuple[LMISolution, list[int], float, int]:
     """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
-    the time in the solver and the number of rounds. Does not do the final certificate pass."""
+    the time in the solver and the number of rounds. Does not do the final certificate pass.
+    ``stop(sol)`` True ends it early at the working-set solution (it answered the caller's question)."""
     A, B, spec = screen.A, screen.B, screen.spec
     solve_time = 0.0
     for rnd in range(1, max_rounds + 1):
         w = np.array(sorted(working), dtype=np.int64)
         sol = solve_region_program(A[w], B[w], spec, solver=solver, require_region=require_region)
         solve_time += sol.solve_time
+        if stop is not None and stop(sol):
+            return sol, working, solve_time, rnd
         bounds = screen.upper_bounds(sol)
         suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
         if suspect.size > full_fraction * pool_mask.sum():
-            v = screen.exact(None, sol)
-            screen.record(None, sol, v)
-            idx = np.flatnonzero(pool_mask)
-            viol = v[idx]
+            if 2 * pool_mask.sum() < pool_mask.size:
+                # A subsample (the presolve): a pass over the pool only.
+                idx = np.flatnonzero(pool_mask)
+                viol = screen.exact(idx, sol)
+                screen.record(idx, sol, viol)
+                v = screen.v_ref  # the pool's rows are the values just computed
+            else:
+                v = screen.exact(None, sol)
+                screen.record(None, sol, v)
+                idx = np.flatnonzero(pool_mask)
+                viol = v[idx]
             if drop_inactive is not None and viol.max() > tol:
                 # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
                 # the smaller set is still the current point (only active constraints carry
@@ -244,7 +255,7 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 40,
+    add_per_round: int = 10,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
     drop_inactive: float | None = 5e-4,
@@ -253,14 +264,22 @@ def solve_constraint_generation(
     seed: int = 0,
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[dict], None] | None = None,
+    presolve: int | None = None,
 ) -> ConstraintGenerationResult:
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
     ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied.
+    ``n_initial`` random scenarios (default min(10, decision variables)) start the working set and
+    up to ``add_per_round`` violated ones join per round: small SDPs, because the solver's time
+    grows with the working set and the support is small (measured: fewer scenario-solves in total
+    than 40 + 40 per round).
     ``drop_inactive`` removes working-set scenarios whose violation is below
     ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
-    ``support_rtol * |gamma*|``. Raises RegionInfeasibleError when gamma* >= 0.
+    ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
+    first runs on ``presolve`` random scenarios, whose working set then starts the run over all N
+    (measured at 10^6 with 50 000: 7 rounds over all N instead of 8, a small gain, because the
+    subsample's optimum is far from the full one). Raises RegionInfeasibleError when gamma* >= 0.
     """
     t_start = time.perf_counter()
     spec = ProgramSpec() if spec is None else spec
@@ -270,7 +289,7 @@ def solve_constraint_generation(
     tol_abs = tol * scale
     d = n_decision(A.shape[1], B.shape[2])
     rng = np.random.default_rng(seed)
-    n0 = min(N, d if n_initial is None else n_initial)
+    n0 = min(N, min(d, 10) if n_initial is None else n_initial)
     if n0 < 1:
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
@@ -288,6 +307,15 @@ def solve_constraint_generation(
         drop_inactive=drop_inactive,
     )
     solve_time, rounds = 0.0, 0
+    if presolve is not None and N > 4 * presolve:
+        sub = np.zeros(N, dtype=bool)
+        sub[rng.choice(N, size=presolve, replace=False)] = True
+        sub[working] = True
+        _, working, more_time, more_rounds = _generate(
+            screen, sub, working, require_region=False, history=history, progress=progress, **common
+        )
+        solve_time += more_time
+        rounds += more_rounds
     # Generate on the screen's bounds, then certify with one exact pass over all N at the final
     # point (the screen is only a bound); resume generation if that pass finds a violation.
     while True:
@@ -341,6 +369,19 @@ def solve_constraint_generation(
                 # Start from the scenarios nearest to active at z*: the likely new blockers.
                 near = np.argsort(-v_final.max(axis=1))[:16]
                 reduced = sorted(set(reduced) | {int(j) for j in near if j != i})
+                proof: list[float] = []
+
+                def settled(relaxed_w: LMISolution, i=i, proof=proof) -> bool:
+                    # Stop as soon as the question "is the optimum without i below threshold" is
+                    # answered: a relaxation at or above it says no; a segment bound below it yes.
+                    if relaxed_w.gamma >= threshold:
+                        return True
+                    b = _removal_bound(screen, sol, v_final, relaxed_w, i, tol_abs)
+                    if b is not None and b < threshold:
+                        proof.append(b)
+                        return True
+                    return False
+
                 without, _, more_time, _ = _generate(
                     screen,
                     pool,
@@ -348,11 +389,12 @@ def solve_constraint_generation(
                     require_region=False,
                     history=None,
                     progress=None,
+                    stop=settled,
                     **common,
                 )
                 screen.v_ref, screen.ref_id, screen.refs = saved
                 solve_time += more_time
-                bound = without.gamma
+                bound = proof[0] if proof else without.gamma
             if bound < threshold:
                 support.append(i)
                 support_gammas.append(bound)

@@ -6,6 +6,7 @@ is in ``params.py``."""
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -13,9 +14,10 @@ from robust_dexterity.models.hand import Q_EQ, XO_EQ, set_hand_state
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
 from robust_dexterity.sims.common import print_json
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.faults import FAULTS_COMMAND
 from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
-from robust_dexterity.sims.hand.montecarlo import run_monte_carlo
+from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
 from robust_dexterity.sims.hand.params import (
     HandFiguresParams,
     HandInfoParams,
@@ -29,8 +31,10 @@ from robust_dexterity.sims.hand.scene import (
     hand_info,
     write_grasp_figure,
 )
+from robust_dexterity.sims.parallel import interrupt_once
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 
-CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal
+CONTROLLER_CHOICES = GAIN_SOURCES  # delta feas opt nominal feas_max_decay
 
 
 def _sim_study(params: HandSimParams, ctx) -> dict:
@@ -111,25 +115,46 @@ def run_figures_command(args) -> int:
 def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
     synthesis = params.synthesis.synthesis()
     gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
-    return run_monte_carlo(
-        params.runs,
-        gains,
-        seed=params.seed,
-        duration=params.duration,
-        workers=params.workers,
-        scheduler=params.scheduler,
-    )
+    with interrupt_once():  # a second Ctrl-C cannot interrupt the clean-up
+        return run_monte_carlo(
+            params.runs,
+            gains,
+            seed=params.seed,
+            duration=params.duration,
+            workers=params.workers,
+            scheduler=params.scheduler,
+        )
 
 
 def _montecarlo_text(report: dict) -> str:
-    return "\n".join(
-        f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs, grasp kept "
-        f"{s['grasp_kept_rate']:.0%}, median RMS error {s['median_rms_position_error_mm']:.2f} mm"
-        for name, s in report["summary"].items()
-    )
+    lines = []
+    for name, s in report["summary"].items():
+        rms = s["rms_position_error_mm"] or {"median": math.nan, "p95": math.nan}
+        low, high = s["success_ci99"]
+        lines.append(
+            f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs (99 % CI "
+            f"{low:.0%}-{high:.0%}), grasp kept {s['grasp_kept_rate']:.0%}, RMS error median "
+            f"{rms['median']:.2f} mm, 95th pct {rms['p95']:.2f} mm"
+        )
+    verdict = report["ic2_statement"]
+    lines.append(f"'C^Delta loses stability at IC2': {verdict['verdict']} ({verdict})")
+    return "\n".join(lines)
 
 
 def run_montecarlo_command(args) -> int:
+    try:
+        return _run_montecarlo(args)
+    except MonteCarloInterrupted as stop:
+        # Nothing is written: montecarlo.json stays as it was (a complete earlier campaign).
+        print(
+            f"rdex hand montecarlo: interrupted: {stop.done} of {stop.total} runs done, "
+            "pending runs cancelled, nothing written",
+            file=sys.stderr,
+        )
+        return 130
+
+
+def _run_montecarlo(args) -> int:
     return run_study_command(
         args,
         _montecarlo_study,
@@ -153,6 +178,20 @@ def _add_synthesis_flags(parser) -> None:
         "synthesis.mu",
         type=float,
         help="normalisation bound mu of the synthesis (1)",
+    )
+    add_flag(
+        parser,
+        "--alpha",
+        "synthesis.alpha",
+        type=float,
+        help="D-region decay rate of the synthesis (paper: 0.5)",
+    )
+    add_flag(
+        parser,
+        "--design-model",
+        "synthesis.design_model",
+        choices=DESIGN_MODELS,
+        help="model the gains are designed on: implemented (law (3), default) or paper",
     )
 
 
@@ -351,4 +390,5 @@ COMMANDS = {
         run=run_montecarlo_command,
         uses_gains=True,
     ),
+    "faults": FAULTS_COMMAND,
 }

@@ -43,6 +43,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models.hand import (
+    PAPER_MOVE,
     Q_EQ,
     Q_IC2,
     XO_EQ,
@@ -59,7 +60,7 @@ from robust_dexterity.systems.object_controller import ObjectControllerParams, O
 # Paper Sec. IV-D: initial conditions (q0 rad, x_o0 m, m, rad), zero velocities.
 INITIAL_CONDITIONS = {1: (Q_EQ, XO_EQ), 2: (Q_IC2, XO_IC2)}
 # The move of Sec. IV: 40 mm along x and about 11 deg (sign ours, see the module docstring).
-MOVE = np.array([0.040, 0.0, -math.radians(11.0)])
+MOVE = PAPER_MOVE.copy()
 CONTROLLERS = ("delta", "feas", "opt")
 
 
@@ -160,12 +161,26 @@ class ClosedLoopHandles:
     reference_log: VectorLogSink
     contact_log: VectorLogSink
     visualizer: object | None
+    # With a fault hook (sims.hand.faults): what the controller read and what the plant received.
+    sensed_state_log: VectorLogSink | None = None
+    applied_torque_log: VectorLogSink | None = None
 
 
 def build_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    reference_law: bool = False,
+    sensor_fault=None,
+    actuator_fault=None,
 ) -> tuple[object, ClosedLoopHandles]:
-    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat."""
+    """The diagram: plant + scene graph, controller, reference, contact monitor, logs, Meshcat.
+    ``reference_law`` runs the controller's slow reference law (``ObjectStateFeedback``).
+
+    ``sensor_fault`` / ``actuator_fault`` (optional, ``sims.hand.faults``): ``(builder, port) ->
+    port`` adding systems between the measured hand state [q, v] (8) and the controller, or between
+    the controller's joint torque (4) and the plant; both ends are then logged."""
     builder = DiagramBuilder()
     plant_config = MultibodyPlantConfig(
         time_step=config.time_step,
@@ -186,12 +201,17 @@ def build_closed_loop(
     hand_state = builder.AddNamedSystem("hand_state", MatrixGain(select))
     builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
 
-    controller = builder.AddNamedSystem("controller", ObjectStateFeedback(params))
+    controller = builder.AddNamedSystem(
+        "controller", ObjectStateFeedback(params, reference_law=reference_law)
+    )
     reference = builder.AddNamedSystem(
         "reference",
         TrajectorySource(reference_trajectory(config), output_derivative_order=1),
     )
-    builder.Connect(hand_state.get_output_port(), controller.GetInputPort("hand_state"))
+    sensed = hand_state.get_output_port()
+    if sensor_fault is not None:
+        sensed = sensor_fault(builder, sensed)
+    builder.Connect(sensed, controller.GetInputPort("hand_state"))
     if params.reference_size == 6:
         builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
     else:
@@ -216,7 +236,10 @@ def build_closed_loop(
         ]
         route[actuator.input_start(), k] = 1.0
     actuation = builder.AddNamedSystem("actuation", MatrixGain(route))
-    builder.Connect(controller.GetOutputPort("joint_torque"), actuation.get_input_port())
+    applied = controller.GetOutputPort("joint_torque")
+    if actuator_fault is not None:
+        applied = actuator_fault(builder, applied)
+    builder.Connect(applied, actuation.get_input_port())
     builder.Connect(actuation.get_output_port(), plant.get_actuation_input_port())
 
     monitor = builder.AddNamedSystem(
@@ -242,6 +265,10 @@ def build_closed_loop(
         contact_log=log(monitor.get_output_port(), "contact_log"),
         visualizer=None,
     )
+    if sensor_fault is not None:
+        handles.sensed_state_log = log(sensed, "sensed_state_log")
+    if actuator_fault is not None:
+        handles.applied_torque_log = log(applied, "applied_torque_log")
     if meshcat is not None:
         handles.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
     return builder.Build(), handles
@@ -275,6 +302,8 @@ class ClosedLoopResult:
     contact: np.ndarray  # (n, 2, 4) per finger: f_n, f_t, slip speed, in contact
     metrics: dict
     wall_time: float
+    sensed_state: np.ndarray | None = None  # (n, 8) with a sensor fault: the controller's input
+    applied_torque: np.ndarray | None = None  # (n, 4) with an actuator fault: the plant's input
 
 
 def _logged(sink, context):
@@ -283,14 +312,27 @@ def _logged(sink, context):
 
 
 def run_closed_loop(
-    config: ClosedLoopConfig, params: ObjectControllerParams, meshcat=None
+    config: ClosedLoopConfig,
+    params: ObjectControllerParams,
+    meshcat=None,
+    *,
+    reference_law: bool = False,
+    sensor_fault=None,
+    actuator_fault=None,
 ) -> ClosedLoopResult:
     """Builds, initializes (IC, zero velocities) and simulates one run; computes its metrics.
 
     A run whose simulation fails (the solver diverges after the grasp is lost) ends early and is
     reported with ``metrics["completed"] = False`` rather than raising."""
 
-    diagram, h = build_closed_loop(config, params, meshcat)
+    diagram, h = build_closed_loop(
+        config,
+        params,
+        meshcat,
+        reference_law=reference_law,
+        sensor_fault=sensor_fault,
+        actuator_fault=actuator_fault,
+    )
     context = diagram.CreateDefaultContext()
     plant_context = h.plant.GetMyMutableContextFromRoot(context)
 
@@ -341,6 +383,10 @@ def run_closed_loop(
         metrics={},
         wall_time=wall,
     )
+    if h.sensed_state_log is not None:
+        result.sensed_state = _logged(h.sensed_state_log, context)[1][:n]
+    if h.applied_torque_log is not None:
+        result.applied_torque = _logged(h.applied_torque_log, context)[1][:n]
     result.metrics = compute_metrics(result, params, completed=completed, failure=failure)
     return result
 

@@ -1,33 +1,64 @@
 """Monte Carlo campaign of the closed loop over the contact uncertainty delta and initial grasps.
 
 Run k draws, from ``SeedSequence(seed, spawn_key=(k,))``, delta uniform on Delta = [-4, 5] mm and an
-initial object pose with y uniform on the paper's [36.5, 66.5] mm, x = -17.5 mm + U(-5, 5) mm and
-theta U(-3, 3) deg (zero velocities; the fingers grasp the true object, IK(x_o0, delta)). Every
-controller runs every case. A run succeeds when the grasp is kept (no contact unloaded for more than
+initial grasp around the paper's IC1 (even k) or IC2 (odd k): x_o0 = the IC's pose + (U(-5, 5) mm,
+U(-3, 3) mm clipped to the paper's y range [36.5, 66.5] mm, U(-3, 3) deg), zero velocities, the
+fingers grasping the true object, IK(x_o0, delta); the target is the paper's move from there
+(``closed_loop.MOVE``). Every controller runs every case. A run succeeds when the grasp is kept (no contact unloaded for more than
 20 ms), each contact slides less than ``SLIP_TOLERANCE`` (2 mm) and the RMS tracking errors stay
 below ``RMS_TOLERANCE`` (5 mm) and ``RMS_ANGLE_TOLERANCE`` (5 deg) (see ``sims.hand_closed_loop``).
 
 The simulations are independent and bound by the Python interpreter, so they run on a process pool
 sized to the machine (``concurrent.futures.ProcessPoolExecutor``), or on a Dask distributed cluster
 (``scheduler=ADDRESS``). Each run is deterministic in its case, so both give identical results for
-the same seed.
+the same seed. Ctrl-C stops a campaign at once: queued runs are cancelled, pool workers (which
+ignore SIGINT themselves) are terminated, and :class:`MonteCarloInterrupted` carries the finished
+rows; an unreachable scheduler is a one-line RuntimeError after a 5 s connect timeout
+(``sims.parallel``).
 """
 
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
-from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.closed_loop import (
+    INITIAL_CONDITIONS,
+    ClosedLoopConfig,
+    run_closed_loop,
+)
 from robust_dexterity.sims.hand.gains import controller_params
+from robust_dexterity.sims.parallel import TasksInterrupted, default_workers, run_tasks
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.scenarios import Y_RANGE
+from scipy.stats import beta as beta_distribution
 
 X_SPREAD = 0.005  # m, +- around the paper's x_o0 = -17.5 mm
+Y_SPREAD = 0.003  # m, +- around the IC's y (clipped to the paper's range)
 THETA_SPREAD = math.radians(3.0)  # rad
+CONFIDENCE = 0.99  # two-sided Clopper-Pearson intervals of the rates
+
+
+def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE):
+    """Two-sided exact binomial interval (lower, upper) of a rate."""
+    if trials == 0:
+        return (0.0, 1.0)
+    a = 1.0 - confidence
+    lower = (
+        0.0 if successes == 0 else beta_distribution.ppf(a / 2, successes, trials - successes + 1)
+    )
+    upper = (
+        1.0
+        if successes == trials
+        else beta_distribution.ppf(1 - a / 2, successes + 1, trials - successes)
+    )
+    return (float(lower), float(upper))
+
+
+# Ctrl-C during a campaign (``done`` of ``total`` runs finished, their rows in ``results``).
+MonteCarloInterrupted = TasksInterrupted
+__all__ = ["MonteCarloInterrupted", "default_workers", "draw_cases", "run_case", "run_monte_carlo"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +68,7 @@ class MonteCarloCase:
     delta: float
     initial_pose: tuple[float, float, float]
     duration: float
+    ic: int = 1  # the paper's initial condition the grasp is drawn around
 
 
 def draw_cases(runs: int, seed: int, controllers, duration: float) -> list[MonteCarloCase]:
@@ -48,21 +80,28 @@ def draw_cases(runs: int, seed: int, controllers, duration: float) -> list[Monte
     cases = []
     for k in range(runs):
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k,)))
+        ic = 1 if k % 2 == 0 else 2
+        x_ic = INITIAL_CONDITIONS[ic][1]
         delta = float(rng.uniform(*DELTA_RANGE))
+        y_low = max(Y_RANGE[0], x_ic[1] - Y_SPREAD)
+        y_high = min(Y_RANGE[1], x_ic[1] + Y_SPREAD)
         pose = (
-            -0.0175 + float(rng.uniform(-X_SPREAD, X_SPREAD)),
-            float(rng.uniform(*Y_RANGE)),
-            float(rng.uniform(-THETA_SPREAD, THETA_SPREAD)),
+            float(x_ic[0] + rng.uniform(-X_SPREAD, X_SPREAD)),
+            float(rng.uniform(y_low, y_high)),
+            float(x_ic[2] + rng.uniform(-THETA_SPREAD, THETA_SPREAD)),
         )
         for name in controllers:
-            cases.append(MonteCarloCase(k, name, delta, pose, duration))
+            cases.append(MonteCarloCase(k, name, delta, pose, duration, ic))
     return cases
 
 
 def run_case(case: MonteCarloCase, gain) -> dict:
     """One simulation (top-level, so process pools and Dask workers can pickle it)."""
     config = ClosedLoopConfig(
-        ic=1, delta=case.delta, initial_pose=np.array(case.initial_pose), duration=case.duration
+        ic=case.ic,
+        delta=case.delta,
+        initial_pose=np.array(case.initial_pose),
+        duration=case.duration,
     )
     try:
         metrics = run_closed_loop(config, controller_params(np.asarray(gain))).metrics
@@ -82,36 +121,74 @@ def run_case(case: MonteCarloCase, gain) -> dict:
     return {
         "index": case.index,
         "controller": case.controller,
+        "ic": case.ic,
         "delta_mm": case.delta * 1e3,
         "initial_pose": list(case.initial_pose),
         **{k: metrics.get(k) for k in keep},
     }
 
 
+def _rates(rows: list[dict]) -> dict:
+    n = len(rows)
+    out = {"runs": n}
+    for key in ("success", "grasp_kept"):
+        k = sum(bool(r[key]) for r in rows)
+        out[f"{key}_rate"] = k / n if n else math.nan
+        out[f"{key}_ci99"] = clopper_pearson(k, n)
+    rms = np.array([r["rms_position_error_mm"] or math.inf for r in rows if r["completed"]])
+    rms = rms[np.isfinite(rms)]
+    if rms.size:
+        q5, q50, q95 = np.percentile(rms, [5, 50, 95])
+        out["rms_position_error_mm"] = {
+            "mean": float(rms.mean()),
+            "p5": float(q5),
+            "median": float(q50),
+            "p95": float(q95),
+            "max": float(rms.max()),
+            "runs_with_a_value": int(rms.size),
+        }
+    else:
+        out["rms_position_error_mm"] = None
+    return out
+
+
 def _summarize(rows: list[dict], controllers) -> dict:
     summary = {}
     for name in controllers:
         mine = [r for r in rows if r["controller"] == name]
-        n = len(mine)
         summary[name] = {
-            "runs": n,
-            "success_rate": sum(bool(r["success"]) for r in mine) / n if n else math.nan,
-            "grasp_kept_rate": sum(bool(r["grasp_kept"]) for r in mine) / n if n else math.nan,
-            "median_rms_position_error_mm": float(
-                np.median([r["rms_position_error_mm"] or math.inf for r in mine])
-            )
-            if n
-            else math.nan,
+            **_rates(mine),
+            "by_ic": {
+                f"IC{ic}": _rates([r for r in mine if r.get("ic", 1) == ic]) for ic in (1, 2)
+            },
         }
     return summary
 
 
-def default_workers() -> int:
-    """One worker per core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+def ic2_statement(summary: dict, controller: str = "delta") -> dict:
+    """The paper's "C^Delta loses stability at IC2", judged on the campaign: the fraction of IC2
+    runs of ``controller`` that lose the grasp (diverge or let go), with its 99 % interval;
+    reproduced when the interval lies above 1/2, refuted when it lies below, else inconclusive."""
+    if controller not in summary:
+        return {"verdict": "not run", "controller": controller}
+    ic2 = summary[controller]["by_ic"]["IC2"]
+    n = ic2["runs"]
+    lost = n - round(ic2["grasp_kept_rate"] * n) if n else 0
+    low, high = clopper_pearson(lost, n)
+    verdict = "reproduced" if low > 0.5 else "refuted" if high < 0.5 else "inconclusive"
+    return {
+        "controller": controller,
+        "ic2_runs": n,
+        "ic2_grasp_lost": lost,
+        "ic2_grasp_lost_rate": lost / n if n else math.nan,
+        "ic2_grasp_lost_ci99": (low, high),
+        "verdict": verdict,
+    }
+
+
+def _run_case_task(task) -> dict:
+    case, gain = task
+    return run_case(case, gain)
 
 
 def run_monte_carlo(
@@ -127,62 +204,29 @@ def run_monte_carlo(
 ) -> dict:
     """The campaign: ``gains`` maps controller name -> L_c (SI). Local process pool by default;
     ``scheduler`` (an address such as tcp://host:8786) or ``client`` (a dask.distributed Client)
-    runs it on a Dask cluster. Rows come back in case order whatever the execution order."""
+    runs it on a Dask cluster. Rows come back in case order whatever the execution order.
+
+    Ctrl-C cancels the pending runs, stops the workers (pool: terminated; Dask: futures cancelled,
+    an own client closed) and raises :class:`MonteCarloInterrupted` with the finished rows
+    (``sims.parallel.run_tasks``)."""
     controllers = tuple(gains)
     cases = draw_cases(runs, seed, controllers, duration)
-    workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(cases), desc="Monte Carlo", unit="run")
-    rows: list[dict | None] = [None] * len(cases)
-    if scheduler is not None or client is not None:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-
-        own = client is None
-        client = Client(scheduler) if own else client
-        try:
-            futures = {
-                client.submit(run_case, case, gains[case.controller], pure=False): i
-                for i, case in enumerate(cases)
-            }
-            for future in dask_completed(list(futures)):
-                rows[futures[future]] = future.result()
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            if own:
-                client.close()
-        backend = {"backend": "dask", "scheduler": scheduler or str(client.scheduler.address)}
-    elif workers == 1:
-        for i, case in enumerate(cases):
-            rows[i] = run_case(case, gains[case.controller])
-            if bar is not None:
-                bar.update(1)
-        backend = {"backend": "serial", "workers": 1}
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {
-                pool.submit(run_case, case, gains[case.controller]): i
-                for i, case in enumerate(cases)
-            }
-            for future in as_completed(futures):
-                rows[futures[future]] = future.result()
-                if bar is not None:
-                    bar.update(1)
-        backend = {"backend": "process_pool", "workers": workers}
-    if bar is not None:
-        bar.close()
+    tasks = [(case, gains[case.controller]) for case in cases]
+    rows, backend = run_tasks(
+        _run_case_task,
+        tasks,
+        workers=workers,
+        scheduler=scheduler,
+        client=client,
+        progress="Monte Carlo" if progress else None,
+    )
     return {
         "runs": runs,
         "seed": seed,
         "duration_s": duration,
         "controllers": list(controllers),
         **backend,
-        "summary": _summarize(rows, controllers),
+        "summary": (summary := _summarize(rows, controllers)),
+        "ic2_statement": ic2_statement(summary),
         "rows": rows,
     }

@@ -12,6 +12,8 @@ from robust_dexterity.sims.hand.gains import GAIN_SOURCES
 from robust_dexterity.synthesis.controllers import CONTROLLERS, SynthesisConfig
 from robust_dexterity.synthesis.dregion import SOLVER_NAMES, DRegion
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
+from robust_dexterity.synthesis.scenarios import DEFAULT_DESIGN_MODEL
 
 DELTA_RANGE_MM = tuple(1e3 * d for d in DELTA_RANGE)  # (-4, 5) mm, Sec. IV-B
 
@@ -29,12 +31,24 @@ class RegionOverride:
 
     r: float | None = None  # D-region disk radius (paper: 7)
     mu: float | None = None  # normalisation bound mu of (27) (1)
+    alpha: float | None = None  # D-region decay rate (paper: 0.5)
+    design_model: str | None = None  # implemented (law (3), default) | paper (torques held)
 
     def synthesis(self) -> SynthesisConfig | None:
         """The synthesis configuration, or None for the paper's."""
-        if self.r is None and self.mu is None:
+        if self.r is None and self.mu is None and self.alpha is None and self.design_model is None:
             return None
         config = SynthesisConfig()
+        if self.design_model is not None:
+            if self.design_model not in DESIGN_MODELS:
+                raise ValueError(
+                    f"design_model = {self.design_model!r}; valid: {', '.join(DESIGN_MODELS)}"
+                )
+            config = dataclasses.replace(config, design_model=self.design_model)
+        if self.alpha is not None:
+            config = dataclasses.replace(
+                config, region=dataclasses.replace(config.region, alpha=self.alpha)
+            )
         if self.r is not None:
             config = dataclasses.replace(
                 config, region=dataclasses.replace(config.region, r=self.r)
@@ -116,7 +130,8 @@ class HandFiguresParams:
     """``rdex hand figures``: Figs. 2-6 for each controller whose gain is available."""
 
     duration: float = 6.0  # s
-    controllers: list[str] = field(default_factory=lambda: list(GAIN_SOURCES))
+    # Figs. 2-6's controllers; feas_max_decay (a bisection over alpha, minutes) is opt-in.
+    controllers: list[str] = field(default_factory=lambda: ["delta", "feas", "opt", "nominal"])
     synthesis: RegionOverride = field(default_factory=RegionOverride)
 
     def __post_init__(self) -> None:
@@ -164,8 +179,24 @@ class SynthParams:
     mu: float = 1.0  # normalisation bound mu of (27)
     seed: int = 0  # sampling seed of the Xi scenarios
     validate: int = 0  # fresh Xi samples to validate on (0: skip)
+    design_model: str = DEFAULT_DESIGN_MODEL  # implemented: law (3) as the loop runs it | paper
+    # With validate > 0: write A (N,6,6), B (N,6,3), L_c (3,6) per controller, alpha, r, theta_deg.
+    export_validation: str | None = None  # FILE.npz
 
     def __post_init__(self) -> None:
+        if self.design_model not in DESIGN_MODELS:
+            raise ValueError(
+                f"design_model = {self.design_model!r}; valid: {', '.join(DESIGN_MODELS)}"
+            )
+        if self.export_validation is not None:
+            if not str(self.export_validation).endswith(".npz"):
+                raise ValueError(
+                    f"export_validation = {self.export_validation}: the file must end in .npz"
+                )
+            if not self.validate:
+                raise ValueError(
+                    f"export_validation = {self.export_validation} needs validate = N > 0"
+                )
         if self.controller not in (*CONTROLLERS, "all"):
             raise ValueError(
                 f"controller = {self.controller!r}; valid: {', '.join((*CONTROLLERS, 'all'))}"
@@ -191,4 +222,5 @@ class SynthParams:
             epsilon=self.epsilon,
             beta=self.beta,
             mu=self.mu,
+            design_model=self.design_model,
         )

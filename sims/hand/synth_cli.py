@@ -7,6 +7,7 @@ unchanged), and optionally validates them on fresh samples of Xi with a pole plo
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from robust_dexterity.synthesis.controllers import (
     validation_batch,
 )
 from robust_dexterity.synthesis.dregion import SOLVER_NAMES, region_outline
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 from robust_dexterity.synthesis.scenario_bounds import sample_size, sample_size_optimality
 
 
@@ -56,6 +58,21 @@ def register(parser) -> None:
         type=int,
         metavar="N",
         help="validate on N fresh Xi samples (independent seed) and plot the poles (0: skip)",
+    )
+    add_flag(
+        parser,
+        "--design-model",
+        "design_model",
+        choices=DESIGN_MODELS,
+        help="implemented: law (3) as the loop runs it (default); paper: torques held, eqs. (4)-(10)",
+    )
+    add_flag(
+        parser,
+        "--export-validation",
+        "export_validation",
+        metavar="FILE.npz",
+        help="with --validate: write A (N,6,6), B (N,6,3), L_c (3,6) per controller, alpha, r, "
+        "theta_deg (closed loop A - B L_c)",
     )
     parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -110,6 +127,37 @@ def plot_poles(results: list[dict], region, path, max_points: int = 20000):
     return save_figure(fig, path)
 
 
+def check_export_path(path) -> Path:
+    """The export file, checked writable before any work (its folder must exist)."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir() or not os.access(folder, os.W_OK) or path.is_dir():
+        raise ValueError(f"--export-validation {path}: cannot write there (no writable folder)")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"--export-validation {path}: the file exists and is not writable")
+    return path
+
+
+def export_validation(path: Path, batch, gains: dict, config) -> Path:
+    """Writes the validation arrays in the coordinates the closed loop A - B L_c is formed in
+    (the design model's, SI; L_c in SI per controller: ``L_c`` for a single controller, and
+    ``L_c_<name>`` for each)."""
+    arrays = {
+        "A": batch.A,
+        "B": batch.B,
+        "alpha": config.region.alpha,
+        "r": config.region.r,
+        "theta_deg": config.region.theta_deg,
+        "design_model": config.design_model,
+        "controllers": np.array(list(gains)),
+    }
+    for name, g in gains.items():
+        arrays[f"L_c_{name}"] = g.gain
+    arrays["L_c"] = next(iter(gains.values())).gain
+    np.savez(path, **arrays)
+    return path
+
+
 def sample_size_line(name: str, need: dict) -> str:
     """The formula's N beside the paper's, with the reading used."""
 
@@ -128,10 +176,20 @@ def sample_size_line(name: str, need: dict) -> str:
     )
 
 
+def _synthesis_time(meta: dict) -> str:
+    """'synthesis 9.2 s', or 'cached (synthesized in 9.2 s at <UTC>)' for a reused gain file."""
+    if meta.get("cache", {}).get("status") == "reused":
+        return f"cached (synthesized in {meta['time_synthesis_s']:.1f} s at {meta['created_utc']})"
+    return f"synthesis {meta['time_synthesis_s']:.1f} s"
+
+
 def run(args) -> int:
     params: SynthParams = args.params
     config = params.config()
     names = CONTROLLERS if params.controller == "all" else (params.controller,)
+    export = None
+    if params.export_validation is not None:
+        export = check_export_path(params.export_validation)
     out = Path(args.out)
     report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
     for name in names:
@@ -162,18 +220,22 @@ def run(args) -> int:
         meta = dict(g.metadata)
         meta["wall_time_s"] = time.perf_counter() - t0
         meta["gain"] = g.gain
-        meta["file"] = gains_path(out, name)
+        meta["file"] = gains_path(out, name, config)
         report["controllers"][name] = meta
         if not args.json:
             print(
                 f"{name}: N={meta['N']} (required {meta['N_required']}), gamma*={meta['gamma']:.5g}, "
                 f"support {meta['support_count']}, eps a priori {meta['epsilon_a_priori']}, "
                 f"a posteriori {meta['epsilon_a_posteriori']}, "
-                f"synthesis {meta['time_synthesis_s']:.1f} s -> {meta['file']}"
+                f"{_synthesis_time(meta)} -> {meta['file']}"
             )
     if params.validate and gains:
-        batch = validation_batch(params.validate, progress=not args.no_progress)
+        batch = validation_batch(
+            params.validate, progress=not args.no_progress, design_model=config.design_model
+        )
         results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
+        if export is not None:
+            report["validation_export"] = export_validation(export, batch, gains, config)
         figure = plot_poles(results, config.region, out / "synth_poles.png")
         report["validation"] = [{k: v for k, v in r.items() if k != "poles"} for r in results]
         report["validation_figure"] = figure

@@ -16,9 +16,11 @@ from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
 from robust_dexterity.sims.viability.arm_study import print_tables as print_arm_tables
 from robust_dexterity.sims.viability.arm_study import run_arm_cartesian, run_arm_joint
+from robust_dexterity.sims.viability.campaign import CAMPAIGN_COMMAND
 from robust_dexterity.sims.viability.joint import STUDY_DISTURBANCES, JointStudyParams, run_study
 from robust_dexterity.sims.viability.joint import print_tables as print_joint_tables
 from robust_dexterity.sims.viability.plant import PLANTS
+from robust_dexterity.sims.viability.robot import ROBOT_COMMAND
 from robust_dexterity.synthesis.viability import DISTURBANCES, METHODS
 
 
@@ -204,6 +206,8 @@ COMMANDS = {
         run=_run_arm("cartesian"),
         meshcat="show the multibody runs live, save replays",
     ),
+    "robot": ROBOT_COMMAND,
+    "campaign": CAMPAIGN_COMMAND,
 }
 
 
