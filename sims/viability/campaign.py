@@ -389,15 +389,15 @@ def run_campaign(
 def baxter_multibody(episodes: int, seed: int, duration: float = 2.0) -> list[dict]:
     """``episodes`` runs of the joint-space test on the real Baxter plant, the kinds in turn, each
     from a random rest configuration toward a random joint's limit."""
+    from pydrake.multibody.plant import MultibodyPlantConfig
     from robust_dexterity.sims.viability.arm import (
         ArmJointParams,
         DisturbanceParams,
         MultibodyParams,
-        acceleration_gap,
         build_arm_joint_diagram,
         simulate,
-        violation_metrics,
     )
+    from robust_dexterity.sims.viability.arm_study import acceleration_gap, violation_metrics
 
     limits = JointLimits.from_limits(baxter.baxter_arm_limits())
     kinds = ("sign", "max", "min", "random")
@@ -413,7 +413,10 @@ def baxter_multibody(episodes: int, seed: int, duration: float = 2.0) -> list[di
             disturbance=DisturbanceParams(
                 kind=kinds[k % len(kinds)], seed=k, injected_fraction=INJECTED_FRACTION
             ),
-            multibody=MultibodyParams(time_step=0.0, torque_period=1e-3),
+            multibody=MultibodyParams(
+                plant=MultibodyPlantConfig(time_step=0.0, stiction_tolerance=1e-3),
+                torque_period=1e-3,
+            ),
             q0=q0,
         )
         diagram, handles = build_arm_joint_diagram(params, "robust", "multibody")

@@ -16,21 +16,25 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from robust_dexterity.models.checks import check_count, check_finite, check_positive, check_range
-from robust_dexterity.models.single_joint import add_single_joint
 from robust_dexterity.sims.common import pyplot, save_figure, save_replay
 
 # The same violation table as the Baxter studies (one line per method).
-from robust_dexterity.sims.viability.tables import format_table
+from robust_dexterity.sims.viability.plant import (
+    PLANTS,
+    add_acceleration_plant,
+    check_plant_kind,
+    fixed_step_rk2,
+    single_joint_model,
+)
+from robust_dexterity.sims.viability.tables import ViolationRow, format_table
 from robust_dexterity.synthesis.viability import (
     DISTURBANCES,
     METHODS,
@@ -44,11 +48,7 @@ from robust_dexterity.synthesis.viability import (
     upper_bound_terms,
     violation_summary,
 )
-from robust_dexterity.systems.acceleration_plant import (
-    HeldDisturbance,
-    IdealAccelerationPlant,
-    InverseDynamicsTorque,
-)
+from robust_dexterity.systems.acceleration_plant import HeldDisturbance
 from robust_dexterity.systems.viability_filter import RobustViabilityFilter, ViabilityFilterParams
 
 STUDY_DISTURBANCES = ("random", "max", "sign")  # Figs. 2.6-2.7, 2.8-2.9, 2.10-2.11
@@ -131,9 +131,6 @@ def simulate_loop(params: JointStudyParams, method: str, kind: str) -> JointRun:
     return JointRun(method, kind, "ideal", dt * np.arange(n + 1), q, v, a, w, lb, ub)
 
 
-PLANTS = ("ideal", "multibody")
-
-
 @dataclass
 class JointDiagramHandles:
     filter: object
@@ -147,42 +144,18 @@ class JointDiagramHandles:
 
 
 def _add_plant(builder, params: JointStudyParams, plant_kind: str, meshcat):
-    """The joint: ``(state output, acceleration input, disturbance input, plant system)``.
-
-    ``ideal``: ``q'' = a + w`` (``IdealAccelerationPlant``). ``multibody``: the one-link
-    ``MultibodyPlant`` of ``models/single_joint.sdf`` (continuous), driven by the
-    inverse-dynamics torque ``M (a + w)`` held over the period (``InverseDynamicsTorque``); the link
-    turns about the vertical, so neither gravity nor Coriolis terms act and the held torque gives
-    exactly the held acceleration.
-    """
-
-    if plant_kind == "ideal":
-        plant = builder.AddNamedSystem(
-            "joint", IdealAccelerationPlant(1, q0=params.q0, v0=params.v0)
-        )
-        return (
-            plant.GetOutputPort("state"),
-            plant.GetInputPort("acceleration"),
-            plant.GetInputPort("disturbance"),
-            plant,
-        )
-
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    add_single_joint(plant)
-    plant.Finalize()
-    plant.SetDefaultPositions([params.q0])
-    joint = plant.GetJointByName("joint")
-    joint.set_default_angle(params.q0)
-    torque = builder.AddNamedSystem("inverse_dynamics", InverseDynamicsTorque(plant, params.dt))
-    builder.Connect(plant.get_state_output_port(), torque.GetInputPort("state"))
-    builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-    return (
-        plant.get_state_output_port(),
-        torque.GetInputPort("acceleration"),
-        torque.GetInputPort("disturbance"),
-        plant,
+    """The joint, the station of ``plant.py``: ``ideal`` ``q'' = a + w`` or ``multibody``, the
+    one-link continuous ``MultibodyPlant`` of ``models/single_joint.sdf`` driven by the
+    inverse-dynamics torque ``M (a + w)`` held over the period."""
+    return add_acceleration_plant(
+        builder,
+        plant_kind,
+        q0=[params.q0],
+        v0=[params.v0],
+        model=single_joint_model,
+        torque_period=params.dt,
+        meshcat=meshcat,
+        name="joint",
     )
 
 
@@ -193,8 +166,7 @@ def build_joint_diagram(
     the held disturbance. Returns ``(diagram, handles)``; the logs sample every control period.
     """
 
-    if plant_kind not in PLANTS:
-        raise ValueError(f"plant = {plant_kind!r}; valid: {', '.join(PLANTS)}")
+    check_plant_kind(plant_kind)
     builder = DiagramBuilder()
     dt = params.dt
     filt = builder.AddNamedSystem(
@@ -206,7 +178,12 @@ def build_joint_diagram(
     push = builder.AddNamedSystem(
         "disturbance", HeldDisturbance([params.w_max], dt, kind, seed=params.seed)
     )
-    state, acceleration_in, disturbance_in, plant = _add_plant(builder, params, plant_kind, meshcat)
+    station = _add_plant(builder, params, plant_kind, meshcat)
+    state, acceleration_in, disturbance_in = (
+        station.state,
+        station.acceleration,
+        station.disturbance,
+    )
     builder.Connect(request.get_output_port(), filt.GetInputPort("desired_acceleration"))
     builder.Connect(state, filt.GetInputPort("state"))
     builder.Connect(state, push.GetInputPort("state"))
@@ -214,7 +191,7 @@ def build_joint_diagram(
     builder.Connect(push.GetOutputPort("disturbance"), disturbance_in)
     handles = JointDiagramHandles(
         filter=filt,
-        plant=plant,
+        plant=station.plant,
         disturbance=push,
         state_log=LogVectorOutput(state, builder, dt),
         command_log=LogVectorOutput(filt.GetOutputPort("acceleration"), builder, dt),
@@ -240,8 +217,7 @@ def simulate_diagram(
 
     diagram, handles = build_joint_diagram(params, method, kind, plant_kind, meshcat)
     simulator = Simulator(diagram)
-    ResetIntegratorFromFlags(simulator, "runge_kutta2", params.dt)
-    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    ApplySimulatorConfig(fixed_step_rk2(params.dt), simulator)
     if plant_kind == "multibody":
         plant_context = handles.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
         handles.plant.SetPositionsAndVelocities(plant_context, [params.q0, params.v0])
@@ -472,6 +448,26 @@ def plot_region_maps(path: Path) -> Path:
 # ------------------------------------------------------------------------------------------------
 
 
+@dataclass
+class JointViolationRow(ViolationRow):
+    """A method's line of the single joint's table, with the largest position reached."""
+
+    max_position: float = 0.0  # rad
+
+
+@dataclass
+class JointStudyResult:
+    """:func:`run_study`'s result (its JSON: ``single_joint.json``)."""
+
+    scenario: str  # "single_joint"
+    params: dict  # dataclasses.asdict(JointStudyParams) and w_max
+    # tables[plant][disturbance][method]
+    tables: dict[str, dict[str, dict[str, JointViolationRow]]]
+    diagram_step_consistency: dict[str, float]  # largest per-step difference, per plant
+    figures: list[Path] = field(default_factory=list)
+    replays: list[Path] = field(default_factory=list)
+
+
 def run_study(
     params: JointStudyParams | None = None,
     methods=METHODS,
@@ -481,7 +477,7 @@ def run_study(
     progress: bool = False,
     plants=PLANTS,
     meshcat=None,
-) -> dict:
+) -> JointStudyResult:
     """Every method under every disturbance on each plant, as Drake diagrams, each step checked
     against the exact double integrator and the bounds.
 
@@ -502,7 +498,7 @@ def run_study(
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-    tables: dict[str, dict[str, dict[str, dict]]] = {}
+    tables: dict[str, dict[str, dict[str, JointViolationRow]]] = {}
     runs: dict[str, dict[str, dict[str, JointRun]]] = {}
     consistency: dict[str, float] = {}
     replays: list[Path] = []
@@ -523,28 +519,28 @@ def run_study(
             replays.append(replay)
         consistency[plant] = max(consistency.get(plant, 0.0), step_consistency(run, params))
         runs.setdefault(plant, {}).setdefault(kind, {})[method] = run
-        tables.setdefault(plant, {}).setdefault(kind, {})[method] = violation_metrics(run, params)
-    result = {
-        "scenario": "single_joint",
-        "params": {**dataclasses.asdict(params), "w_max": params.w_max},
-        "tables": tables,
-        "diagram_step_consistency": consistency,
-        "figures": [],
-        "replays": replays,
-    }
+        row = JointViolationRow(**violation_metrics(run, params))
+        tables.setdefault(plant, {}).setdefault(kind, {})[method] = row
+    result = JointStudyResult(
+        scenario="single_joint",
+        params={**dataclasses.asdict(params), "w_max": params.w_max},
+        tables=tables,
+        diagram_step_consistency=consistency,
+        replays=replays,
+    )
     if figures and out_dir is not None:
         for plant, by_kind in runs.items():
             for kind, by_method in by_kind.items():
-                result["figures"].append(
+                result.figures.append(
                     plot_time(by_method, params, out_dir / f"joint_{plant}_time_{kind}.png")
                 )
-                result["figures"].append(
+                result.figures.append(
                     plot_state_space(
                         by_method, params, out_dir / f"joint_{plant}_state_space_{kind}.png"
                     )
                 )
-        result["figures"].append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
-        result["figures"].append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
+        result.figures.append(plot_kernels_fig_2_1(out_dir / "kernel_fig2_1.png"))
+        result.figures.append(plot_region_maps(out_dir / "region_map_fig2_4_2_5.png"))
     return result
 
 
@@ -554,10 +550,10 @@ PLANT_TITLE = {
 }
 
 
-def print_tables(result: dict, file=None) -> None:
+def print_tables(result: JointStudyResult, file=None) -> None:
     file = file or sys.stdout
-    p = result["params"]
-    for plant, by_kind in result["tables"].items():
+    p = result.params
+    for plant, by_kind in result.tables.items():
         for kind, rows in by_kind.items():
             title = (
                 f"single joint, {PLANT_TITLE[plant]}, disturbance {kind}, w_max = "
@@ -567,6 +563,6 @@ def print_tables(result: dict, file=None) -> None:
             print(format_table(title, rows), file=file)
         print(
             f"  {plant}: Drake diagram vs the exact double integrator and the bounds, per step: "
-            f"max |difference| = {result['diagram_step_consistency'][plant]:.2e}",
+            f"max |difference| = {result.diagram_step_consistency[plant]:.2e}",
             file=file,
         )
