@@ -183,7 +183,8 @@ def test_every_command_has_the_shared_flags(capsys):
 def test_ctrl_c_is_one_line_and_exit_130(tmp_path):
     """A real SIGINT to a real `rdex` process in the middle of its work."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    argv = ["viability", "joint", "--steps", "100", "--plant", "multibody", "--no-progress"]
+    # Long enough (minutes) that the interrupt always lands in the middle of the work.
+    argv = ["viability", "joint", "--steps", "20000", "--plant", "multibody", "--no-progress"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "robust_dexterity.sims.cli", *argv, "--out", str(tmp_path)],
         stdout=subprocess.PIPE,
