@@ -27,13 +27,13 @@ from robust_dexterity.models import baxter
 from robust_dexterity.models.hand import (
     Q_EQ,
     XO_EQ,
+    ContactMaterial,
     HandGeometry,
     HandHandles,
     add_hand_and_object,
     set_hand_state,
 )
 from robust_dexterity.sims.arm_hand.params import ArmHandParams, ArmMotionParams, HandTaskParams
-from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, set_point_contact
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.viability.plant import add_arm_torque_loop
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
@@ -59,13 +59,20 @@ from robust_dexterity.systems.viability_filter import (
 
 
 def add_hand_on_frame(
-    plant, parent_frame, X_PH: RigidTransform, geometry: HandGeometry | None = None
+    plant,
+    parent_frame,
+    X_PH: RigidTransform,
+    geometry: HandGeometry | None = None,
+    *,
+    material: ContactMaterial | None,
 ) -> tuple[HandHandles, object]:
-    """Adds the two fingers and the object (``models.hand``) with their base frames welded to a
-    new frame ``hand_palm`` = ``parent_frame`` * ``X_PH``, and the object on a planar joint in that
-    palm frame. Returns ``(handles, palm)``."""
+    """Adds the two fingers and the object (``models.hand``, with contact ``material``) with their
+    base frames welded to a new frame ``hand_palm`` = ``parent_frame`` * ``X_PH``, and the object
+    on a planar joint in that palm frame. Returns ``(handles, palm)``."""
     palm = plant.AddFrame(FixedOffsetFrame("hand_palm", parent_frame, X_PH))
-    handles = add_hand_and_object(plant, geometry or HandGeometry(), parent_frame=palm)
+    handles = add_hand_and_object(
+        plant, geometry or HandGeometry(), material=material, parent_frame=palm
+    )
     return handles, palm
 
 
@@ -244,18 +251,10 @@ def build_arm_hand_diagram(
         bax.end_effector_frames["left"],
         palm_in_gripper(params.palm_offset, X_WE0.rotation() if params.hand_plane_level else None),
         geometry,
+        material=hand.contact,  # point-contact stiffness, SAP relaxation time
     )
     plant.Finalize()
     bax = baxter.baxter_handles(plant, bax.model_instance)
-    # The same point-contact stiffness and SAP dissipation as the fixed-base closed loop (issue 6).
-
-    set_point_contact(
-        plant,
-        scene_graph,
-        ClosedLoopConfig(
-            contact_stiffness=hand.contact_stiffness, contact_dissipation=hand.contact_dissipation
-        ),
-    )
 
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, bax.model_instance, q0)

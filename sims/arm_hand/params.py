@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from pydrake.multibody.plant import MultibodyPlantConfig
 from robust_dexterity.models.checks import check_finite, check_positive
+from robust_dexterity.models.hand import ContactMaterial
 from robust_dexterity.sims.viability.plant import DisturbanceParams
 from robust_dexterity.synthesis.viability import METHODS
 
@@ -97,14 +98,16 @@ class HandTaskParams:
     # the arm's QP, so its command answers an arm acceleration step in the same plant step (at 0
     # it answers one step late and the contacts slide for ~2 ms after some QP ticks).
     scenario_control_offset: float = 5e-4
-    # Point contact, N/m, and SAP's relaxation time (s). Stiffer than the fixed-base closed loop's
-    # 1e4 N/m (sims.hand_closed_loop.ClosedLoopConfig): the squeeze here rises to ~5 N against
+    # Point contact, N/m, and SAP's relaxation time (s), written into the hand model's proximity
+    # properties. Stiffer than the fixed-base closed loop's 1e4 N/m
+    # (sims.hand.closed_loop.ClosedLoopConfig.contact): the squeeze here rises to ~5 N against
     # the wrist's accelerations, and a soft fingertip sinks in (0.5 mm at 1e4 N/m) and rolls on a
     # smaller radius than the controller's rolling estimate assumes; the moment error that
     # leaves, squeeze times a fraction of a millimetre, turns the object by ~10 degrees against
     # the gain's weak rotational stiffness (1.3e-3 N m/rad). At 1e5 N/m: ~1 degree (docs/demo.md).
-    contact_stiffness: float = 1e5
-    contact_dissipation: float = 0.05
+    contact: ContactMaterial = field(
+        default_factory=lambda: ContactMaterial(point_contact_stiffness=1e5, relaxation_time=0.05)
+    )
 
     def __post_init__(self) -> None:
         if any(len(v) != 3 for v in (self.move, self.kp, self.kd, self.ki)):

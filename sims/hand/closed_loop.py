@@ -9,7 +9,13 @@ object on a planar joint), discrete with time step 1 ms and the SAP contact solv
   real time on a planar gripper here, where a continuous plant with contact was unusably slow;
 * point contact rather than hydroelastic: the contacts are sphere-on-face, a single point each, which
   is what the paper's grasp map (eq. 30) models; the point-contact stiffness is set explicitly
-  (``ClosedLoopConfig.contact_stiffness``) so the penetration at the squeeze is ~0.1 mm.
+  (``ClosedLoopConfig.contact``, a ``models.hand.ContactMaterial`` written into the SDF proximity
+  properties) so the penetration at the squeeze is ~0.1 mm.
+
+The plant is Drake's ``MultibodyPlantConfig`` (``ClosedLoopConfig.plant``, applied by
+``AddMultibodyPlant``) and the simulator Drake's ``SimulatorConfig`` (``ClosedLoopConfig.simulator``,
+applied by ``ApplySimulatorConfig``; the diagram has no continuous state, so its integrator only
+sets the steps between the discrete updates).
 
 The uncertainty delta is physical: the object is placed so that fingertip 2 touches it at
 (-r0, -delta) in the object frame (the fingers start at q0 = IK(x_o0, delta), the object at x_o0),
@@ -28,17 +34,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.geometry import (
-    MeshcatVisualizer,
-    ProximityProperties,
-    Role,
-    RoleAssign,
-)
-from pydrake.multibody.plant import (
-    AddMultibodyPlant,
-    MultibodyPlantConfig,
-)
-from pydrake.systems.analysis import Simulator
+from pydrake.geometry import MeshcatVisualizer
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
@@ -48,6 +46,7 @@ from robust_dexterity.models.hand import (
     Q_IC2,
     XO_EQ,
     XO_IC2,
+    ContactMaterial,
     HandGeometry,
     add_hand_and_object,
     set_hand_state,
@@ -64,6 +63,19 @@ MOVE = PAPER_MOVE.copy()
 CONTROLLERS = ("delta", "feas", "opt")
 
 
+def _default_plant_config() -> MultibodyPlantConfig:
+    """Discrete SAP at 1 ms with point contact (the module docstring says why)."""
+    return MultibodyPlantConfig(
+        time_step=1e-3, discrete_contact_approximation="sap", contact_model="point"
+    )
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    """What a default ``Simulator`` uses (read back with ``ExtractSimulatorConfig``): RK3,
+    error-controlled, no realtime pacing."""
+    return SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.1, accuracy=1e-4)
+
+
 @dataclass(frozen=True)
 class ClosedLoopConfig:
     """One closed-loop run (SI units)."""
@@ -74,9 +86,10 @@ class ClosedLoopConfig:
     move: np.ndarray = field(default_factory=lambda: MOVE.copy())
     move_start: float = 0.5  # s
     move_duration: float = 2.0  # s, minimum-jerk ramp
-    time_step: float = 1e-3  # s, discrete plant (SAP)
-    contact_stiffness: float = 1e4  # N/m, point contact (1 N squeeze -> 0.1 mm)
-    contact_dissipation: float = 0.05  # s, SAP's linear dissipation time scale (relaxation_time)
+    plant: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+    # Point contact 1e4 N/m (1 N squeeze -> 0.1 mm), SAP relaxation time 0.05 s.
+    contact: ContactMaterial = field(default_factory=ContactMaterial)
     initial_pose: np.ndarray | None = None  # overrides the IC's x_o0 (Monte Carlo)
     log_period: float = 1e-3  # s
     geometry: HandGeometry = field(default_factory=HandGeometry)
@@ -85,10 +98,14 @@ class ClosedLoopConfig:
         if self.ic not in INITIAL_CONDITIONS:
             raise ValueError(f"ic={self.ic!r}; valid initial conditions: 1, 2 (paper Sec. IV-D)")
         check_delta(self.delta)
-        for name in ("duration", "move_duration", "time_step", "contact_stiffness", "log_period"):
+        for name in ("duration", "move_duration", "log_period"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ClosedLoopConfig.{name}={value!r} must be positive")
+        # The fingertip contact needs SAP's discrete solver; a continuous plant is unusably slow.
+        step = self.plant.time_step
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"ClosedLoopConfig.plant.time_step={step!r} s must be positive")
         if not (math.isfinite(self.move_start) and self.move_start >= 0):
             raise ValueError(f"move_start={self.move_start!r} s must be >= 0")
         move = np.asarray(self.move, dtype=float)
@@ -130,22 +147,6 @@ def reference_trajectory(config: ClosedLoopConfig, n_knots: int = 41) -> Piecewi
     return PiecewisePolynomial.CubicHermite(times, values, rates)
 
 
-def set_point_contact(plant, scene_graph, config: ClosedLoopConfig) -> None:
-    """Point-contact stiffness and SAP dissipation on every collision geometry."""
-    inspector = scene_graph.model_inspector()
-    for geometry_id in inspector.GetAllGeometryIds(Role.kProximity):
-        props = ProximityProperties(inspector.GetProximityProperties(geometry_id))
-        for name, value in (
-            ("point_contact_stiffness", config.contact_stiffness),
-            ("relaxation_time", config.contact_dissipation),
-        ):
-            if props.HasProperty("material", name):
-                props.UpdateProperty("material", name, value)
-            else:
-                props.AddProperty("material", name, value)
-        scene_graph.AssignRole(plant.get_source_id(), geometry_id, props, RoleAssign.kReplace)
-
-
 @dataclass
 class ClosedLoopHandles:
     """What a caller of :func:`build_closed_loop` needs."""
@@ -182,15 +183,9 @@ def build_closed_loop(
     port`` adding systems between the measured hand state [q, v] (8) and the controller, or between
     the controller's joint torque (4) and the plant; both ends are then logged."""
     builder = DiagramBuilder()
-    plant_config = MultibodyPlantConfig(
-        time_step=config.time_step,
-        discrete_contact_approximation="sap",
-        contact_model="point",
-    )
-    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
-    hand = add_hand_and_object(plant, config.geometry)
+    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
+    hand = add_hand_and_object(plant, config.geometry, material=config.contact)
     plant.Finalize()
-    set_point_contact(plant, scene_graph, config)
 
     # hand_state = [q1..q4, v1..v4] picked out of the plant state.
     nq, nv = plant.num_positions(), plant.num_velocities()
@@ -338,6 +333,7 @@ def run_closed_loop(
 
     set_hand_state(h.plant, plant_context, h.hand, config.q0, config.x_o0)
     simulator = Simulator(diagram, context)
+    ApplySimulatorConfig(config.simulator, simulator)
     if h.visualizer is not None:
         h.visualizer.StartRecording()
     start = time.perf_counter()

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
@@ -46,7 +46,6 @@ from robust_dexterity.sims.hand.closed_loop import (
     DIVERGED_DISTANCE,
     INITIAL_CONDITIONS,
     ClosedLoopConfig,
-    set_point_contact,
 )
 from robust_dexterity.sims.hand.gains import nominal_gain
 from robust_dexterity.sims.play.resynth import (
@@ -235,15 +234,9 @@ def build_play_hand(params: PlayHandParams, meshcat) -> tuple[object, PlayHandHa
     """The live closed loop: plant + scene graph, slider reference, live-gain controller, Meshcat."""
     config = ClosedLoopConfig(ic=params.ic, delta=params.delta_mm * 1e-3)
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(
-            time_step=config.time_step, discrete_contact_approximation="sap", contact_model="point"
-        ),
-        builder,
-    )
-    hand = add_hand_and_object(plant, config.geometry)
+    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
+    hand = add_hand_and_object(plant, config.geometry, material=config.contact)
     plant.Finalize()
-    set_point_contact(plant, scene_graph, config)
 
     nq, nv = plant.num_positions(), plant.num_velocities()
     select = np.zeros((8, nq + nv))

@@ -2,13 +2,16 @@
 
 import numpy as np
 import pytest
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.geometry import Role
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.framework import DiagramBuilder
 from robust_dexterity.models import MODELS_DIR
 from robust_dexterity.models.hand import (
     Q_EQ,
     Q_IC2,
     XO_EQ,
     XO_IC2,
+    ContactMaterial,
     HandGeometry,
     add_hand_and_object,
     load_hand_geometry,
@@ -239,3 +242,51 @@ def test_gravity_along_the_plane_is_refused_for_a_mounted_hand():
     geometry = HandGeometry(gravity_in_plane=9.81)
     with pytest.raises(ValueError, match="gravity_in_plane"):
         add_hand_and_object(plant, geometry, parent_frame=palm)
+
+
+def _proximity_material(material):
+    """(stiffness, relaxation time, Hunt-Crossley dissipation) of every hand collision geometry."""
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=1e-3), DiagramBuilder())
+    if material == "default":
+        add_hand_and_object(plant)
+    else:
+        add_hand_and_object(plant, material=material)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    rows = []
+    for geometry_id in inspector.GetAllGeometryIds(Role.kProximity):
+        props = inspector.GetProximityProperties(geometry_id)
+        rows.append(
+            tuple(
+                props.GetProperty("material", name) if props.HasProperty("material", name) else None
+                for name in (
+                    "point_contact_stiffness",
+                    "relaxation_time",
+                    "hunt_crossley_dissipation",
+                )
+            )
+        )
+    return rows
+
+
+def test_contact_material_is_written_into_every_hand_geometry():
+    """The point-contact compliance is the model's: parsed from the SDF proximity properties of
+    the three collision geometries (the static files carry the default), exactly as given."""
+    default = _proximity_material("default")
+    assert default == [(1e4, 0.05, None)] * 3
+    odd = ContactMaterial(
+        point_contact_stiffness=12345.678901234567,
+        relaxation_time=0.0123,
+        hunt_crossley_dissipation=0.7,
+    )
+    assert _proximity_material(odd) == [(12345.678901234567, 0.0123, 0.7)] * 3
+    assert _proximity_material(None) == [(None, None, None)] * 3
+
+
+def test_bad_contact_material_is_refused():
+    with pytest.raises(ValueError, match=r"point_contact_stiffness=-1\.0"):
+        ContactMaterial(point_contact_stiffness=-1.0)
+    with pytest.raises(ValueError, match="relaxation_time=nan"):
+        ContactMaterial(relaxation_time=float("nan"))
+    with pytest.raises(ValueError, match=r"hunt_crossley_dissipation=-0\.1"):
+        ContactMaterial(hunt_crossley_dissipation=-0.1)

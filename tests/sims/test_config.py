@@ -73,8 +73,18 @@ def test_drake_configs_nest_and_old_keys_are_unknown():
     assert config.arm_joint.multibody.plant.time_step == 0.0
     assert config.arm_joint.multibody.simulator.max_step_size == 0.0005
     assert config.arm_joint.multibody.simulator.integration_scheme == "runge_kutta3"
-    for old in ("arm_hand: {time_step: 0.001}", "arm_joint: {multibody: {max_step: 0.001}}"):
-        with pytest.raises(ValueError, match=r"time_step|max_step"):
+    # The hand's contact material nests too (models.hand.ContactMaterial).
+    contact = loads_typed(
+        "arm_hand: {hand: {contact: {point_contact_stiffness: 20000.0}}}", DemoConfig
+    ).arm_hand.hand.contact
+    assert (contact.point_contact_stiffness, contact.relaxation_time) == (2e4, 0.05)
+    assert contact.hunt_crossley_dissipation is None
+    for old in (
+        "arm_hand: {time_step: 0.001}",
+        "arm_joint: {multibody: {max_step: 0.001}}",
+        "arm_hand: {hand: {contact_stiffness: 10000.0}}",
+    ):
+        with pytest.raises(ValueError, match=r"time_step|max_step|contact_stiffness"):
             loads_typed(old, DemoConfig)
     with pytest.raises(ValueError, match=r"plant\.time_step"):
         loads_typed("arm_hand: {plant: {time_step: 0.0}}", DemoConfig)

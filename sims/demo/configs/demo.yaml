@@ -106,8 +106,9 @@ arm_hand:
     rotation_tolerance_deg: 2.0
     base_compensation: commanded
     scenario_control_offset: 0.0005
-    contact_stiffness: 100000.0
-    contact_dissipation: 0.05
+    contact:
+      point_contact_stiffness: 100000.0
+      relaxation_time: 0.05
   controllers: [scenario, stand_in]
 closed_loop:
   duration: 6.0

@@ -9,6 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.geometry import Role
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from robust_dexterity.models.hand import ContactMaterial
 from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopConfig,
     build_closed_loop,
@@ -185,3 +189,44 @@ def test_fast_controller_tick_gives_the_reference_trajectories():
     for name in ("object_pose", "object_velocity", "joint_angles", "estimate", "torque"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9)
     assert np.abs(fast.object_pose[-1] - fast.object_pose[0]).max() > 1e-4  # it did move
+
+
+def test_closed_loop_runs_on_drakes_configs_and_the_models_contact_material():
+    """ClosedLoopConfig nests Drake's MultibodyPlantConfig / SimulatorConfig and the model's
+    ContactMaterial; the diagram's plant and geometries carry exactly what they say."""
+    config = ClosedLoopConfig(
+        plant=MultibodyPlantConfig(
+            time_step=2e-3, discrete_contact_approximation="sap", contact_model="point"
+        ),
+        contact=ContactMaterial(point_contact_stiffness=2.5e4, relaxation_time=0.02),
+    )
+    default = ClosedLoopConfig()
+    assert (default.plant.time_step, default.plant.discrete_contact_approximation) == (1e-3, "sap")
+    assert default.plant.contact_model == "point"
+    assert default.contact == ContactMaterial(point_contact_stiffness=1e4, relaxation_time=0.05)
+    _, handles = build_closed_loop(config, controller_params(nominal_gain()))
+    assert handles.plant.time_step() == 2e-3
+    inspector = handles.scene_graph.model_inspector()
+    ids = inspector.GetAllGeometryIds(Role.kProximity)
+    assert len(ids) == 3
+    for geometry_id in ids:
+        props = inspector.GetProximityProperties(geometry_id)
+        assert props.GetProperty("material", "point_contact_stiffness") == 2.5e4
+        assert props.GetProperty("material", "relaxation_time") == 0.02
+    with pytest.raises(ValueError, match=r"plant\.time_step=0\.0"):
+        ClosedLoopConfig(plant=MultibodyPlantConfig(time_step=0.0))
+
+
+def test_trajectory_does_not_depend_on_the_integrator():
+    """The loop has no continuous state (docs/closed_loop.md): a short run with another
+    SimulatorConfig integrator gives the same trajectory, bit for bit."""
+    base = ClosedLoopConfig(ic=1, duration=0.1)
+    other = ClosedLoopConfig(
+        ic=1,
+        duration=0.1,
+        simulator=SimulatorConfig(integration_scheme="runge_kutta2", max_step_size=1e-3),
+    )
+    params = controller_params(nominal_gain())
+    a, b = run_closed_loop(base, params), run_closed_loop(other, params)
+    np.testing.assert_array_equal(a.object_pose, b.object_pose)
+    np.testing.assert_array_equal(a.torque, b.torque)
