@@ -25,6 +25,7 @@ from robust_dexterity.sims.hand.params import (
     HandSimParams,
     MonteCarloParams,
 )
+from robust_dexterity.sims.hand.results import HandInfo, MonteCarloResult
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
@@ -112,7 +113,7 @@ def run_figures_command(args) -> int:
     return 0
 
 
-def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
+def _montecarlo_study(params: MonteCarloParams, ctx) -> MonteCarloResult:
     synthesis = params.synthesis.synthesis()
     gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
     with interrupt_once():  # a second Ctrl-C cannot interrupt the clean-up
@@ -126,18 +127,19 @@ def _montecarlo_study(params: MonteCarloParams, ctx) -> dict:
         )
 
 
-def _montecarlo_text(report: dict) -> str:
+def _montecarlo_text(report: MonteCarloResult) -> str:
     lines = []
-    for name, s in report["summary"].items():
-        rms = s["rms_position_error_mm"] or {"median": math.nan, "p95": math.nan}
-        low, high = s["success_ci99"]
+    for name, s in report.summary.items():
+        rms = s.rms_position_error_mm
+        median, p95 = (math.nan, math.nan) if rms is None else (rms.median, rms.p95)
+        low, high = s.success_ci99
         lines.append(
-            f"{name}: success {s['success_rate']:.0%} of {s['runs']} runs (99 % CI "
-            f"{low:.0%}-{high:.0%}), grasp kept {s['grasp_kept_rate']:.0%}, RMS error median "
-            f"{rms['median']:.2f} mm, 95th pct {rms['p95']:.2f} mm"
+            f"{name}: success {s.success_rate:.0%} of {s.runs} runs (99 % CI "
+            f"{low:.0%}-{high:.0%}), grasp kept {s.grasp_kept_rate:.0%}, RMS error median "
+            f"{median:.2f} mm, 95th pct {p95:.2f} mm"
         )
-    verdict = report["ic2_statement"]
-    lines.append(f"'C^Delta loses stability at IC2': {verdict['verdict']} ({verdict})")
+    verdict = report.ic2_statement
+    lines.append(f"'C^Delta loses stability at IC2': {verdict.verdict} ({vars(verdict)})")
     return "\n".join(lines)
 
 
@@ -248,13 +250,13 @@ def _register_montecarlo(parser) -> None:
     )
 
 
-def _format_info(info) -> str:
+def _format_info(info: HandInfo) -> str:
     def mat(m, scale=1.0):
         return np.array2string(np.asarray(m) * scale, precision=4, suppress_small=True)
 
-    g = info["geometry"]
-    at = info["at_equilibrium"]
-    sets = info["sets"]
+    g = info.geometry
+    at = info.at_equilibrium
+    sets = info.sets
     lines = [
         "Planar two-finger hand (SI units; lengths in mm where noted)",
         f"  finger 1 base {np.round(np.array(g.finger1_base) * 1e3, 3)} mm, links "
@@ -264,37 +266,36 @@ def _format_info(info) -> str:
         f"  fingertip radius {g.fingertip_radius * 1e3} mm, object 2 r0 = {2 * g.r0 * 1e3} mm, "
         f"gravity in plane {g.gravity_in_plane} m/s^2",
         "G(0) (eq. 30):",
-        mat(info["grasp_map_G0"]),
+        mat(info.grasp_map_G0),
         "J_h at q_eq:",
-        mat(at["J_h"]),
+        mat(at.J_h),
         "object-level M at the equilibrium:",
-        mat(at["M_object_level"]),
-        f"tau_eq = {np.round(at['tau_eq'], 5)} N m (squeeze {at['squeeze_normal_force_N']} N)",
+        mat(at.M_object_level),
+        f"tau_eq = {np.round(at.tau_eq, 5)} N m (squeeze {at.squeeze_normal_force_N} N)",
         "A_* at the equilibrium:",
-        mat(at["A"]),
+        mat(at.A),
         "B_* at the equilibrium:",
-        mat(at["B"]),
-        f"eig(A_*) = {np.round(np.array(at['eig_A_real_imag']) @ [1, 1j], 3)}",
-        f"Delta = {sets['Delta_m']} m, grid {sets['delta_grid_points']} points; "
-        f"object y in {sets['object_y_m']} m",
-        f"Xi acceptance rate {sets['xi_acceptance_rate']:.4f} "
-        f"({sets['xi_acceptance_samples']} samples)",
+        mat(at.B),
+        f"eig(A_*) = {np.round(np.array(at.eig_A_real_imag) @ [1, 1j], 3)}",
+        f"Delta = {sets.Delta_m} m, grid {sets.delta_grid_points} points; "
+        f"object y in {sets.object_y_m} m",
+        f"Xi acceptance rate {sets.xi_acceptance_rate:.4f} ({sets.xi_acceptance_samples} samples)",
     ]
-    for units, est in info["lipschitz"].items():
+    for units, est in info.lipschitz.items():
         lines.append(
-            f"Lipschitz ({units} units, {est['samples']} samples x {est['safety_factor']}): "
-            f"L_A = {est['L_A']:.5g}, L_A~ = {est['L_A_tilde']:.5g}, L_B = {est['L_B']:.5g}"
+            f"Lipschitz ({units} units, {est.samples} samples x {est.safety_factor}): "
+            f"L_A = {est.L_A:.5g}, L_A~ = {est.L_A_tilde:.5g}, L_B = {est.L_B:.5g}"
         )
-    lemma = info["lemma1_paper_units_mu1_theta30"]
+    lemma = info.lemma1_paper_units_mu1_theta30
     lines.append(
-        f"Lemma 1 (paper units, mu = 1, theta = 30 deg): L = {lemma['L']:.5g}; "
-        f"(L_1, L_2, L_3) = {np.round(lemma['L_1_L_2_L_3'], 2)}; "
-        f"paper L_xi = {info['paper_L_xi']}"
+        f"Lemma 1 (paper units, mu = 1, theta = 30 deg): L = {lemma.L:.5g}; "
+        f"(L_1, L_2, L_3) = {np.round(lemma.L_1_L_2_L_3, 2)}; "
+        f"paper L_xi = {info.paper_L_xi}"
     )
     return "\n".join(lines)
 
 
-def _info_study(params: HandInfoParams, ctx) -> dict:
+def _info_study(params: HandInfoParams, ctx) -> HandInfo:
     return hand_info(
         lipschitz_samples=params.lipschitz_samples,
         acceptance_samples=params.acceptance_samples,

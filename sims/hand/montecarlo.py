@@ -29,6 +29,15 @@ from robust_dexterity.sims.hand.closed_loop import (
     run_closed_loop,
 )
 from robust_dexterity.sims.hand.gains import controller_params
+from robust_dexterity.sims.hand.results import (
+    ControllerSummary,
+    Ic2NotRun,
+    Ic2Statement,
+    MonteCarloResult,
+    MonteCarloRun,
+    Rates,
+    RmsStatistics,
+)
 from robust_dexterity.sims.parallel import TasksInterrupted, default_workers, run_tasks
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.scenarios import Y_RANGE
@@ -95,7 +104,7 @@ def draw_cases(runs: int, seed: int, controllers, duration: float) -> list[Monte
     return cases
 
 
-def run_case(case: MonteCarloCase, gain) -> dict:
+def run_case(case: MonteCarloCase, gain) -> MonteCarloRun:
     """One simulation (top-level, so process pools and Dask workers can pickle it)."""
     config = ClosedLoopConfig(
         ic=case.ic,
@@ -118,75 +127,74 @@ def run_case(case: MonteCarloCase, gain) -> dict:
         "max_cone_ratio",
         "slip_mm",
     )
-    return {
-        "index": case.index,
-        "controller": case.controller,
-        "ic": case.ic,
-        "delta_mm": case.delta * 1e3,
-        "initial_pose": list(case.initial_pose),
+    return MonteCarloRun(
+        index=case.index,
+        controller=case.controller,
+        ic=case.ic,
+        delta_mm=case.delta * 1e3,
+        initial_pose=list(case.initial_pose),
         **{k: metrics.get(k) for k in keep},
-    }
+    )
 
 
-def _rates(rows: list[dict]) -> dict:
+def _rates(rows: list[MonteCarloRun]) -> Rates:
     n = len(rows)
-    out = {"runs": n}
+    rates = {}
     for key in ("success", "grasp_kept"):
-        k = sum(bool(r[key]) for r in rows)
-        out[f"{key}_rate"] = k / n if n else math.nan
-        out[f"{key}_ci99"] = clopper_pearson(k, n)
-    rms = np.array([r["rms_position_error_mm"] or math.inf for r in rows if r["completed"]])
+        k = sum(bool(getattr(r, key)) for r in rows)
+        rates[f"{key}_rate"] = k / n if n else math.nan
+        rates[f"{key}_ci99"] = clopper_pearson(k, n)
+    rms = np.array([r.rms_position_error_mm or math.inf for r in rows if r.completed])
     rms = rms[np.isfinite(rms)]
+    stats = None
     if rms.size:
         q5, q50, q95 = np.percentile(rms, [5, 50, 95])
-        out["rms_position_error_mm"] = {
-            "mean": float(rms.mean()),
-            "p5": float(q5),
-            "median": float(q50),
-            "p95": float(q95),
-            "max": float(rms.max()),
-            "runs_with_a_value": int(rms.size),
-        }
-    else:
-        out["rms_position_error_mm"] = None
-    return out
+        stats = RmsStatistics(
+            mean=float(rms.mean()),
+            p5=float(q5),
+            median=float(q50),
+            p95=float(q95),
+            max=float(rms.max()),
+            runs_with_a_value=int(rms.size),
+        )
+    return Rates(runs=n, **rates, rms_position_error_mm=stats)
 
 
-def _summarize(rows: list[dict], controllers) -> dict:
+def _summarize(rows: list[MonteCarloRun], controllers) -> dict[str, ControllerSummary]:
     summary = {}
     for name in controllers:
-        mine = [r for r in rows if r["controller"] == name]
-        summary[name] = {
-            **_rates(mine),
-            "by_ic": {
-                f"IC{ic}": _rates([r for r in mine if r.get("ic", 1) == ic]) for ic in (1, 2)
-            },
-        }
+        mine = [r for r in rows if r.controller == name]
+        summary[name] = ControllerSummary(
+            **vars(_rates(mine)),
+            by_ic={f"IC{ic}": _rates([r for r in mine if r.ic == ic]) for ic in (1, 2)},
+        )
     return summary
 
 
-def ic2_statement(summary: dict, controller: str = "delta") -> dict:
+def ic2_statement(
+    summary: dict[str, ControllerSummary], controller: str = "delta"
+) -> Ic2Statement | Ic2NotRun:
     """The paper's "C^Delta loses stability at IC2", judged on the campaign: the fraction of IC2
     runs of ``controller`` that lose the grasp (diverge or let go), with its 99 % interval;
     reproduced when the interval lies above 1/2, refuted when it lies below, else inconclusive."""
     if controller not in summary:
-        return {"verdict": "not run", "controller": controller}
-    ic2 = summary[controller]["by_ic"]["IC2"]
-    n = ic2["runs"]
-    lost = n - round(ic2["grasp_kept_rate"] * n) if n else 0
+        return Ic2NotRun(verdict="not run", controller=controller)
+    ic2 = summary[controller].by_ic["IC2"]
+    n = ic2.runs
+    lost = n - round(ic2.grasp_kept_rate * n) if n else 0
     low, high = clopper_pearson(lost, n)
     verdict = "reproduced" if low > 0.5 else "refuted" if high < 0.5 else "inconclusive"
-    return {
-        "controller": controller,
-        "ic2_runs": n,
-        "ic2_grasp_lost": lost,
-        "ic2_grasp_lost_rate": lost / n if n else math.nan,
-        "ic2_grasp_lost_ci99": (low, high),
-        "verdict": verdict,
-    }
+    return Ic2Statement(
+        controller=controller,
+        ic2_runs=n,
+        ic2_grasp_lost=lost,
+        ic2_grasp_lost_rate=lost / n if n else math.nan,
+        ic2_grasp_lost_ci99=(low, high),
+        verdict=verdict,
+    )
 
 
-def _run_case_task(task) -> dict:
+def _run_case_task(task) -> MonteCarloRun:
     case, gain = task
     return run_case(case, gain)
 
@@ -201,7 +209,7 @@ def run_monte_carlo(
     scheduler: str | None = None,
     client=None,
     progress: bool = True,
-) -> dict:
+) -> MonteCarloResult:
     """The campaign: ``gains`` maps controller name -> L_c (SI). Local process pool by default;
     ``scheduler`` (an address such as tcp://host:8786) or ``client`` (a dask.distributed Client)
     runs it on a Dask cluster. Rows come back in case order whatever the execution order.
@@ -220,13 +228,14 @@ def run_monte_carlo(
         client=client,
         progress="Monte Carlo" if progress else None,
     )
-    return {
-        "runs": runs,
-        "seed": seed,
-        "duration_s": duration,
-        "controllers": list(controllers),
+    summary = _summarize(rows, controllers)
+    return MonteCarloResult(
+        runs=runs,
+        seed=seed,
+        duration_s=duration,
+        controllers=list(controllers),
         **backend,
-        "summary": (summary := _summarize(rows, controllers)),
-        "ic2_statement": ic2_statement(summary),
-        "rows": rows,
-    }
+        summary=summary,
+        ic2_statement=ic2_statement(summary),
+        rows=rows,
+    )

@@ -20,6 +20,17 @@ from robust_dexterity.models.hand import (
     paper_motion_poses,
 )
 from robust_dexterity.sims.common import pyplot, save_figure
+from robust_dexterity.sims.hand.results import (
+    Clearances,
+    Equilibrium,
+    GraspPoints,
+    HandGrasps,
+    HandInfo,
+    HandMasses,
+    Lemma1Constants,
+    LipschitzEstimate,
+    UncertaintySets,
+)
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
@@ -47,15 +58,15 @@ from robust_dexterity.synthesis.scenarios import (
 GRASPS = {"IC1": (Q_EQ, XO_EQ), "IC2": (Q_IC2, XO_IC2)}
 
 
-def grasp_points(q, x_o, geometry: HandGeometry) -> dict:
+def grasp_points(q, x_o, geometry: HandGeometry) -> GraspPoints:
     """The planar points of a grasp in mm: each finger's [base, middle joint, fingertip centre]
     and the object's four corners, so the drawing can be checked numerically."""
     points = geometry.finger_points(q) * 1e3
-    return {
-        "finger_1": points[0].tolist(),
-        "finger_2": points[1].tolist(),
-        "object_corners": (geometry.object_corners(x_o) * 1e3).tolist(),
-    }
+    return GraspPoints(
+        finger_1=points[0].tolist(),
+        finger_2=points[1].tolist(),
+        object_corners=(geometry.object_corners(x_o) * 1e3).tolist(),
+    )
 
 
 def _segment_distance(p0, p1, a0, a1) -> float:
@@ -109,9 +120,11 @@ def hand_clearances(geometry: HandGeometry, poses) -> dict:
     return {"between_fingers_m": fingers, "link_to_object_m": link_object}
 
 
-def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000, seed: int = 0):
+def hand_info(
+    *, lipschitz_samples: int = 2000, acceptance_samples: int = 20000, seed: int = 0
+) -> HandInfo:
     """Geometry, G, J_h, M and the linearization at the design equilibrium, the uncertainty sets,
-    the Xi acceptance rate and the Lipschitz constants, as one JSON-able dict."""
+    the Xi acceptance rate and the Lipschitz constants (its JSON: ``to_jsonable``)."""
 
     geometry = HandGeometry()
     terms = object_level_terms(XO_EQ)
@@ -124,64 +137,64 @@ def hand_info(*, lipschitz_samples: int = 2000, acceptance_samples: int = 20000,
     }
     theta = math.radians(30.0)  # the paper's D-region angle (Sec. IV-C)
     paper = lipschitz["paper"]
-    return {
-        "geometry": geometry,
-        "masses_kg": {
-            "links": geometry.link_masses,
-            "object": geometry.object_mass,
-            "object_izz": geometry.object_inertia,
-        },
-        "grasps": {
-            "q_eq": Q_EQ,
-            "x_o_eq": XO_EQ,
-            "q_ic2": Q_IC2,
-            "x_o_ic2": XO_IC2,
-            "mount_tilt_deg": math.degrees(geometry.mount_tilt),
+    return HandInfo(
+        geometry=geometry,
+        masses_kg=HandMasses(
+            links=geometry.link_masses,
+            object=geometry.object_mass,
+            object_izz=geometry.object_inertia,
+        ),
+        grasps=HandGrasps(
+            q_eq=Q_EQ,
+            x_o_eq=XO_EQ,
+            q_ic2=Q_IC2,
+            x_o_ic2=XO_IC2,
+            mount_tilt_deg=math.degrees(geometry.mount_tilt),
             **{name: grasp_points(q, x_o, geometry) for name, (q, x_o) in GRASPS.items()},
-        },
-        "clearances_mm_along_motions": {
-            name: {k: v * 1e3 for k, v in hand_clearances(geometry, poses).items()}
+        ),
+        clearances_mm_along_motions={
+            name: Clearances(**{k: v * 1e3 for k, v in hand_clearances(geometry, poses).items()})
             for name, poses in motion_paths().items()
         },
-        "grasp_map_G0": G_HAT,
-        "grasp_pinv_G0": G_HAT_PINV,
-        "grasp_null_space_G0": N_G_HAT[:, 0],
-        "at_equilibrium": {
-            "J_h": terms.J_h,
-            "M_object_level": terms.M,
-            "tau_eq": tau_eq,
-            "squeeze_normal_force_N": F_N_NOMINAL,
-            "A": a,
-            "B": b,
-            "V": v,
-            "eig_A_real_imag": [[e.real, e.imag] for e in np.linalg.eigvals(a)],
-        },
-        "sets": {
-            "Delta_m": DELTA_RANGE,
-            "delta_grid_points": len(grid),
-            "q_box_rad": np.stack(Q_BOX, axis=-1),
-            "object_y_m": Y_RANGE,
-            "pose_proposal_box": np.stack(POSE_BOX, axis=-1),
-            "normal_force_N": NORMAL_FORCE_RANGE,
-            "xi_acceptance_rate": xi.acceptance_rate,
-            "xi_acceptance_samples": acceptance_samples,
-        },
-        "lipschitz": {
-            units: {
-                "L_A": est.L_A,
-                "L_A_tilde": est.L_A_tilde,
-                "L_B": est.L_B,
-                "samples": est.n_samples,
-                "safety_factor": est.safety_factor,
-            }
+        grasp_map_G0=G_HAT,
+        grasp_pinv_G0=G_HAT_PINV,
+        grasp_null_space_G0=N_G_HAT[:, 0],
+        at_equilibrium=Equilibrium(
+            J_h=terms.J_h,
+            M_object_level=terms.M,
+            tau_eq=tau_eq,
+            squeeze_normal_force_N=F_N_NOMINAL,
+            A=a,
+            B=b,
+            V=v,
+            eig_A_real_imag=[[e.real, e.imag] for e in np.linalg.eigvals(a)],
+        ),
+        sets=UncertaintySets(
+            Delta_m=DELTA_RANGE,
+            delta_grid_points=len(grid),
+            q_box_rad=np.stack(Q_BOX, axis=-1),
+            object_y_m=Y_RANGE,
+            pose_proposal_box=np.stack(POSE_BOX, axis=-1),
+            normal_force_N=NORMAL_FORCE_RANGE,
+            xi_acceptance_rate=xi.acceptance_rate,
+            xi_acceptance_samples=acceptance_samples,
+        ),
+        lipschitz={
+            units: LipschitzEstimate(
+                L_A=est.L_A,
+                L_A_tilde=est.L_A_tilde,
+                L_B=est.L_B,
+                samples=est.n_samples,
+                safety_factor=est.safety_factor,
+            )
             for units, est in lipschitz.items()
         },
-        "lemma1_paper_units_mu1_theta30": {
-            "L": lemma1_lipschitz(paper.L_A_tilde, paper.L_B, 1.0, theta),
-            "L_1_L_2_L_3": lemma1_constraint_constants(paper.L_A_tilde, paper.L_B, 1.0, theta),
-        },
-        "paper_L_xi": PAPER_L_XI,
-    }
+        lemma1_paper_units_mu1_theta30=Lemma1Constants(
+            L=lemma1_lipschitz(paper.L_A_tilde, paper.L_B, 1.0, theta),
+            L_1_L_2_L_3=lemma1_constraint_constants(paper.L_A_tilde, paper.L_B, 1.0, theta),
+        ),
+        paper_L_xi=PAPER_L_XI,
+    )
 
 
 def grasp_path(n_frames: int = 60):

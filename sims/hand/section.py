@@ -142,11 +142,11 @@ def hand_model_stage(ctx: StageContext, p: HandModelParams) -> Section:
         "Planar two-finger hand: model, grasp map, object-level linearization (paper Sec. II)",
         "Geometry solved so that IC1 and IC2 are grasps of the same hand with the same contact "
         "points (models/README.md). Lipschitz constants of xi -> A, B over Xi by sampled Jacobian "
-        f"norms ({info['lipschitz']['paper']['samples']} samples, safety factor "
-        f"{info['lipschitz']['paper']['safety_factor']}), in the paper's units.",
+        f"norms ({info.lipschitz['paper'].samples} samples, safety factor "
+        f"{info.lipschitz['paper'].safety_factor}), in the paper's units.",
     )
-    paper = list(info["paper_L_xi"])
-    ours = list(info["lemma1_paper_units_mu1_theta30"]["L_1_L_2_L_3"])
+    paper = list(info.paper_L_xi)
+    ours = list(info.lemma1_paper_units_mu1_theta30.L_1_L_2_L_3)
     for i, (mine, theirs) in enumerate(zip(ours, paper, strict=True)):
         section.comparisons.append(
             Comparison(
@@ -158,29 +158,28 @@ def hand_model_stage(ctx: StageContext, p: HandModelParams) -> Section:
                 "L_1 : L_2 : L_3 = 2 : 1 : 2.73 at theta = 30 deg (docs/hand.md)",
             )
         )
-    lip = info["lipschitz"]["paper"]
+    lip = info.lipschitz["paper"]
     section.tables.append(
         Table(
             ["L_A", "L_A of A_tilde", "L_B", "samples"],
-            [[fmt(lip["L_A"]), fmt(lip["L_A_tilde"]), fmt(lip["L_B"]), fmt(lip["samples"])]],
+            [[fmt(lip.L_A), fmt(lip.L_A_tilde), fmt(lip.L_B), fmt(lip.samples)]],
             "sampled Lipschitz constants of xi -> A, B over Xi (paper units)",
         )
     )
-    sets = info["sets"]
+    sets = info.sets
     section.tables.append(
         Table(
             ["quantity", "value"],
             [
                 [
                     "Xi acceptance rate (poses whose q lies in the paper's box)",
-                    fmt(sets["xi_acceptance_rate"]),
+                    fmt(sets.xi_acceptance_rate),
                 ],
-                ["Delta grid points (C^Delta)", fmt(sets["delta_grid_points"])],
+                ["Delta grid points (C^Delta)", fmt(sets.delta_grid_points)],
                 [
                     "eigenvalues of A at the equilibrium",
                     ", ".join(
-                        f"{re:.4g}{im:+.4g}j"
-                        for re, im in info["at_equilibrium"]["eig_A_real_imag"]
+                        f"{re:.4g}{im:+.4g}j" for re, im in info.at_equilibrium.eig_A_real_imag
                     ),
                 ],
             ],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from robust_dexterity.sims.hand.gains import nominal_gain
@@ -35,11 +37,11 @@ def test_dask_local_cluster_equals_process_pool():
         Client(cluster) as client,
     ):
         remote = run_monte_carlo(2, GAINS, client=client, **kwargs)
-    assert local["backend"] == "process_pool" and remote["backend"] == "dask"
-    assert local["rows"] == remote["rows"]
-    assert [r["index"] for r in local["rows"]] == [0, 1]
-    assert all(r["completed"] for r in local["rows"])
-    assert np.isfinite([r["rms_position_error_mm"] for r in local["rows"]]).all()
+    assert local.backend == "process_pool" and remote.backend == "dask"
+    assert local.rows == remote.rows
+    assert [r.index for r in local.rows] == [0, 1]
+    assert all(r.completed for r in local.rows)
+    assert np.isfinite([r.rms_position_error_mm for r in local.rows]).all()
 
 
 def test_cli_montecarlo_json(tmp_path, capsys):
@@ -68,23 +70,26 @@ def test_scheduler_address_on_loopback_equals_serial_run():
     ) as cluster:
         remote = run_monte_carlo(1, GAINS, scheduler=cluster.scheduler_address, **kwargs)
     serial = run_monte_carlo(1, GAINS, workers=1, **kwargs)
-    assert remote["scheduler"].startswith("tcp://127.0.0.1:")
-    assert remote["rows"] == serial["rows"]
+    assert remote.scheduler.startswith("tcp://127.0.0.1:")
+    assert remote.rows == serial.rows
 
 
 def test_clopper_pearson_interval_and_ic2_verdicts():
     from robust_dexterity.sims.hand.montecarlo import clopper_pearson, ic2_statement
+    from robust_dexterity.sims.hand.results import ControllerSummary, Rates
 
     low, high = clopper_pearson(50, 100)
     assert low < 0.5 < high and high - low < 0.3
     assert clopper_pearson(0, 20)[0] == 0.0 and clopper_pearson(20, 20)[1] == 1.0
 
     def summary(kept, n):
-        return {"delta": {"by_ic": {"IC2": {"runs": n, "grasp_kept_rate": kept / n}}}}
+        ic2 = Rates(n, math.nan, (0.0, 1.0), kept / n, (0.0, 1.0), None)
+        return {"delta": ControllerSummary(**vars(ic2), by_ic={"IC2": ic2})}
 
-    assert ic2_statement(summary(0, 40))["verdict"] == "reproduced"
-    assert ic2_statement(summary(40, 40))["verdict"] == "refuted"
-    assert ic2_statement(summary(2, 4))["verdict"] == "inconclusive"
+    assert ic2_statement(summary(0, 40)).verdict == "reproduced"
+    assert ic2_statement(summary(40, 40)).verdict == "refuted"
+    assert ic2_statement(summary(2, 4)).verdict == "inconclusive"
+    assert ic2_statement({}).verdict == "not run"
 
 
 @pytest.mark.slow
@@ -95,12 +100,12 @@ def test_full_campaign_of_1000_contact_simulations(tmp_path):
 
     gains = {name: controller_gain(name, tmp_path)[0] for name in ("delta", "feas", "nominal")}
     report = run_monte_carlo(334, gains, seed=0, duration=4.0, progress=False)
-    assert len(report["rows"]) >= 1000
-    for name, s in report["summary"].items():
-        low, high = s["success_ci99"]
+    assert len(report.rows) >= 1000
+    for name, s in report.summary.items():
+        low, high = s.success_ci99
         assert high - low < 0.2, name  # the interval is informative at this size
-        assert s["by_ic"]["IC1"]["runs"] == 167 and s["by_ic"]["IC2"]["runs"] == 167
-    assert report["ic2_statement"]["verdict"] in ("reproduced", "refuted", "inconclusive")
+        assert s.by_ic["IC1"].runs == 167 and s.by_ic["IC2"].runs == 167
+    assert report.ic2_statement.verdict in ("reproduced", "refuted", "inconclusive")
 
 
 # ---- Ctrl-C and unreachable schedulers (issue 13) ------------------------------------------------

@@ -24,13 +24,13 @@ def test_grasp_points_are_the_contacts():
     g = HandGeometry()
     for q, x_o in ((Q_EQ, XO_EQ), (Q_IC2, XO_IC2)):
         pts = grasp_points(q, x_o, g)
-        tip_1, tip_2 = np.array(pts["finger_1"][2]), np.array(pts["finger_2"][2])
+        tip_1, tip_2 = np.array(pts.finger_1[2]), np.array(pts.finger_2[2])
         np.testing.assert_allclose(
             tip_1, (x_o[:2] + np.array([g.r0 + g.fingertip_radius, 0])) * 1e3, atol=1e-6
         )
         np.testing.assert_allclose(
             tip_2, (x_o[:2] - np.array([g.r0 + g.fingertip_radius, 0])) * 1e3, atol=1e-6
         )
-        corners = np.array(pts["object_corners"])
+        corners = np.array(pts.object_corners)
         assert corners.shape == (4, 2)
         np.testing.assert_allclose(corners.mean(axis=0), x_o[:2] * 1e3, atol=1e-9)

@@ -1,0 +1,194 @@
+"""The hand studies' typed results (``scene.py``, ``montecarlo.py``, ... return them; ``section.py``
+and ``cli.py`` read them). Their JSON, ``sims.common.to_jsonable``, is the report dicts of before,
+key for key and in order; entries keyed by a name that is not an identifier (a motion, a
+controller) stay dicts of typed values."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from robust_dexterity.models.hand import HandGeometry
+from robust_dexterity.sims.common import OMIT_IF_NONE
+
+_OPTIONAL = {"default": None, "metadata": OMIT_IF_NONE}
+
+
+@dataclass
+class HandMasses:
+    links: list[float]  # kg, per link
+    object: float  # kg
+    object_izz: float  # kg m^2
+
+
+@dataclass
+class GraspPoints:
+    """A grasp's planar points in mm, for checking the drawing numerically."""
+
+    finger_1: list[list[float]]  # [base, middle joint, fingertip centre]
+    finger_2: list[list[float]]
+    object_corners: list[list[float]]
+
+
+@dataclass
+class HandGrasps:
+    q_eq: np.ndarray  # rad
+    x_o_eq: np.ndarray  # m, m, rad
+    q_ic2: np.ndarray
+    x_o_ic2: np.ndarray
+    mount_tilt_deg: float
+    IC1: GraspPoints
+    IC2: GraspPoints
+
+
+@dataclass
+class Clearances:
+    """Smallest distances along a motion (``scene.hand_clearances``; mm in hand_info, despite the
+    ``_m`` of the names, which the JSON keeps)."""
+
+    between_fingers_m: float
+    link_to_object_m: float
+
+
+@dataclass
+class Equilibrium:
+    J_h: np.ndarray
+    M_object_level: np.ndarray
+    tau_eq: np.ndarray  # N m
+    squeeze_normal_force_N: float
+    A: np.ndarray
+    B: np.ndarray
+    V: np.ndarray
+    eig_A_real_imag: list[list[float]]
+
+
+@dataclass
+class UncertaintySets:
+    Delta_m: tuple[float, float]
+    delta_grid_points: int
+    q_box_rad: np.ndarray
+    object_y_m: tuple[float, float]
+    pose_proposal_box: np.ndarray
+    normal_force_N: tuple[float, float]
+    xi_acceptance_rate: float
+    xi_acceptance_samples: int
+
+
+@dataclass
+class LipschitzEstimate:
+    L_A: float
+    L_A_tilde: float
+    L_B: float
+    samples: int
+    safety_factor: float
+
+
+@dataclass
+class Lemma1Constants:
+    L: float
+    L_1_L_2_L_3: tuple[float, float, float]
+
+
+@dataclass
+class HandInfo:
+    """:func:`sims.hand.scene.hand_info`'s result."""
+
+    geometry: HandGeometry
+    masses_kg: HandMasses
+    grasps: HandGrasps
+    clearances_mm_along_motions: dict[str, Clearances]  # by motion name
+    grasp_map_G0: np.ndarray
+    grasp_pinv_G0: np.ndarray
+    grasp_null_space_G0: np.ndarray
+    at_equilibrium: Equilibrium
+    sets: UncertaintySets
+    lipschitz: dict[str, LipschitzEstimate]  # by units: "paper", "SI"
+    lemma1_paper_units_mu1_theta30: Lemma1Constants
+    paper_L_xi: tuple[float, float, float]
+
+
+# --- montecarlo.py ---------------------------------------------------------------------------
+
+
+@dataclass
+class MonteCarloRun:
+    """One simulation of the campaign (``montecarlo.run_case``); the metrics are None where the
+    run failed before producing them."""
+
+    index: int
+    controller: str
+    ic: int
+    delta_mm: float
+    initial_pose: list[float]  # m, m, rad
+    completed: bool
+    failure: str | None
+    success: bool
+    grasp_kept: bool
+    rms_position_error_mm: float | None
+    rms_angle_error_deg: float | None
+    final_position_error_mm: float | None
+    max_cone_ratio: float | None
+    slip_mm: float | None
+
+
+@dataclass
+class RmsStatistics:
+    """The RMS position error (mm) over the completed runs with a finite value."""
+
+    mean: float
+    p5: float
+    median: float
+    p95: float
+    max: float
+    runs_with_a_value: int
+
+
+@dataclass
+class Rates:
+    runs: int
+    success_rate: float
+    success_ci99: tuple[float, float]  # Clopper-Pearson
+    grasp_kept_rate: float
+    grasp_kept_ci99: tuple[float, float]
+    rms_position_error_mm: RmsStatistics | None  # None (JSON null): no run with a value
+
+
+@dataclass
+class ControllerSummary(Rates):
+    by_ic: dict[str, Rates] = field(default_factory=dict)  # "IC1", "IC2"
+
+
+@dataclass
+class Ic2Statement:
+    """The paper's "C^Delta loses stability at IC2", judged on the campaign."""
+
+    controller: str
+    ic2_runs: int
+    ic2_grasp_lost: int
+    ic2_grasp_lost_rate: float
+    ic2_grasp_lost_ci99: tuple[float, float]
+    verdict: str  # "reproduced", "refuted" or "inconclusive"
+
+
+@dataclass
+class Ic2NotRun:
+    """The IC2 statement when its controller is not in the campaign."""
+
+    verdict: str  # "not run"
+    controller: str
+
+
+@dataclass
+class MonteCarloResult:
+    """:func:`sims.hand.montecarlo.run_monte_carlo`'s result."""
+
+    runs: int
+    seed: int
+    duration_s: float
+    controllers: list[str]
+    backend: str  # "serial", "process_pool" or "dask"
+    workers: int | None = field(**_OPTIONAL)  # serial and process pool
+    scheduler: str | None = field(**_OPTIONAL)  # Dask
+    summary: dict[str, ControllerSummary] = field(default_factory=dict)  # by controller
+    ic2_statement: Ic2Statement | Ic2NotRun | None = None
+    rows: list[MonteCarloRun] = field(default_factory=list)  # in case order
