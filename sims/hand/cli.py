@@ -106,9 +106,9 @@ def run_figures_command(args) -> int:
     if args.json:
         print_json(summary)
     else:
-        for name, path in summary["figures"].items():
+        for name, path in summary.figures.items():
             print(f"{name}: {path}")
-        for name, why in summary["skipped_controllers"].items():
+        for name, why in summary.skipped_controllers.items():
             print(f"skipped {name}: {why}", file=sys.stderr)
     return 0
 

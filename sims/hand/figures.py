@@ -17,6 +17,7 @@ from robust_dexterity.sims.hand.closed_loop import (
     run_closed_loop,
 )
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
+from robust_dexterity.sims.hand.results import ControllerFigureMetrics, FiguresResult
 from robust_dexterity.sims.hand.scene import draw_hand
 from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles, region_outline
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -229,7 +230,7 @@ def run_figures(
     controllers=("delta", "feas", "opt", "nominal"),
     progress=True,
     synthesis=None,
-) -> dict:
+) -> FiguresResult:
     """Figs. 2-6 for every controller whose gain is available, plus the metrics table."""
 
     out = output_dir(Path(out_dir), "hand")
@@ -255,6 +256,7 @@ def run_figures(
     if bar is not None:
         bar.close()
     figures, metrics = {}, {}
+    poles = {}  # (controller, "ic1_design" ...) -> the largest real part
     for ic, fig_no in ((1, 2), (2, 3)):
         if results[ic]:
             figures[f"fig{fig_no}"] = tracking_figure(
@@ -275,16 +277,19 @@ def run_figures(
                 implemented=implemented,
             )
             for name in pole_sets:
-                entry = metrics.setdefault(name, {})
-                for label, poles in (
-                    ("design", pole_sets[name]),
-                    ("implemented", implemented[name]),
-                ):
-                    entry[f"ic{ic}_{label}_max_pole_real"] = (
-                        float(poles.real.max()) if poles.size else None
-                    )
-        for name, r in results[ic].items():
-            metrics.setdefault(name, {})[f"ic{ic}"] = r.metrics
+                for label, p in (("design", pole_sets[name]), ("implemented", implemented[name])):
+                    poles[name, f"ic{ic}_{label}"] = float(p.real.max()) if p.size else None
+    # Every controller with a gain ran at both initial conditions.
+    for name in gains:
+        metrics[name] = ControllerFigureMetrics(
+            **{
+                f"ic{ic}_{label}_max_pole_real": poles[name, f"ic{ic}_{label}"]
+                for ic in (1, 2)
+                for label in ("design", "implemented")
+            },
+            ic1=results[1][name].metrics,
+            ic2=results[2][name].metrics,
+        )
     # Fig. 4 shows C^Xi_opt; without it, the other Xi design, then whatever ran.
     strobe = next((n for n in ("opt", "feas") if n in results[2]), next(iter(results[2]), None))
     if strobe is not None:
@@ -293,11 +298,8 @@ def run_figures(
             out / "closed_loop_strobe_ic2.png",
             f"IC2, {LABELS[strobe]}: stroboscopic view (paper Fig. 4)",
         )
-    summary = {
-        "figures": figures,
-        "metrics": metrics,
-        "skipped_controllers": skipped,
-        "strobe_controller": strobe,
-    }
+    summary = FiguresResult(
+        figures=figures, metrics=metrics, skipped_controllers=skipped, strobe_controller=strobe
+    )
     write_json(out / "closed_loop_metrics.json", summary)
     return summary

@@ -6,6 +6,7 @@ controller) stay dicts of typed values."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from robust_dexterity.models.hand import HandGeometry
@@ -192,3 +193,33 @@ class MonteCarloResult:
     summary: dict[str, ControllerSummary] = field(default_factory=dict)  # by controller
     ic2_statement: Ic2Statement | Ic2NotRun | None = None
     rows: list[MonteCarloRun] = field(default_factory=list)  # in case order
+
+
+# --- figures.py ------------------------------------------------------------------------------
+
+
+@dataclass
+class ControllerFigureMetrics:
+    """One controller's closed-loop runs of Figs. 2-6: the largest real part of the loop's poles
+    along each trajectory (1/s; None without poles), under the paper's design model and the
+    implemented law, and the run's metrics (``closed_loop.run_closed_loop``)."""
+
+    ic1_design_max_pole_real: float | None
+    ic1_implemented_max_pole_real: float | None
+    ic1: dict
+    ic2_design_max_pole_real: float | None
+    ic2_implemented_max_pole_real: float | None
+    ic2: dict
+
+    def by_ic(self) -> dict[str, dict]:
+        return {"ic1": self.ic1, "ic2": self.ic2}
+
+
+@dataclass
+class FiguresResult:
+    """:func:`sims.hand.figures.run_figures`'s result (also ``closed_loop_metrics.json``)."""
+
+    figures: dict[str, Path]  # "fig2" ... "fig6"
+    metrics: dict[str, ControllerFigureMetrics]  # by controller
+    skipped_controllers: dict[str, str]  # controller -> why its gain is missing
+    strobe_controller: str | None  # the controller of Fig. 4 (None: no IC2 run)

@@ -12,6 +12,7 @@ from robust_dexterity.sims.common import output_dir, save_replay, write_json
 from robust_dexterity.sims.hand.figures import run_figures
 from robust_dexterity.sims.hand.gains import load_or_synthesize
 from robust_dexterity.sims.hand.params import ClosedLoopParams, HandModelParams
+from robust_dexterity.sims.hand.results import FiguresResult
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
@@ -231,20 +232,17 @@ def closed_loop_stage(ctx: StageContext, p: ClosedLoopParams) -> Section:
     return closed_loop_section(result, folder)
 
 
-def closed_loop_section(result: dict, folder: Path) -> Section:
+def closed_loop_section(result: FiguresResult, folder: Path) -> Section:
     """The closed-loop section from ``run_figures``' summary (``folder``: its replays)."""
     section = Section(
         "Closed-loop in-hand manipulation (paper Sec. IV-D, Figs. 2-6)",
         "The paper reports that at IC2 C^Delta loses stability, C^Xi_opt tracks best, and the "
         "contact forces stay in the friction cones. Our simulation's numbers follow.",
     )
-    metrics = result.get("metrics", {})
+    metrics = {name: entry.by_ic() for name, entry in result.metrics.items()}
     rows, ic2 = [], {}
     for name, by_ic in metrics.items():
-        for ic in ("ic1", "ic2"):
-            entry = by_ic.get(ic)
-            if not isinstance(entry, dict):
-                continue
+        for ic, entry in by_ic.items():
             rows.append([name, ic, *(fmt(entry.get(k)) for k in _CLOSED_LOOP_KEYS)])
             if ic == "ic2":
                 ic2[name] = entry
@@ -284,7 +282,7 @@ def closed_loop_section(result: dict, folder: Path) -> Section:
         e.get("max_cone_ratio")
         for by_ic in metrics.values()
         for e in by_ic.values()
-        if isinstance(e, dict) and isinstance(e.get("max_cone_ratio"), float)
+        if isinstance(e.get("max_cone_ratio"), float)
     ]
     if ratios:
         section.comparisons.append(
@@ -295,10 +293,10 @@ def closed_loop_section(result: dict, folder: Path) -> Section:
                 "" if max(ratios) <= 1.0 else "some contact slid: see the cone figures",
             )
         )
-    if result.get("skipped_controllers"):
+    if result.skipped_controllers:
         section.text += "\n\nControllers without gains (synthesis failed): " + "; ".join(
-            f"{k}: {v}" for k, v in result["skipped_controllers"].items()
+            f"{k}: {v}" for k, v in result.skipped_controllers.items()
         )
-    section.figures += [Path(f) for f in result.get("figures", {}).values()]
+    section.figures += [Path(f) for f in result.figures.values()]
     section.links += [(f"replay {p.stem}", p) for p in sorted(folder.glob("closed_loop*.html"))]
     return section

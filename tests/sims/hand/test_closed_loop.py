@@ -115,13 +115,13 @@ def test_figures_are_written_with_metrics_per_controller_and_ic(tmp_path):
 
     summary = run_figures(tmp_path, duration=3.0, controllers=("nominal",), progress=False)
     for key in ("fig2", "fig3", "fig4", "fig5", "fig6"):
-        path = summary["figures"][key]
+        path = summary.figures[key]
         assert path.exists() and path.stat().st_size > 10_000
-    entry = summary["metrics"]["nominal"]
-    assert entry["ic1"]["grasp_kept"] and entry["ic2"]["grasp_kept"]
+    entry = summary.metrics["nominal"]
+    assert entry.ic1["grasp_kept"] and entry.ic2["grasp_kept"]
     # The implemented loop is stable along the trajectory (the design model's panel need not be).
-    assert entry["ic1_implemented_max_pole_real"] < 0
-    assert entry["ic2_implemented_max_pole_real"] < 0
+    assert entry.ic1_implemented_max_pole_real < 0
+    assert entry.ic2_implemented_max_pole_real < 0
 
 
 def test_cli_figures_with_a_synthesis_region(tmp_path, capsys):

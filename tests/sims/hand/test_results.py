@@ -11,9 +11,11 @@ import numpy as np
 from robust_dexterity.models.hand import Q_EQ, Q_IC2, XO_EQ, XO_IC2, HandGeometry
 from robust_dexterity.sims.common import to_jsonable
 from robust_dexterity.sims.hand import montecarlo
+from robust_dexterity.sims.hand.figures import run_figures
 from robust_dexterity.sims.hand.montecarlo import clopper_pearson
 from robust_dexterity.sims.hand.results import MonteCarloResult, MonteCarloRun
 from robust_dexterity.sims.hand.scene import GRASPS, hand_clearances, hand_info, motion_paths
+from robust_dexterity.sims.hand.section import closed_loop_section
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
@@ -264,3 +266,33 @@ def test_monte_carlo_result_has_the_json_of_the_old_dict():
                 "rows": rows,
             }
             _same_json(new, old)
+
+
+def test_figures_result_has_the_json_of_the_old_dict(tmp_path):
+    """A short real run of Figs. 2-6 (nominal gain): the JSON's keys
+    in the order run_figures wrote them before, and the section reads the typed result."""
+    result = run_figures(tmp_path, duration=0.3, controllers=("nominal",), progress=False)
+    payload = to_jsonable(result)
+    assert list(payload) == ["figures", "metrics", "skipped_controllers", "strobe_controller"]
+    assert list(payload["figures"]) == ["fig2", "fig5", "fig3", "fig6", "fig4"]
+    entry = result.metrics["nominal"]
+    # The dict-building of before, on the same values.
+    old_entry = {}
+    for ic, metrics in ((1, entry.ic1), (2, entry.ic2)):
+        for label in ("design", "implemented"):
+            key = f"ic{ic}_{label}_max_pole_real"
+            old_entry[key] = getattr(entry, key)
+        old_entry[f"ic{ic}"] = metrics
+    old = {
+        "figures": result.figures,
+        "metrics": {"nominal": old_entry},
+        "skipped_controllers": result.skipped_controllers,
+        "strobe_controller": "nominal",
+    }
+    _same_json(result, old)
+    assert entry.ic1["completed"] and entry.ic2["completed"]
+    written = json.loads((tmp_path / "hand" / "closed_loop_metrics.json").read_text())
+    assert written == json.loads(json.dumps(payload))
+    section = closed_loop_section(result, tmp_path / "hand")
+    assert [row[:2] for row in section.tables[0].rows] == [["nominal", "ic1"], ["nominal", "ic2"]]
+    assert len(section.figures) == 5
