@@ -40,6 +40,13 @@ from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import clopper_pearson as montecarlo_clopper_pearson
 from robust_dexterity.sims.hand.montecarlo import draw_cases
+from robust_dexterity.sims.hand.results import (
+    CampaignLevels,
+    FaultRun,
+    FaultsResult,
+    FaultSummary,
+    FirstFailure,
+)
 from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
 from robust_dexterity.sims.report import Section, Table
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
@@ -167,14 +174,15 @@ def _metrics(config, gain, fault) -> dict:
     return {k: m.get(k) for k in keep}
 
 
-def run_fault_task(task) -> dict:
+def run_fault_task(task) -> FaultRun:
     """Top-level task: (fault, case, gain) -> one row."""
     fault, case, gain = task
     config = ClosedLoopConfig(
         ic=1, delta=case.delta, initial_pose=np.array(case.initial_pose), duration=case.duration
     )
-    row = {"fault": fault.kind, "level": fault.level, "index": case.index}
-    return {**row, **_metrics(config, gain, fault)}
+    return FaultRun(
+        fault=fault.kind, level=fault.level, index=case.index, **_metrics(config, gain, fault)
+    )
 
 
 def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE):
@@ -198,21 +206,21 @@ def campaign_tasks(runs: int, seed: int, duration: float, gain, saturation: floa
     return tasks
 
 
-def summarize(rows: list[dict]) -> dict:
+def summarize(rows: list[FaultRun]) -> dict[str, FaultSummary]:
     out = {}
-    for kind in dict.fromkeys(r["fault"] for r in rows):
-        mine = [r for r in rows if r["fault"] == kind]
-        n, k = len(mine), sum(bool(r["success"]) for r in mine)
-        kept = sum(bool(r["grasp_kept"]) for r in mine)
-        levels = sorted({r["level"] for r in mine})
-        out[kind] = {
-            "runs": n,
-            "levels": levels,
-            "success_rate": k / n,
-            "success_interval": clopper_pearson(k, n),
-            "grasp_kept_rate": kept / n,
-            "grasp_kept_interval": clopper_pearson(kept, n),
-        }
+    for kind in dict.fromkeys(r.fault for r in rows):
+        mine = [r for r in rows if r.fault == kind]
+        n, k = len(mine), sum(bool(r.success) for r in mine)
+        kept = sum(bool(r.grasp_kept) for r in mine)
+        levels = sorted({r.level for r in mine})
+        out[kind] = FaultSummary(
+            runs=n,
+            levels=levels,
+            success_rate=k / n,
+            success_interval=clopper_pearson(k, n),
+            grasp_kept_rate=kept / n,
+            grasp_kept_interval=clopper_pearson(kept, n),
+        )
     return out
 
 
@@ -228,7 +236,7 @@ SEVERITY = {
 }
 
 
-def _bisect_task(task) -> dict:
+def _bisect_task(task) -> FirstFailure:
     name, gain, duration, peak, bisections = task
     kind = name.rstrip("+-")
     config = ClosedLoopConfig(ic=1, duration=duration)
@@ -236,21 +244,21 @@ def _bisect_task(task) -> dict:
     ok = lambda s: bool(_metrics(config, gain, LoopFault(kind, level(s, peak)))["success"])  # noqa: E731
     evaluations = 2
     if not ok(0.0):
-        return {
-            "fault": name,
-            "first_failure": level(0.0, peak),
-            "last_success": None,
-            "evaluations": 1,
-            "note": "fails without the fault",
-        }
+        return FirstFailure(
+            fault=name,
+            first_failure=level(0.0, peak),
+            last_success=None,
+            evaluations=1,
+            note="fails without the fault",
+        )
     if ok(1.0):
-        return {
-            "fault": name,
-            "first_failure": None,
-            "last_success": level(1.0, peak),
-            "evaluations": evaluations,
-            "note": "no failure over the searched range",
-        }
+        return FirstFailure(
+            fault=name,
+            first_failure=None,
+            last_success=level(1.0, peak),
+            evaluations=evaluations,
+            note="no failure over the searched range",
+        )
     lo, hi = 0.0, 1.0
     for _ in range(bisections):
         mid = 0.5 * (lo + hi)
@@ -258,13 +266,13 @@ def _bisect_task(task) -> dict:
             break  # whole ticks: the bracket is one tick wide
         evaluations += 1
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return {
-        "fault": name,
-        "first_failure": level(hi, peak),
-        "last_success": level(lo, peak),
-        "evaluations": evaluations,
-        "note": "",
-    }
+    return FirstFailure(
+        fault=name,
+        first_failure=level(hi, peak),
+        last_success=level(lo, peak),
+        evaluations=evaluations,
+        note="",
+    )
 
 
 def nominal_peak_torque(gain, duration: float) -> float:
@@ -287,7 +295,7 @@ def run_faults(
     bisect: bool = True,
     bisections: int = BISECTIONS,
     progress: bool = False,
-) -> dict:
+) -> FaultsResult:
     peak = nominal_peak_torque(gain, duration)
     tasks = campaign_tasks(runs, seed, duration, gain, 0.5 * peak)
     names = list(SEVERITY) if bisect else []
@@ -302,62 +310,58 @@ def run_faults(
         progress="faults" if progress else None,
     )
     bisection, campaign = rows[: len(names)], rows[len(names) :]
-    return {
-        "runs": runs,
-        "seed": seed,
-        "duration_s": duration,
-        "nominal_peak_torque_Nm": peak,
-        "bisections": bisections,
-        "campaign_levels": {
-            **CAMPAIGN_LEVELS,
-            "saturation": 0.5 * peak,
-            "contact": list(DELTA_RANGE),
-        },
-        "confidence": CONFIDENCE,
+    return FaultsResult(
+        runs=runs,
+        seed=seed,
+        duration_s=duration,
+        nominal_peak_torque_Nm=peak,
+        bisections=bisections,
+        campaign_levels=CampaignLevels(
+            **{**CAMPAIGN_LEVELS, "saturation": 0.5 * peak, "contact": list(DELTA_RANGE)}
+        ),
+        confidence=CONFIDENCE,
         **backend,
-        "summary": summarize(campaign),
-        "first_failure": bisection,
-        "rows": campaign,
-    }
+        summary=summarize(campaign),
+        first_failure=bisection,
+        rows=campaign,
+    )
 
 
 def _any_task(task):
     return _bisect_task(task) if isinstance(task[0], str) else run_fault_task(task)
 
 
-def report_section(result: dict) -> Section:
+def report_section(result: FaultsResult) -> Section:
     """The campaign as a section of the HTML report (``sims.report``), for ``rdex demo``."""
     rows = []
-    for kind, summary in result["summary"].items():
-        lo, hi = summary["success_interval"]
-        glo, ghi = summary["grasp_kept_interval"]
+    for kind, summary in result.summary.items():
+        lo, hi = summary.success_interval
+        glo, ghi = summary.grasp_kept_interval
         rows.append(
             [
                 kind,
-                ", ".join(f"{v:g}" for v in summary["levels"]) + f" {UNITS[kind]}",
-                str(summary["runs"]),
-                f"{summary['success_rate']:.1%} [{lo:.1%}, {hi:.1%}]",
-                f"{summary['grasp_kept_rate']:.1%} [{glo:.1%}, {ghi:.1%}]",
+                ", ".join(f"{v:g}" for v in summary.levels) + f" {UNITS[kind]}",
+                str(summary.runs),
+                f"{summary.success_rate:.1%} [{lo:.1%}, {hi:.1%}]",
+                f"{summary.grasp_kept_rate:.1%} [{glo:.1%}, {ghi:.1%}]",
             ]
         )
     first = []
-    for b in result["first_failure"]:
-        unit = UNITS[b["fault"].rstrip("+-")]
+    for b in result.first_failure:
+        unit = UNITS[b.fault.rstrip("+-")]
         first.append(
             [
-                b["fault"],
-                "none in range"
-                if b["first_failure"] is None
-                else f"{b['first_failure']:.4g} {unit}",
-                "-" if b["last_success"] is None else f"{b['last_success']:.4g} {unit}",
-                str(b["evaluations"]),
+                b.fault,
+                "none in range" if b.first_failure is None else f"{b.first_failure:.4g} {unit}",
+                "-" if b.last_success is None else f"{b.last_success:.4g} {unit}",
+                str(b.evaluations),
             ]
         )
     section = Section(
         "Faults in the hand loop",
-        f"The closed loop under faults ({result['runs']} runs per fault, {result['duration_s']:g} s "
+        f"The closed loop under faults ({result.runs} runs per fault, {result.duration_s:g} s "
         "each; success = grasp kept, slip and RMS tracking within bounds), two-sided "
-        f"{result['confidence']:.0%} Clopper-Pearson intervals; first failure points by bisection "
+        f"{result.confidence:.0%} Clopper-Pearson intervals; first failure points by bisection "
         "on the nominal case (docs/closed_loop.md).",
     )
     section.tables.append(
@@ -381,26 +385,26 @@ UNITS = {
 }
 
 
-def format_report(result: dict) -> str:
+def format_report(result: FaultsResult) -> str:
     lines = [
         f"{'fault':<11} {'level':<22} {'runs':>5} {'success':>8} {'95% CP':>16} "
         f"{'grasp kept':>11} {'95% CP':>16}"
     ]
-    for kind, s in result["summary"].items():
-        level = ", ".join(f"{v:g}" for v in s["levels"]) + f" {UNITS[kind]}"
-        lo, hi = s["success_interval"]
-        glo, ghi = s["grasp_kept_interval"]
+    for kind, s in result.summary.items():
+        level = ", ".join(f"{v:g}" for v in s.levels) + f" {UNITS[kind]}"
+        lo, hi = s.success_interval
+        glo, ghi = s.grasp_kept_interval
         lines.append(
-            f"{kind:<11} {level:<22} {s['runs']:>5} {s['success_rate']:>8.1%} "
-            f"[{lo:6.1%}, {hi:6.1%}] {s['grasp_kept_rate']:>11.1%} [{glo:6.1%}, {ghi:6.1%}]"
+            f"{kind:<11} {level:<22} {s.runs:>5} {s.success_rate:>8.1%} "
+            f"[{lo:6.1%}, {hi:6.1%}] {s.grasp_kept_rate:>11.1%} [{glo:6.1%}, {ghi:6.1%}]"
         )
-    for b in result["first_failure"]:
-        unit = UNITS[b["fault"].rstrip("+-")]
-        first = "none" if b["first_failure"] is None else f"{b['first_failure']:.4g} {unit}"
-        last = "-" if b["last_success"] is None else f"{b['last_success']:.4g} {unit}"
+    for b in result.first_failure:
+        unit = UNITS[b.fault.rstrip("+-")]
+        first = "none" if b.first_failure is None else f"{b.first_failure:.4g} {unit}"
+        last = "-" if b.last_success is None else f"{b.last_success:.4g} {unit}"
         lines.append(
-            f"first failure {b['fault']:<10}: {first} (last success {last}; "
-            f"{b['evaluations']} runs) {b['note']}"
+            f"first failure {b.fault:<10}: {first} (last success {last}; "
+            f"{b.evaluations} runs) {b.note}"
         )
     return "\n".join(lines)
 
@@ -434,7 +438,7 @@ class FaultsParams:
 FAULT_CONTROLLERS = ("delta", "feas", "nominal")
 
 
-def _faults_study(params: FaultsParams, ctx) -> dict:
+def _faults_study(params: FaultsParams, ctx) -> FaultsResult:
     gain, info = controller_gain(params.controller, ctx.root, None)
     with interrupt_once():
         result = run_faults(
@@ -448,7 +452,7 @@ def _faults_study(params: FaultsParams, ctx) -> dict:
             bisections=params.bisections,
             progress=True,
         )
-    result["controller"] = info
+    result.controller = info
     return result
 
 

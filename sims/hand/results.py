@@ -223,3 +223,72 @@ class FiguresResult:
     metrics: dict[str, ControllerFigureMetrics]  # by controller
     skipped_controllers: dict[str, str]  # controller -> why its gain is missing
     strobe_controller: str | None  # the controller of Fig. 4 (None: no IC2 run)
+
+
+# --- faults.py -------------------------------------------------------------------------------
+
+
+@dataclass
+class FaultRun:
+    """One run of the fault campaign (``faults.run_fault_task``); the metrics are None where the
+    run failed before producing them."""
+
+    fault: str  # "none" or a fault of faults.FAULTS
+    level: float  # the fault's level, in its unit (faults.UNITS)
+    index: int  # the Monte Carlo case
+    completed: bool
+    failure: str | None
+    success: bool
+    grasp_kept: bool
+    rms_position_error_mm: float | None
+    slip_mm: float | None
+
+
+@dataclass
+class FaultSummary:
+    runs: int
+    levels: list[float]
+    success_rate: float
+    success_interval: tuple[float, float]  # Clopper-Pearson at faults.CONFIDENCE
+    grasp_kept_rate: float
+    grasp_kept_interval: tuple[float, float]
+
+
+@dataclass
+class FirstFailure:
+    """A fault's first failure point, by bisection over its severity on the nominal case."""
+
+    fault: str  # a key of faults.SEVERITY
+    first_failure: float | None  # None: no failure over the searched range
+    last_success: float | None  # None: fails without the fault
+    evaluations: int  # closed-loop runs
+    note: str
+
+
+@dataclass
+class CampaignLevels:
+    noise: float  # rad
+    delay: int  # ticks
+    saturation: float  # N m
+    friction: float  # true / designed
+    contact: list[float]  # m, both edges of Delta
+
+
+@dataclass
+class FaultsResult:
+    """:func:`sims.hand.faults.run_faults`'s result (``controller``: set by the command)."""
+
+    runs: int
+    seed: int
+    duration_s: float
+    nominal_peak_torque_Nm: float
+    bisections: int
+    campaign_levels: CampaignLevels
+    confidence: float
+    backend: str  # "serial", "process_pool" or "dask"
+    workers: int | None = field(**_OPTIONAL)
+    scheduler: str | None = field(**_OPTIONAL)
+    summary: dict[str, FaultSummary] = field(default_factory=dict)  # by fault, "none" first
+    first_failure: list[FirstFailure] = field(default_factory=list)
+    rows: list[FaultRun] = field(default_factory=list)
+    controller: dict | None = field(**_OPTIONAL)  # the gain's source (gains.controller_gain)

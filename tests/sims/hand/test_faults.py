@@ -12,6 +12,7 @@ from robust_dexterity.sims.hand.faults import (
     summarize,
 )
 from robust_dexterity.sims.hand.gains import nominal_gain
+from robust_dexterity.sims.hand.results import CampaignLevels, FaultRun, FaultsResult, FirstFailure
 
 GAIN = nominal_gain()
 SHORT = ClosedLoopConfig(ic=1, duration=0.08)
@@ -72,9 +73,9 @@ def test_a_small_campaign_gives_rates_with_intervals():
     assert {t[0].level for t in tasks if t[0].kind == "contact"} == {-0.004, 0.005}
     rows = [run_fault_task(t) for t in tasks if t[0].kind in ("none", "saturation")]
     summary = summarize(rows)
-    assert summary["none"]["runs"] == 2
-    lo, hi = summary["none"]["success_interval"]
-    assert 0.0 <= lo <= summary["none"]["success_rate"] <= hi <= 1.0
+    assert summary["none"].runs == 2
+    lo, hi = summary["none"].success_interval
+    assert 0.0 <= lo <= summary["none"].success_rate <= hi <= 1.0
     assert clopper_pearson(0, 10)[0] == 0.0 and clopper_pearson(10, 10)[1] == 1.0
     assert clopper_pearson(100, 200) == pytest.approx((0.4286, 0.5714), abs=1e-3)
 
@@ -82,14 +83,10 @@ def test_a_small_campaign_gives_rates_with_intervals():
 def test_report_section_lists_every_fault():
     from robust_dexterity.sims.hand.faults import report_section
 
-    rows = [
-        {"fault": kind, "level": 0.0, "index": 0, "success": True, "grasp_kept": True}
-        for kind in ("none", "noise")
-    ]
-    result = {"summary": summarize(rows), "runs": 1, "duration_s": 1.0, "confidence": 0.95}
-    result["first_failure"] = [
-        {"fault": "delay", "first_failure": 7.0, "last_success": 6.0, "evaluations": 8, "note": ""}
-    ]
+    rows = [FaultRun(kind, 0.0, 0, True, None, True, True, 1.0, 0.1) for kind in ("none", "noise")]
+    levels = CampaignLevels(2e-3, 1, 0.01, 0.5, [-0.004, 0.005])
+    result = FaultsResult(1, 0, 1.0, 0.02, 7, levels, 0.95, "serial", 1, summary=summarize(rows))
+    result.first_failure = [FirstFailure("delay", 7.0, 6.0, 8, "")]
     section = report_section(result)
     assert [r[0] for r in section.tables[0].rows] == ["none", "noise"]
     assert section.tables[1].rows == [["delay", "7 ticks", "6 ticks", "8"]]
@@ -102,6 +99,6 @@ def test_bisection_brackets_the_first_failure_of_saturation():
 
     peak = nominal_peak_torque(GAIN, 0.3)
     found = _bisect_task(("saturation", GAIN, 0.3, peak, 3))
-    assert found["fault"] == "saturation" and found["evaluations"] == 5
-    assert 0.0 <= found["first_failure"] < found["last_success"] <= peak
-    assert found["last_success"] - found["first_failure"] == pytest.approx(peak / 8)
+    assert found.fault == "saturation" and found.evaluations == 5
+    assert 0.0 <= found.first_failure < found.last_success <= peak
+    assert found.last_success - found.first_failure == pytest.approx(peak / 8)

@@ -9,11 +9,12 @@ import math
 
 import numpy as np
 from robust_dexterity.models.hand import Q_EQ, Q_IC2, XO_EQ, XO_IC2, HandGeometry
+from robust_dexterity.sims import cli
 from robust_dexterity.sims.common import to_jsonable
-from robust_dexterity.sims.hand import montecarlo
+from robust_dexterity.sims.hand import faults, montecarlo
 from robust_dexterity.sims.hand.figures import run_figures
 from robust_dexterity.sims.hand.montecarlo import clopper_pearson
-from robust_dexterity.sims.hand.results import MonteCarloResult, MonteCarloRun
+from robust_dexterity.sims.hand.results import FirstFailure, MonteCarloResult, MonteCarloRun
 from robust_dexterity.sims.hand.scene import GRASPS, hand_clearances, hand_info, motion_paths
 from robust_dexterity.sims.hand.section import closed_loop_section
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, G_HAT, G_HAT_PINV, N_G_HAT
@@ -296,3 +297,69 @@ def test_figures_result_has_the_json_of_the_old_dict(tmp_path):
     section = closed_loop_section(result, tmp_path / "hand")
     assert [row[:2] for row in section.tables[0].rows] == [["nominal", "ic1"], ["nominal", "ic2"]]
     assert len(section.figures) == 5
+
+
+def _old_fault_summary(rows: list[dict]) -> dict:
+    """faults.summarize of before, on row dicts."""
+    out = {}
+    for kind in dict.fromkeys(r["fault"] for r in rows):
+        mine = [r for r in rows if r["fault"] == kind]
+        n, k = len(mine), sum(bool(r["success"]) for r in mine)
+        kept = sum(bool(r["grasp_kept"]) for r in mine)
+        levels = sorted({r["level"] for r in mine})
+        out[kind] = {
+            "runs": n,
+            "levels": levels,
+            "success_rate": k / n,
+            "success_interval": faults.clopper_pearson(k, n),
+            "grasp_kept_rate": kept / n,
+            "grasp_kept_interval": faults.clopper_pearson(kept, n),
+        }
+    return out
+
+
+def test_faults_result_has_the_json_of_the_old_dict(tmp_path, capsys):
+    """`rdex hand faults` on one short case per fault, without bisection: its JSON is the dict
+    run_faults and the command built before, and the text report reads the typed result."""
+    argv = ["hand", "faults", "--runs", "1", "--duration", "0.3", "--workers", "1"]
+    argv += ["--controller", "nominal", "--no-bisect", "--out", str(tmp_path), "--json"]
+    assert cli.main(argv) == 0
+    payload = json.loads(capsys.readouterr().out)
+    rows = payload["rows"]
+    assert [r["fault"] for r in rows] == ["none", *faults.FAULTS]
+    keep = ("completed", "failure", "success", "grasp_kept", "rms_position_error_mm", "slip_mm")
+    assert all(list(r) == ["fault", "level", "index", *keep] for r in rows)
+    peak = payload["nominal_peak_torque_Nm"]
+    old = {
+        "runs": 1,
+        "seed": 0,
+        "duration_s": 0.3,
+        "nominal_peak_torque_Nm": peak,
+        "bisections": faults.BISECTIONS,
+        "campaign_levels": {
+            **faults.CAMPAIGN_LEVELS,
+            "saturation": 0.5 * peak,
+            "contact": list(DELTA_RANGE),
+        },
+        "confidence": faults.CONFIDENCE,
+        "backend": "serial",
+        "workers": 1,
+        "summary": _old_fault_summary(rows),
+        "first_failure": [],
+        "rows": rows,
+        "controller": payload["controller"],
+    }
+    assert json.dumps(payload) == json.dumps(to_jsonable(old))
+    assert json.loads((tmp_path / "hand" / "faults.json").read_text()) == payload
+    # A bisection's entry and the text report, from the typed result.
+    found = FirstFailure("delay", 7.0, 6.0, 8, "")
+    _same_json(found, {"fault": "delay", "first_failure": 7.0, "last_success": 6.0,
+                       "evaluations": 8, "note": ""})  # fmt: skip
+    result = faults.FaultsResult(
+        **{k: v for k, v in payload.items() if k not in ("summary", "rows", "campaign_levels")},
+        campaign_levels=faults.CampaignLevels(**payload["campaign_levels"]),
+    )
+    result.summary = faults.summarize([faults.FaultRun(**r) for r in rows])
+    result.first_failure = [found]
+    text = faults.format_report(result)
+    assert text.splitlines()[1].startswith("none") and "first failure delay" in text
