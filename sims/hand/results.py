@@ -292,3 +292,23 @@ class FaultsResult:
     first_failure: list[FirstFailure] = field(default_factory=list)
     rows: list[FaultRun] = field(default_factory=list)
     controller: dict | None = field(**_OPTIONAL)  # the gain's source (gains.controller_gain)
+
+
+# --- synth_cli.py ----------------------------------------------------------------------------
+
+
+@dataclass
+class SynthReport:
+    """``rdex synth``'s report (``synth_report.json``, and stdout with --json). The per-controller
+    entries are the gain files' metadata (``synthesis.controllers``, plus wall_time_s, gain and
+    file) or ``{"error": ...}`` for a failed synthesis; the sample sizes and validation rows are
+    ``required_samples``' and ``validate_gains``' dicts (without the poles)."""
+
+    controllers: dict[str, dict]
+    config: dict  # SynthesisConfig.as_dict()
+    sample_sizes: dict[str, dict]  # feas / opt: N of Theorem 1 / 2
+    validation_export: Path | None = field(**_OPTIONAL)  # with --export-validation
+    validation: list[dict] | None = field(**_OPTIONAL)  # with --validate N
+    validation_figure: Path | None = field(**_OPTIONAL)
+    # Not in the written file (it is the file's own path): set after writing, printed with --json.
+    report_file: Path | None = field(**_OPTIONAL)

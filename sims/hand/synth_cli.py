@@ -17,6 +17,7 @@ from robust_dexterity.sims.command import Command, add_flag
 from robust_dexterity.sims.common import print_json, pyplot, save_figure, write_json
 from robust_dexterity.sims.hand.gains import gains_path, load_or_synthesize
 from robust_dexterity.sims.hand.params import SynthParams
+from robust_dexterity.sims.hand.results import SynthReport
 from robust_dexterity.synthesis.controllers import (
     CONTROLLERS,
     required_samples,
@@ -191,12 +192,12 @@ def run(args) -> int:
     if params.export_validation is not None:
         export = check_export_path(params.export_validation)
     out = Path(args.out)
-    report: dict = {"controllers": {}, "config": config.as_dict(), "sample_sizes": {}}
+    report = SynthReport(controllers={}, config=config.as_dict(), sample_sizes={})
     for name in names:
         if name == "delta":
             continue
         need = required_samples(name, config)
-        report["sample_sizes"][name] = need
+        report.sample_sizes[name] = need
         if not args.json:
             print(sample_size_line(name, need))
     gains = {}
@@ -211,7 +212,7 @@ def run(args) -> int:
                 raise
             # With several controllers, one infeasible program does not hide the others.
             failed.append(name)
-            report["controllers"][name] = {"error": str(err)}
+            report.controllers[name] = {"error": str(err)}
             print(f"rdex synth: {name}: error: {err}", file=sys.stderr)
             continue
         finally:
@@ -221,7 +222,7 @@ def run(args) -> int:
         meta["wall_time_s"] = time.perf_counter() - t0
         meta["gain"] = g.gain
         meta["file"] = gains_path(out, name, config)
-        report["controllers"][name] = meta
+        report.controllers[name] = meta
         if not args.json:
             print(
                 f"{name}: N={meta['N']} (required {meta['N_required']}), gamma*={meta['gamma']:.5g}, "
@@ -235,12 +236,12 @@ def run(args) -> int:
         )
         results = [validate_gains(g, batch.A, batch.B, config.region) for g in gains.values()]
         if export is not None:
-            report["validation_export"] = export_validation(export, batch, gains, config)
+            report.validation_export = export_validation(export, batch, gains, config)
         figure = plot_poles(results, config.region, out / "synth_poles.png")
-        report["validation"] = [{k: v for k, v in r.items() if k != "poles"} for r in results]
-        report["validation_figure"] = figure
+        report.validation = [{k: v for k, v in r.items() if k != "poles"} for r in results]
+        report.validation_figure = figure
         if not args.json:
-            for r in report["validation"]:
+            for r in report.validation:
                 print(
                     f"validate {r['controller']}: LMI violated {r['lmi_violation_rate']:.4g} "
                     f"(CP {r['confidence']:.0%} upper {r['lmi_violation_upper']:.4g}), left region "
@@ -248,7 +249,7 @@ def run(args) -> int:
                     f"eps a priori {r['epsilon_a_priori']}, a posteriori {r['epsilon_a_posteriori']}"
                 )
             print(f"figure: {figure}")
-    report["report_file"] = write_json(out / "synth_report.json", report)
+    report.report_file = write_json(out / "synth_report.json", report)
     if args.json:
         print_json(report)
     return 1 if failed else 0

@@ -363,3 +363,44 @@ def test_faults_result_has_the_json_of_the_old_dict(tmp_path, capsys):
     result.first_failure = [found]
     text = faults.format_report(result)
     assert text.splitlines()[1].startswith("none") and "first failure delay" in text
+
+
+def test_synth_report_has_the_json_of_the_old_dict(tmp_path, capsys):
+    """`rdex synth` on C^Delta with a small validation: the printed report has the keys of the
+    dict of before, in order, and the written file is the same report without its own path."""
+    export = tmp_path / "v.npz"
+    argv = ["synth", "--controller", "delta", "--validate", "50", "--no-progress", "--json"]
+    assert cli.main([*argv, "--export-validation", str(export), "--out", str(tmp_path)]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert list(payload) == [
+        "controllers",
+        "config",
+        "sample_sizes",
+        "validation_export",
+        "validation",
+        "validation_figure",
+        "report_file",
+    ]
+    assert payload["sample_sizes"] == {}  # C^Delta's N is its grid, not a theorem's
+    meta = payload["controllers"]["delta"]
+    assert list(meta)[-3:] == ["wall_time_s", "gain", "file"] and meta["N"] == 46
+    assert payload["validation_export"] == str(export)
+    assert payload["validation"][0]["samples"] == 50 and "poles" not in payload["validation"][0]
+    assert payload["report_file"] == str(tmp_path / "synth_report.json")
+    written = json.loads((tmp_path / "synth_report.json").read_text())
+    assert json.dumps(written) == json.dumps(
+        {k: v for k, v in payload.items() if k != "report_file"}
+    )
+    # Without --validate the optional entries are absent, as before.
+    assert (
+        cli.main(
+            ["synth", "--controller", "delta", "--no-progress", "--json", "--out", str(tmp_path)]
+        )
+        == 0
+    )
+    assert list(json.loads(capsys.readouterr().out)) == [
+        "controllers",
+        "config",
+        "sample_sizes",
+        "report_file",
+    ]
