@@ -404,3 +404,20 @@ def test_synth_report_has_the_json_of_the_old_dict(tmp_path, capsys):
         "sample_sizes",
         "report_file",
     ]
+
+
+def test_hand_model_stage_reads_the_typed_hand_info(tmp_path):
+    from robust_dexterity.sims.hand.params import HandModelParams
+    from robust_dexterity.sims.hand.section import hand_model_stage
+    from robust_dexterity.sims.report import StageContext, fmt
+
+    params = HandModelParams(lipschitz_samples=50, acceptance_samples=500, seed=1, replay=False)
+    section = hand_model_stage(StageContext(out=tmp_path, quick=True, meshcat=None), params)
+    assert "(50 samples, safety factor" in section.text
+    assert [c.source for c in section.comparisons] == [fmt(v) for v in PAPER_L_XI]
+    written = json.loads((tmp_path / "hand" / "hand_info.json").read_text())
+    assert written == json.loads(
+        json.dumps(
+            to_jsonable(_old_hand_info(lipschitz_samples=50, acceptance_samples=500, seed=1))
+        )
+    )
