@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, CsdpSolver, MathematicalProgram, MosekSolver, ScsSolver
+from robust_dexterity.models.checks import check_finite, check_positive, check_range
 
 REGION_LMIS = ("decay", "disk", "sector")
 REGION_LABELS = {
@@ -52,16 +53,11 @@ class DRegion:
     r: float = 7.0  # disk radius: maximal dynamics (Sec. IV-C)
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "theta_deg", "r"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"DRegion.{name} must be a finite number, got {value!r}")
-        if self.alpha < 0:
-            raise ValueError(f"DRegion.alpha must be >= 0 (decay rate), got {self.alpha}")
-        if not 0 < self.theta_deg < 90:
-            raise ValueError(
-                f"DRegion.theta_deg must lie in (0, 90) degrees (sector half-angle), got {self.theta_deg}"
-            )
+        check_finite("DRegion.r", self.r)
+        check_positive("DRegion.alpha", self.alpha, "1/s", allow_zero=True)  # the decay rate
+        check_range(  # the sector half-angle
+            "DRegion.theta_deg", self.theta_deg, 0.0, 90.0, "deg", open_low=True, open_high=True
+        )
         if self.r <= self.alpha:
             raise ValueError(
                 f"empty D-region: the {REGION_LABELS['disk']} with r={self.r} does not meet the "
@@ -100,10 +96,8 @@ class ProgramSpec:
     margin: float = 0.0  # (28): f + margin <= 0 on every scenario LMI
 
     def __post_init__(self) -> None:
-        if not math.isfinite(self.mu) or self.mu <= 0:
-            raise ValueError(f"ProgramSpec.mu must be a finite number > 0, got {self.mu}")
-        if not math.isfinite(self.margin) or self.margin < 0:
-            raise ValueError(f"ProgramSpec.margin must be a finite number >= 0, got {self.margin}")
+        check_positive("ProgramSpec.mu", self.mu)
+        check_positive("ProgramSpec.margin", self.margin, allow_zero=True)
 
 
 @dataclass

@@ -15,9 +15,8 @@ moment row fixes). SI units: r0 and delta in metres.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+from robust_dexterity.models.checks import check_positive
 
 R0 = 0.0175  # m, object half-width (eq. 30)
 DELTA_RANGE = (-0.004, 0.005)  # m, contact-2 location uncertainty (Sec. IV-B)
@@ -41,8 +40,7 @@ def check_delta(delta, *, name: str = "delta") -> np.ndarray:
 def grasp_map(delta=0.0, r0: float = R0) -> np.ndarray:
     """G(delta) of eq. (30); a scalar delta gives (3, 4), an array of shape S gives S + (3, 4)."""
     values = check_delta(delta)
-    if not (math.isfinite(r0) and r0 > 0.0):
-        raise ValueError(f"r0={r0!r} m must be a positive half-width")
+    check_positive("r0", r0, "m")  # the half-width
     g = np.zeros((*values.shape, 3, 4))
     g[..., 0, 1], g[..., 0, 3] = -1.0, 1.0
     g[..., 1, 0], g[..., 1, 2] = 1.0, -1.0
@@ -61,8 +59,7 @@ def grasp_null_space(delta=0.0, r0: float = R0) -> np.ndarray:
     equal normal forces, no tangential force. In general (-d/(2 r0), 1, -d/(2 r0), 1) normalized,
     oriented so the normal components are positive (pushing)."""
     values = check_delta(delta)
-    if not (math.isfinite(r0) and r0 > 0.0):
-        raise ValueError(f"r0={r0!r} m must be a positive half-width")
+    check_positive("r0", r0, "m")  # the half-width
     t = -values / (2.0 * r0)
     basis = np.stack([t, np.ones_like(t), t, np.ones_like(t)], axis=-1)
     basis /= np.linalg.norm(basis, axis=-1, keepdims=True)

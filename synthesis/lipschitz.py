@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from robust_dexterity.models.checks import check_finite, check_positive, check_range
 from robust_dexterity.models.hand import HandGeometry
 from robust_dexterity.synthesis.grasp import DELTA_RANGE
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -55,15 +56,10 @@ UNITS = ("SI", "paper")
 
 def lemma1_lipschitz(L_A: float, L_B: float, mu: float, theta: float) -> float:
     """L = 2 mu (L_A + L_B) max(1, |sin theta| + |cos theta|) (Lemma 1; theta in rad)."""
-    values = {"L_A": L_A, "L_B": L_B, "mu": mu, "theta": theta}
-    for name, value in values.items():
-        if not math.isfinite(value):
-            raise ValueError(f"{name}={value!r} must be finite")
-    for name in ("L_A", "L_B"):
-        if values[name] < 0:
-            raise ValueError(f"{name}={values[name]!r} must be >= 0 (a Lipschitz constant)")
-    if mu <= 0:
-        raise ValueError(f"mu={mu!r} must be positive (the bound |P|, |Y| <= mu of eq. 27)")
+    check_positive("L_A", L_A, allow_zero=True)  # Lipschitz constants
+    check_positive("L_B", L_B, allow_zero=True)
+    check_positive("mu", mu)  # the bound |P|, |Y| <= mu of eq. 27
+    check_finite("theta", theta, "rad")
     return 2.0 * mu * (L_A + L_B) * max(1.0, abs(math.sin(theta)) + abs(math.cos(theta)))
 
 
@@ -110,8 +106,7 @@ def estimate_lipschitz(
 ) -> LipschitzEstimate:
     """Sampled-Jacobian estimate of L_A, L_A_tilde and L_B over Xi (see the module docstring)."""
     state_scale, input_scale, xi_scale = _scales(units)
-    if not (math.isfinite(safety_factor) and safety_factor >= 1.0):
-        raise ValueError(f"safety_factor={safety_factor!r} must be >= 1")
+    check_range("safety_factor", safety_factor, 1.0, math.inf)
     # The constants are of the paper's torques-held model (Theorem 2's setting; the squeeze range is
     # that model's): the Xi points are drawn with its squeeze.
     batch = sample_scenarios("xi", n, seed, geometry, design_model="paper")

@@ -16,24 +16,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from robust_dexterity.models.checks import check_count, check_positive, check_range
 from scipy.optimize import brentq
 from scipy.special import gammaln, logsumexp
 from scipy.stats import beta as beta_dist
 from scipy.stats import binom
 
 MAX_SAMPLES = 10**8
-
-
-def _check_unit(name: str, value: float, *, closed_right: bool = False) -> None:
-    ok = 0 < value <= 1 if closed_right else 0 < value < 1
-    if not (isinstance(value, int | float) and math.isfinite(value) and ok):
-        interval = "(0, 1]" if closed_right else "(0, 1)"
-        raise ValueError(f"{name} must lie in {interval}, got {value!r}")
-
-
-def _check_count(name: str, value: int, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
 def log_binomial_tail(N: int, d: int, epsilon: float) -> float:
@@ -57,9 +46,9 @@ def sample_size(epsilon: float, beta: float, n_decision: int) -> int:
 
     Raises ValueError when the answer exceeds 1e8 (the range this function is validated for).
     """
-    _check_unit("epsilon", epsilon)
-    _check_unit("beta", beta, closed_right=True)
-    _check_count("n_decision", n_decision, 1)
+    check_range("epsilon", epsilon, 0.0, 1.0, open_low=True, open_high=True)
+    check_range("beta", beta, 0.0, 1.0, open_low=True)
+    check_count("n_decision", n_decision, 1)
     log_beta = math.log(beta)
 
     def holds(N: int) -> bool:
@@ -86,11 +75,9 @@ def sample_size(epsilon: float, beta: float, n_decision: int) -> int:
 
 def optimality_level(epsilon: float, lipschitz: float, n_xi: int) -> float:
     """The violation level (eps / L)^n_xi at which Theorem 2 evaluates N(., beta)."""
-    if not (math.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be a finite number > 0, got {epsilon!r}")
-    if not (math.isfinite(lipschitz) and lipschitz > 0):
-        raise ValueError(f"lipschitz must be a finite number > 0, got {lipschitz!r}")
-    _check_count("n_xi", n_xi, 1)
+    check_positive("epsilon", epsilon)
+    check_positive("lipschitz", lipschitz)
+    check_count("n_xi", n_xi, 1)
     level = (epsilon / lipschitz) ** n_xi
     if not 0 < level < 1:
         raise ValueError(
@@ -109,11 +96,9 @@ def sample_size_optimality(
 
 def margin(epsilon: float, lipschitz: float, n_xi: int) -> float:
     """Theorem 2's constraint margin L eps^(1/n_xi) of (28) (printed as alpha in the paper)."""
-    if not (math.isfinite(epsilon) and 0 <= epsilon <= 1):
-        raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
-    if not (math.isfinite(lipschitz) and lipschitz > 0):
-        raise ValueError(f"lipschitz must be a finite number > 0, got {lipschitz!r}")
-    _check_count("n_xi", n_xi, 1)
+    check_range("epsilon", epsilon, 0.0, 1.0)
+    check_positive("lipschitz", lipschitz)
+    check_count("n_xi", n_xi, 1)
     return lipschitz * epsilon ** (1.0 / n_xi)
 
 
@@ -137,9 +122,9 @@ def wait_and_judge_epsilon(N: int, k: int, beta: float) -> float:
     eps(k) = 1 when k >= N. Root of the polynomial equation found by Brent's method on s = 1 - t in
     log space.
     """
-    _check_count("N", N, 1)
-    _check_count("k", k, 0)
-    _check_unit("beta", beta)
+    check_count("N", N, 1)
+    check_count("k", k, 0)
+    check_range("beta", beta, 0.0, 1.0, open_low=True, open_high=True)
     if k >= N:
         return 1.0
     log_beta = math.log(beta)
@@ -154,11 +139,11 @@ def wait_and_judge_epsilon(N: int, k: int, beta: float) -> float:
 
 def clopper_pearson_upper(failures: int, trials: int, confidence: float = 0.99) -> float:
     """One-sided Clopper-Pearson upper bound on a probability from ``failures`` of ``trials``."""
-    _check_count("trials", trials, 1)
-    _check_count("failures", failures, 0)
+    check_count("trials", trials, 1)
+    check_count("failures", failures, 0)
     if failures > trials:
         raise ValueError(f"failures ({failures}) cannot exceed trials ({trials})")
-    _check_unit("confidence", confidence)
+    check_range("confidence", confidence, 0.0, 1.0, open_low=True, open_high=True)
     if failures == trials:
         return 1.0
 

@@ -24,10 +24,10 @@ samples of a batch therefore do not depend on the requested total.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -142,14 +142,14 @@ def _batch(kind, x_o, delta, f_n, rate, seed, geometry, design_model, lean=False
 
 
 def _check_squeeze(normal_force: float) -> float:
-    if not (math.isfinite(normal_force) and normal_force > 0.0):
-        raise ValueError(f"normal_force={normal_force!r} N must be a positive finite squeeze")
-    return float(normal_force)
+    return check_positive("normal_force", normal_force, "N")  # the squeeze per contact
 
 
 def _check_squeeze_range(normal_force_range) -> tuple[float, float]:
-    low, high = (float(v) for v in normal_force_range)
-    if not (math.isfinite(high) and 0.0 < low <= high):
+    low, high = normal_force_range
+    low = check_positive("normal_force_range low", low, "N")
+    high = check_positive("normal_force_range high", high, "N")
+    if low > high:
         raise ValueError(
             f"normal_force_range={normal_force_range!r} N must satisfy 0 < low <= high < inf"
         )
