@@ -16,6 +16,16 @@ def _unit(unit: str) -> str:
     return f" {unit}" if unit else ""
 
 
+def _show(value) -> str:
+    """``value`` as the user would type it: a numpy scalar prints as its Python number, not as
+    ``np.float64(...)``."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool | int):
+        return repr(int(value))
+    if isinstance(value, numbers.Real) and not isinstance(value, int | float):
+        return repr(float(value))
+    return repr(value)
+
+
 def _number(name: str, value, unit: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} = {value!r} must be a number{_unit(unit) and ' (' + unit + ')'}")
@@ -26,7 +36,7 @@ def check_finite(name: str, value, unit: str = "") -> float:
     """``value`` as a float; a ValueError naming ``name`` if it is NaN, infinite or not a number."""
     x = _number(name, value, unit)
     if not math.isfinite(x):
-        raise ValueError(f"{name} = {value!r} must be a finite number{_unit(unit)}")
+        raise ValueError(f"{name} = {_show(value)} must be a finite number{_unit(unit)}")
     return x
 
 
@@ -35,7 +45,7 @@ def check_positive(name: str, value, unit: str = "", *, allow_zero: bool = False
     x = _number(name, value, unit)
     if not (math.isfinite(x) and (x >= 0.0 if allow_zero else x > 0.0)):
         bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} = {value!r}{_unit(unit)} must be finite and {bound}")
+        raise ValueError(f"{name} = {_show(value)}{_unit(unit)} must be finite and {bound}")
     return x
 
 
@@ -55,12 +65,14 @@ def check_range(
     below = x < high if open_high else x <= high
     if not (math.isfinite(x) and above and below):
         interval = f"{'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
-        raise ValueError(f"{name} = {value!r}{_unit(unit)} must lie in {interval}{_unit(unit)}")
+        raise ValueError(
+            f"{name} = {_show(value)}{_unit(unit)} must lie in {interval}{_unit(unit)}"
+        )
     return x
 
 
 def check_count(name: str, value, minimum: int = 1) -> int:
     """``value`` as an int >= ``minimum`` (a bool or a float is an error, not truncated)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{name} = {value!r} must be an integer >= {minimum}")
+        raise ValueError(f"{name} = {_show(value)} must be an integer >= {minimum}")
     return int(value)

@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from robust_dexterity.models.checks import check_positive
 
 METHODS = ("naive", "viability", "robust")
 DISTURBANCES = ("random", "max", "min", "sign")
@@ -130,10 +131,7 @@ def _disturbance_bound(limits: JointLimits, w_max) -> np.ndarray:
 
 
 def _check_dt(dt: float) -> float:
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt = {dt} must be a finite positive control period (s)")
-    return dt
+    return check_positive("dt", dt, "s")  # the control period
 
 
 # --------------------------------------------------------------------------------------------

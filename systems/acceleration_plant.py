@@ -21,15 +21,9 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.synthesis.viability import DISTURBANCES, disturbance
 from robust_dexterity.systems.plant_checks import require_one_actuator_per_velocity
-
-
-def _check_period(dt: float) -> float:
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"control period dt = {dt} must be finite and > 0 (s)")
-    return dt
 
 
 class IdealAccelerationPlant(LeafSystem):
@@ -98,7 +92,9 @@ class HeldDisturbance(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         w_state = self.DeclareDiscreteState(n)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period(dt), offset_sec=0.0, update=self._update
+            period_sec=check_positive("control period dt", dt, "s"),
+            offset_sec=0.0,
+            update=self._update,
         )
         self.DeclareStateOutputPort("disturbance", w_state)
 
@@ -140,7 +136,9 @@ class InverseDynamicsTorque(LeafSystem):
         # Discrete state: M_k (row-major, nv*nv) then bias_k (nv).
         self._sample = self.DeclareDiscreteState(nv * nv + nv)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period(dt), offset_sec=0.0, update=self._update
+            period_sec=check_positive("control period dt", dt, "s"),
+            offset_sec=0.0,
+            update=self._update,
         )
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclareVectorOutputPort("actuation", nv, self._calc_actuation)

@@ -29,15 +29,9 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import HandGeometry, HandHandles
 from robust_dexterity.synthesis.hand_dynamics import control_torques
-
-
-def _check_period(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} = {value} must be a finite positive period (s)")
-    return value
 
 
 class ArmComputedTorque(LeafSystem):
@@ -71,7 +65,9 @@ class ArmComputedTorque(LeafSystem):
         self._disturbance_port = self.DeclareVectorInputPort("disturbance", n)
         self._sample = self.DeclareDiscreteState(n * n + n)  # M[arm, arm] row-major, bias[arm]
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period("torque period", period), offset_sec=0.0, update=self._update
+            period_sec=check_positive("torque period", period, "s"),
+            offset_sec=0.0,
+            update=self._update,
         )
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclareVectorOutputPort("arm_actuation", n, self._calc_actuation)
@@ -155,7 +151,7 @@ class ObjectPDStandIn(LeafSystem):
         self._torque = self.DeclareDiscreteState(4)
         self._integral = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period("hand control period", period),
+            period_sec=check_positive("hand control period", period, "s"),
             offset_sec=0.0,
             update=self._update,
         )

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
+from robust_dexterity.models.checks import check_finite, check_positive, check_range
 from robust_dexterity.models.hand import FINGER_MIRRORED, OUTWARD_NORMALS, XO_EQ, HandGeometry
 from robust_dexterity.synthesis.grasp import G_HAT, G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
@@ -115,11 +116,9 @@ class ObjectControllerParams:
         if x_o_eq.shape != (3,) or not np.isfinite(x_o_eq).all():
             raise ValueError(f"x_o_eq={self.x_o_eq!r} must be 3 finite numbers (m, m, rad)")
         object.__setattr__(self, "x_o_eq", x_o_eq)
-        if not (math.isfinite(self.control_period) and self.control_period > 0):
-            raise ValueError(f"control_period={self.control_period!r} s must be positive")
-        if not (
-            math.isfinite(self.control_offset) and 0 <= self.control_offset < self.control_period
-        ):
+        check_positive("control_period", self.control_period, "s")
+        check_finite("control_offset", self.control_offset, "s")
+        if not 0 <= self.control_offset < self.control_period:
             raise ValueError(
                 f"control_offset={self.control_offset!r} s must lie in [0, control_period = "
                 f"{self.control_period!r} s)"
@@ -130,12 +129,9 @@ class ObjectControllerParams:
             )
         if self.reference_size not in REFERENCE_SIZES:
             raise ValueError(f"reference_size={self.reference_size!r}; valid: {REFERENCE_SIZES}")
-        for name in ("normal_force", "friction", "min_normal_force"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"ObjectControllerParams.{name}={value!r} must be positive")
-        if not (0 < self.cone_margin <= 1):
-            raise ValueError(f"cone_margin={self.cone_margin!r} must lie in (0, 1]")
+        for name, unit in (("normal_force", "N"), ("friction", ""), ("min_normal_force", "N")):
+            check_positive(f"ObjectControllerParams.{name}", getattr(self, name), unit)
+        check_range("cone_margin", self.cone_margin, 0.0, 1.0, open_low=True)
 
     @property
     def nominal_lambda(self) -> float:

@@ -24,6 +24,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JointIndex, ModelInstanceIndex, MultibodyForces
 from pydrake.systems.framework import DiagramBuilder, InputPort, LeafSystem, OutputPort
 from pydrake.systems.primitives import MatrixGain
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.synthesis.torque_bounds import derive_acceleration_limits
 from robust_dexterity.synthesis.viability import JointLimits, discrete_time_condition
 from robust_dexterity.systems.viability_filter import (
@@ -192,13 +193,11 @@ def robot_joints(
 def check_w_max(joints: RobotJoints, dt: float, w_max) -> np.ndarray:
     """``w_max`` per joint, checked against (2.28): the error names the joint and the largest
     admissible ``w_max`` for it at this ``dt``."""
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt = {dt} must be a finite positive control period (s)")
+    check_positive("dt", dt, "s")  # the control period
     w = _per_joint("w_max", w_max, joints.names)
     limits = joints.limits
     for i, name in enumerate(joints.names):
-        if not (math.isfinite(w[i]) and w[i] >= 0.0):
-            raise ValueError(f"joint {name!r}: w_max = {w[i]} must be finite and >= 0")
+        check_positive(f"joint {name!r}: w_max", w[i], allow_zero=True)
     condition = discrete_time_condition(limits, dt, 0.0)
     admissible = condition.admissible_ratio * limits.a_max
     for i, name in enumerate(joints.names):
@@ -233,8 +232,7 @@ class ComputedTorque(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, velocity_indices: np.ndarray, servo_period: float):
         super().__init__()
-        if not (math.isfinite(servo_period) and servo_period > 0.0):
-            raise ValueError(f"servo_period = {servo_period} must be finite and > 0 (s)")
+        check_positive("servo_period", servo_period, "s")
         B = plant.MakeActuationMatrix()
         n = len(velocity_indices)
         self._rows = np.asarray(velocity_indices, dtype=int)

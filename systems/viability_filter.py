@@ -20,6 +20,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.solvers import MathematicalProgram, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.synthesis.viability import (
     METHODS,
     JointLimits,
@@ -43,8 +44,7 @@ class ViabilityFilterParams:
             raise ValueError(f"limits must be a JointLimits, got {type(self.limits).__name__}")
         if self.method not in METHODS:
             raise ValueError(f"method = {self.method!r}; valid: {', '.join(METHODS)}")
-        if not (math.isfinite(self.dt) and self.dt > 0.0):
-            raise ValueError(f"dt = {self.dt} must be a finite positive control period (s)")
+        check_positive("dt", self.dt, "s")  # the control period
         self.w_max = np.array(_disturbance_bound(self.limits, self.w_max))
         if self.method == "robust":
             check_discrete_time_condition(self.limits, self.dt, self.w_max)
@@ -151,9 +151,7 @@ class TaskSpaceQPParams:
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd", "postural_weight"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} = {value} must be finite and >= 0")
+            check_positive(name, getattr(self, name), allow_zero=True)
 
 
 class TaskSpaceViabilityQP(LeafSystem):
