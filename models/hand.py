@@ -42,6 +42,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, PlanarJoint
 from robust_dexterity.models import MODELS_DIR, make_parser, package_url
+from robust_dexterity.models.checks import check_finite, check_positive, check_range
 
 # Operating points of the paper, SI units (Sec. IV-B and IV-D).
 Q_EQ = np.array([0.9250, 1.1170, 0.9250, 1.0647])  # rad, IC1 = design equilibrium
@@ -70,6 +71,10 @@ def _unit(angle: float) -> np.ndarray:
     return np.array([math.cos(angle), math.sin(angle)])
 
 
+def _check_mount_tilt(name: str, value: float) -> float:
+    return check_range(name, value, -math.pi / 2, math.pi / 2, "rad", open_low=True, open_high=True)
+
+
 def solve_finger_geometry(
     fingertip_radius: float = FINGERTIP_RADIUS,
     r0: float = R0,
@@ -84,10 +89,8 @@ def solve_finger_geometry(
     (2 coordinates x 2 grasps). Raises ValueError naming the tilt if the solution has a
     non-positive length (the grasps are then unreachable with that tilt).
     """
-    if not (0.0 <= fingertip_radius < r0):
-        raise ValueError(f"fingertip_radius={fingertip_radius!r} m must lie in [0, r0={r0})")
-    if not (math.isfinite(mount_tilt) and abs(mount_tilt) < math.pi / 2):
-        raise ValueError(f"mount_tilt={mount_tilt!r} rad must be finite and within (-pi/2, pi/2)")
+    check_range("fingertip_radius", fingertip_radius, 0.0, r0, "m", open_high=True)  # [0, r0)
+    _check_mount_tilt("mount_tilt", mount_tilt)
     mirror = np.diag([-1.0, 1.0])
     solutions = []
     for finger in range(2):
@@ -176,35 +179,27 @@ class HandGeometry:
     gravity_in_plane: float = 0.0
 
     def __post_init__(self):
-        lengths = (*self.finger1_links, *self.finger2_links)
-        scalars = {
-            "fingertip_radius": self.fingertip_radius,
-            "link_mass_per_length": self.link_mass_per_length,
-            "r0": self.r0,
-            "object_height": self.object_height,
-            "object_mass": self.object_mass,
-            "friction": self.friction,
-            "gravity_in_plane": self.gravity_in_plane,
-            "mount_tilt": self.mount_tilt,
-        }
-        for name, value in {**scalars, "link length": min(lengths)}.items():
-            if not math.isfinite(value):
-                raise ValueError(f"HandGeometry.{name}={value!r} must be finite")
-        if min(lengths) <= 0.0:
-            raise ValueError(f"HandGeometry link lengths {lengths} must all be positive")
-        for name in ("link_mass_per_length", "r0", "object_height", "object_mass"):
-            if scalars[name] <= 0.0:
-                raise ValueError(f"HandGeometry.{name}={scalars[name]!r} must be positive")
-        if not (0.0 <= self.fingertip_radius < self.r0):
-            raise ValueError(
-                f"HandGeometry.fingertip_radius={self.fingertip_radius!r} must lie in [0, r0)"
-            )
-        if self.friction < 0.0:
-            raise ValueError(f"HandGeometry.friction={self.friction!r} must be >= 0")
-        if abs(self.mount_tilt) >= math.pi / 2:
-            raise ValueError(
-                f"HandGeometry.mount_tilt={self.mount_tilt!r} rad must lie in (-pi/2, pi/2)"
-            )
+        for finger in ("finger1_links", "finger2_links"):
+            for i, length in enumerate(getattr(self, finger)):
+                check_positive(f"HandGeometry.{finger}[{i}]", length, "m")
+        for name, unit in (
+            ("link_mass_per_length", "kg/m"),
+            ("r0", "m"),
+            ("object_height", "m"),
+            ("object_mass", "kg"),
+        ):
+            check_positive(f"HandGeometry.{name}", getattr(self, name), unit)
+        check_range(  # [0, r0)
+            "HandGeometry.fingertip_radius",
+            self.fingertip_radius,
+            0.0,
+            self.r0,
+            "m",
+            open_high=True,
+        )
+        check_positive("HandGeometry.friction", self.friction, allow_zero=True)
+        check_finite("HandGeometry.gravity_in_plane", self.gravity_in_plane, "m/s^2")
+        _check_mount_tilt("HandGeometry.mount_tilt", self.mount_tilt)
 
     @classmethod
     def solved(

@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+from robust_dexterity.models.checks import check_range
 
 _NS = "http://www.collada.org/2005/11/COLLADASchema"
 _Q = f"{{{_NS}}}"
@@ -124,8 +125,7 @@ def _simplify_mesh(mesh, cell_fraction: float) -> None:
 
 def simplify_dae(text: str, cell_fraction: float = 0.01) -> str:
     """The DAE document ``text`` with every mesh simplified (see the module docstring)."""
-    if not 0.0 < cell_fraction < 1.0:
-        raise ValueError(f"cell_fraction={cell_fraction!r} must lie in (0, 1)")
+    check_range("cell_fraction", cell_fraction, 0.0, 1.0, open_low=True, open_high=True)
     ET.register_namespace("", _NS)
     root = ET.fromstring(text)
     for mesh in root.iter(f"{_Q}mesh"):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.tree import RevoluteJoint, RotationalInertia, SpatialInertia
 from robust_dexterity.models import make_parser, package_url
+from robust_dexterity.models.checks import check_positive
 
 DOUBLE_PENDULUM_SDF = "double_pendulum.sdf"
 
@@ -22,10 +23,9 @@ def add_simple_pendulum(
     """A point mass ``mass`` at ``length`` below a revolute joint about y, with an actuator of
     effort limit ``torque_limit``; returns the joint. ``M(q) = m l^2`` exactly (no rotational
     inertia), as in eq. (3.14)."""
-    if mass <= 0.0 or length <= 0.0 or torque_limit <= 0.0:
-        raise ValueError(
-            f"mass, length and torque_limit must be positive; got {mass}, {length}, {torque_limit}"
-        )
+    check_positive("mass", mass, "kg")
+    check_positive("length", length, "m")
+    check_positive("torque_limit", torque_limit, "N m")
     inertia = SpatialInertia.MakeFromCentralInertia(
         mass, np.array([0.0, 0.0, -length]), RotationalInertia(0.0, 0.0, 0.0)
     )
