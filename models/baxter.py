@@ -32,6 +32,7 @@ import yaml
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, Joint, JointActuator, ModelInstanceIndex
 from robust_dexterity.models import MODELS_DIR, example_robot_data_dir, make_parser
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.mesh_simplify import simplified_copy
 from robust_dexterity.models.urdf_cleanup import UrdfCleanup, clean_urdf, read_urdf_limits
 
@@ -136,10 +137,12 @@ def load_acceleration_limits(path: Path = LIMITS_YAML) -> AccelerationLimits:
     missing = [s for s in ARM_JOINT_SUFFIXES if s not in per_suffix]
     if missing:
         raise ValueError(f"{path}: acceleration_limits lacks joints {missing}")
-    values = np.array([float(per_suffix[s]) for s in ARM_JOINT_SUFFIXES])
-    bad = [(s, v) for s, v in zip(ARM_JOINT_SUFFIXES, values, strict=True) if not v > 0]
-    if bad or not np.all(np.isfinite(values)):
-        raise ValueError(f"{path}: acceleration limits must be finite and > 0, got {bad or values}")
+    values = np.array(
+        [
+            check_positive(f"{path}: acceleration limit {s}", per_suffix[s], "rad/s^2")
+            for s in ARM_JOINT_SUFFIXES
+        ]
+    )
     return AccelerationLimits(np.tile(values, len(ARM_SIDES)), str(data.get("source", "")))
 
 

@@ -19,11 +19,9 @@ def _unit(unit: str) -> str:
 def _show(value) -> str:
     """``value`` as the user would type it: a numpy scalar prints as its Python number, not as
     ``np.float64(...)``."""
-    if isinstance(value, numbers.Integral) and not isinstance(value, bool | int):
-        return repr(int(value))
-    if isinstance(value, numbers.Real) and not isinstance(value, int | float):
-        return repr(float(value))
-    return repr(value)
+    if type(value) in (bool, int, float) or not isinstance(value, numbers.Real):
+        return repr(value)
+    return repr(int(value) if isinstance(value, numbers.Integral) else float(value))
 
 
 def _number(name: str, value, unit: str) -> float:
