@@ -24,6 +24,10 @@ def _show(value) -> str:
     return repr(int(value) if isinstance(value, numbers.Integral) else float(value))
 
 
+def _hint(hint: str) -> str:
+    return f"; {hint}" if hint else ""
+
+
 def _number(name: str, value, unit: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} = {value!r} must be a number{_unit(unit) and ' (' + unit + ')'}")
@@ -38,12 +42,17 @@ def check_finite(name: str, value, unit: str = "") -> float:
     return x
 
 
-def check_positive(name: str, value, unit: str = "", *, allow_zero: bool = False) -> float:
-    """``value`` as a float, finite and > 0 (>= 0 with ``allow_zero``)."""
+def check_positive(
+    name: str, value, unit: str = "", *, allow_zero: bool = False, hint: str = ""
+) -> float:
+    """``value`` as a float, finite and > 0 (>= 0 with ``allow_zero``); ``hint`` (how to give a
+    good value) ends the message after a semicolon."""
     x = _number(name, value, unit)
     if not (math.isfinite(x) and (x >= 0.0 if allow_zero else x > 0.0)):
         bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} = {_show(value)}{_unit(unit)} must be finite and {bound}")
+        raise ValueError(
+            f"{name} = {_show(value)}{_unit(unit)} must be finite and {bound}{_hint(hint)}"
+        )
     return x
 
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from mpmath import iv
 from pydrake.multibody.plant import MultibodyPlant
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.pendulums import add_simple_pendulum
 from robust_dexterity.synthesis.intervals import (
     Interval,
@@ -78,9 +79,13 @@ class PendulumParameters:
     gravity: float = GRAVITY
 
     def __post_init__(self) -> None:
-        for name in ("mass", "length", "torque_limit", "gravity"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} = {getattr(self, name)} must be > 0")
+        for name, unit in (
+            ("mass", "kg"),
+            ("length", "m"),
+            ("torque_limit", "N m"),
+            ("gravity", "m/s^2"),
+        ):
+            check_positive(name, getattr(self, name), unit)
         if not self.q_min < self.q_max:
             raise ValueError(f"need q_min < q_max; got [{self.q_min}, {self.q_max}]")
         if not (self.v_min <= 0.0 < self.v_max):
@@ -585,9 +590,10 @@ def gilbert_tan_kernel(
     on the sampled positions (finite determination), with the last state required at rest so
     every ``O_t`` is viable (stopping sets grow monotonically to the kernel).
     """
-    q_lim, v_lim, a_lim = (float(x) for x in limits)
-    if min(q_lim, v_lim, a_lim, dt) <= 0.0:
-        raise ValueError(f"limits and dt must be positive; got {limits}, dt = {dt}")
+    q_lim, v_lim, a_lim = (
+        check_positive(f"{name} limit", x) for name, x in zip("qva", limits, strict=True)
+    )
+    check_positive("dt", dt, "s")
     start = time.perf_counter()
     q_grid = np.linspace(-q_lim, q_lim, num_points)
     previous = None

@@ -136,9 +136,7 @@ class ObjectPDStandIn(LeafSystem):
         if self._kp.shape != (3,) or self._kd.shape != (3,) or self._ki.shape != (3,):
             raise ValueError(f"kp, kd, ki need 3 entries each: {gains.kp}, {gains.kd}, {gains.ki}")
         self._period = float(period)
-        self._squeeze = float(gains.squeeze)
-        if not self._squeeze > 0.0:
-            raise ValueError(f"squeeze = {gains.squeeze} N must be > 0 to hold the object")
+        self._squeeze = check_positive("squeeze", gains.squeeze, "N")  # it holds the object
         nq = plant.num_positions()
         self._nq = nq
         self._finger_q = np.array([j.position_start() for j in hand.finger_joints])

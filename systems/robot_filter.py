@@ -150,11 +150,11 @@ def robot_joints(
             vel = min(
                 float(joint.velocity_upper_limits()[0]), -float(joint.velocity_lower_limits()[0])
             )
-        if not (math.isfinite(vel) and vel > 0.0):
-            raise ValueError(
-                f"joint {joint.name()!r} has no usable velocity limit ({vel}); give one as "
-                f"velocity_limits={{{joint.name()!r}: v_max}} (rad/s or m/s)"
-            )
+        check_positive(
+            f"joint {joint.name()!r}: velocity limit",
+            vel,
+            hint=f"give one as velocity_limits={{{joint.name()!r}: v_max}} (rad/s or m/s)",
+        )
         q_min.append(lo)
         q_max.append(hi)
         v_max.append(vel)

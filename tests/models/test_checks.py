@@ -45,3 +45,11 @@ def test_bad_values_give_one_line_naming_the_value(call, message):
     with pytest.raises(ValueError) as info:
         call()
     assert str(info.value) == message
+
+
+def test_a_hint_ends_the_message():
+    with pytest.raises(ValueError) as info:
+        check_positive("v_max", 0.0, "rad/s", hint="give one as velocity_limits={'j': v_max}")
+    assert str(info.value) == (
+        "v_max = 0.0 rad/s must be finite and > 0; give one as velocity_limits={'j': v_max}"
+    )
