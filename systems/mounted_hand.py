@@ -29,15 +29,9 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import HandGeometry, HandHandles
 from robust_dexterity.synthesis.hand_dynamics import control_torques
-
-
-def _check_period(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} = {value} must be a finite positive period (s)")
-    return value
 
 
 class ArmComputedTorque(LeafSystem):
@@ -71,7 +65,9 @@ class ArmComputedTorque(LeafSystem):
         self._disturbance_port = self.DeclareVectorInputPort("disturbance", n)
         self._sample = self.DeclareDiscreteState(n * n + n)  # M[arm, arm] row-major, bias[arm]
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period("torque period", period), offset_sec=0.0, update=self._update
+            period_sec=check_positive("torque period", period, "s"),
+            offset_sec=0.0,
+            update=self._update,
         )
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclareVectorOutputPort("arm_actuation", n, self._calc_actuation)
@@ -140,9 +136,7 @@ class ObjectPDStandIn(LeafSystem):
         if self._kp.shape != (3,) or self._kd.shape != (3,) or self._ki.shape != (3,):
             raise ValueError(f"kp, kd, ki need 3 entries each: {gains.kp}, {gains.kd}, {gains.ki}")
         self._period = float(period)
-        self._squeeze = float(gains.squeeze)
-        if not self._squeeze > 0.0:
-            raise ValueError(f"squeeze = {gains.squeeze} N must be > 0 to hold the object")
+        self._squeeze = check_positive("squeeze", gains.squeeze, "N")  # it holds the object
         nq = plant.num_positions()
         self._nq = nq
         self._finger_q = np.array([j.position_start() for j in hand.finger_joints])
@@ -155,7 +149,7 @@ class ObjectPDStandIn(LeafSystem):
         self._torque = self.DeclareDiscreteState(4)
         self._integral = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=_check_period("hand control period", period),
+            period_sec=check_positive("hand control period", period, "s"),
             offset_sec=0.0,
             update=self._update,
         )
