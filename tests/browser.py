@@ -58,9 +58,17 @@ def _run(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
 
 
 def screenshot(
-    html: Path, png: Path, *, size=(1000, 700), budget_ms: int = 8000, timeout_s: float = 120
+    html: Path,
+    png: Path,
+    *,
+    size=(1000, 700),
+    budget_ms: int = 8000,
+    timeout_s: float = 120,
+    wall_ms: int | None = None,
 ) -> Path:
-    """Renders ``html`` (a local file) and writes a PNG screenshot."""
+    """Renders ``html`` (a local file) and writes a PNG screenshot: after ``budget_ms`` of virtual
+    time, or after ``wall_ms`` of wall-clock time when given (a replay streaming megabytes of
+    meshes can keep Chromium's virtual clock from ever reaching its budget)."""
     html = Path(html).resolve()
     if not html.is_file():
         raise FileNotFoundError(f"no HTML file at {html}")
@@ -69,7 +77,7 @@ def screenshot(
     result = _run(
         [
             f"--window-size={size[0]},{size[1]}",
-            f"--virtual-time-budget={budget_ms}",
+            f"--timeout={wall_ms}" if wall_ms is not None else f"--virtual-time-budget={budget_ms}",
             f"--screenshot={png}",
             html.as_uri(),
         ],

@@ -40,6 +40,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import (
     PAPER_MOVE,
     Q_EQ,
@@ -99,15 +100,10 @@ class ClosedLoopConfig:
             raise ValueError(f"ic={self.ic!r}; valid initial conditions: 1, 2 (paper Sec. IV-D)")
         check_delta(self.delta)
         for name in ("duration", "move_duration", "log_period"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"ClosedLoopConfig.{name}={value!r} must be positive")
+            check_positive(f"ClosedLoopConfig.{name}", getattr(self, name), "s")
         # The fingertip contact needs SAP's discrete solver; a continuous plant is unusably slow.
-        step = self.plant.time_step
-        if not (math.isfinite(step) and step > 0):
-            raise ValueError(f"ClosedLoopConfig.plant.time_step={step!r} s must be positive")
-        if not (math.isfinite(self.move_start) and self.move_start >= 0):
-            raise ValueError(f"move_start={self.move_start!r} s must be >= 0")
+        check_positive("ClosedLoopConfig.plant.time_step", self.plant.time_step, "s")
+        check_positive("ClosedLoopConfig.move_start", self.move_start, "s", allow_zero=True)
         move = np.asarray(self.move, dtype=float)
         if move.shape != (3,) or not np.isfinite(move).all():
             raise ValueError(f"move={self.move!r} must be 3 finite numbers (m, m, rad)")

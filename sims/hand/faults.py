@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import DiscreteTimeDelay, Saturation, ZeroOrderHold
-from robust_dexterity.models.checks import check_count, check_positive
+from robust_dexterity.models.checks import check_count, check_finite, check_positive
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
@@ -71,8 +71,7 @@ class EncoderNoise(LeafSystem):
 
     def __init__(self, std: float, period: float, duration: float, seed: int):
         super().__init__()
-        if not (math.isfinite(std) and std >= 0):
-            raise ValueError(f"encoder noise std = {std!r} rad must be >= 0")
+        check_positive("encoder noise std", std, "rad", allow_zero=True)
         ticks = math.ceil(duration / period) + 2
         rng = np.random.default_rng(np.random.SeedSequence(seed))
         self._noise = np.hstack([std * rng.standard_normal((ticks, 4)), np.zeros((ticks, 4))])
@@ -96,9 +95,7 @@ class LoopFault:
     def __post_init__(self) -> None:
         if self.kind not in (*FAULTS, "none"):
             raise ValueError(f"fault = {self.kind!r}; valid: {', '.join(FAULTS)}")
-        level = float(self.level)
-        if not math.isfinite(level):
-            raise ValueError(f"{self.kind} level = {self.level!r} must be finite")
+        level = check_finite(f"{self.kind} level", self.level)
         if self.kind == "delay" and (level != int(level) or level < 0):
             raise ValueError(f"delay = {self.level!r} must be a whole number of ticks >= 0")
         if self.kind in ("noise", "saturation") and level < 0:

@@ -41,6 +41,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from robust_dexterity.models import baxter
+from robust_dexterity.models.checks import check_positive, check_range
 from robust_dexterity.sims.viability.arm import DisturbanceParams
 from robust_dexterity.synthesis.viability import (
     METHODS,
@@ -111,22 +112,17 @@ class PlayArmParams:
     record_seconds: float = 12.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.record_seconds) and self.record_seconds > 0):
-            raise ValueError(f"record_seconds={self.record_seconds!r} s must be positive")
+        check_positive("record_seconds", self.record_seconds, "s")
         if self.robot not in ROBOTS:
             raise ValueError(f"robot={self.robot!r}; valid: {', '.join(ROBOTS)}")
         if self.method not in METHODS:
             raise ValueError(f"method={self.method!r}; valid: {', '.join(METHODS)}")
-        if not (math.isfinite(self.level) and LEVEL_RANGE[0] <= self.level <= LEVEL_RANGE[1]):
-            raise ValueError(f"level={self.level!r}; valid: {LEVEL_RANGE}")
-        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration={self.duration!r} s must be positive (or None)")
+        check_range("level", self.level, *LEVEL_RANGE)
+        if self.duration is not None:
+            check_positive("duration", self.duration, "s", hint="or None: until Ctrl-C")
         for name in ("dt", "poll_period", "warning_fraction"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r} must be positive")
-        if not (math.isfinite(self.realtime_rate) and self.realtime_rate >= 0):
-            raise ValueError(f"realtime_rate={self.realtime_rate!r} must be >= 0")
+            check_positive(name, getattr(self, name))
+        check_positive("realtime_rate", self.realtime_rate, allow_zero=True)
         ratio = self.poll_period / self.dt
         if not math.isclose(ratio, round(ratio), rel_tol=1e-9):
             raise ValueError(f"poll_period={self.poll_period} must be a multiple of dt={self.dt}")

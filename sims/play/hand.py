@@ -41,6 +41,7 @@ from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
+from robust_dexterity.models.checks import check_positive, check_range
 from robust_dexterity.models.hand import add_hand_and_object, set_hand_state
 from robust_dexterity.sims.hand.closed_loop import (
     DIVERGED_DISTANCE,
@@ -98,8 +99,7 @@ class PlayHandParams:
     record_seconds: float = 12.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.record_seconds) and self.record_seconds > 0):
-            raise ValueError(f"record_seconds={self.record_seconds!r} s must be positive")
+        check_positive("record_seconds", self.record_seconds, "s")
         if self.ic not in INITIAL_CONDITIONS:
             raise ValueError(f"ic={self.ic!r}; valid initial conditions: 1, 2")
         check_delta(self.delta_mm * 1e-3, name="delta (mm -> m)")
@@ -110,18 +110,13 @@ class PlayHandParams:
         if not isinstance(self.region, DRegion):
             raise ValueError(f"region must be a DRegion, got {type(self.region).__name__}")
         lo, hi = SQUEEZE_RANGE
-        if not (math.isfinite(self.squeeze) and lo <= self.squeeze <= hi):
-            raise ValueError(f"squeeze={self.squeeze!r} N; valid: [{lo}, {hi}] N")
-        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration={self.duration!r} s must be positive (or None: forever)")
-        if not (math.isfinite(self.realtime_rate) and self.realtime_rate >= 0):
-            raise ValueError(f"realtime_rate={self.realtime_rate!r} must be >= 0")
+        check_range("squeeze", self.squeeze, lo, hi, "N")
+        if self.duration is not None:
+            check_positive("duration", self.duration, "s", hint="or None: until Ctrl-C")
+        check_positive("realtime_rate", self.realtime_rate, allow_zero=True)
         for name in ("poll_period", "target_time_constant", "force_scale"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r} must be positive")
-        if not (math.isfinite(self.debounce) and self.debounce >= 0):
-            raise ValueError(f"debounce={self.debounce!r} s must be >= 0")
+            check_positive(name, getattr(self, name))
+        check_positive("debounce", self.debounce, "s", allow_zero=True)
 
 
 class SliderReference(LeafSystem):

@@ -32,14 +32,13 @@ gap between the real and the ideal acceleration (reported per run as the coverin
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from robust_dexterity.models import baxter
-from robust_dexterity.models.checks import check_count
+from robust_dexterity.models.checks import check_count, check_positive
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
 from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
 from robust_dexterity.synthesis.viability import (
@@ -83,8 +82,7 @@ class CampaignRobot:
             )
         w = np.broadcast_to(np.asarray(self.w_max, dtype=float), (self.limits.n_joints,))
         object.__setattr__(self, "w_max", np.array(w))
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"{self.name}: dt = {self.dt} must be > 0")
+        check_positive(f"{self.name}: dt", self.dt, "s")
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
             raise ValueError(f"{self.name}: steps = {self.steps!r} must be a positive integer")
         # The guarantee's premise: the discrete-time condition holds (raises, naming the joint).

@@ -30,6 +30,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, ConstantValueSource, LogVectorOutput
 from robust_dexterity.models import make_parser, robots
+from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.urdf_cleanup import clean_urdf
 from robust_dexterity.sims.command import Command, add_flag, run_study_command
 from robust_dexterity.sims.common import write_json
@@ -93,9 +94,7 @@ class RobotStudyParams:
         if self.disturbance not in DISTURBANCES:
             raise ValueError(f"disturbance = {self.disturbance!r}; valid: {DISTURBANCES}")
         for name in ("dt", "duration", "kp", "servo_period", "plant_time_step", "derived_cap"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} = {value} must be finite and > 0")
+            check_positive(name, getattr(self, name))
         if not 0.0 <= self.w_ratio < 1.0:
             raise ValueError(f"w_ratio = {self.w_ratio} must be in [0, 1)")
         if not 0.0 <= self.injected_fraction <= 1.0:

@@ -213,7 +213,7 @@ def test_closed_loop_runs_on_drakes_configs_and_the_models_contact_material():
         props = inspector.GetProximityProperties(geometry_id)
         assert props.GetProperty("material", "point_contact_stiffness") == 2.5e4
         assert props.GetProperty("material", "relaxation_time") == 0.02
-    with pytest.raises(ValueError, match=r"plant\.time_step=0\.0"):
+    with pytest.raises(ValueError, match=r"plant\.time_step = 0\.0"):
         ClosedLoopConfig(plant=MultibodyPlantConfig(time_step=0.0))
 
 

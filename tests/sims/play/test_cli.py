@@ -33,7 +33,7 @@ def test_play_arm_records_a_small_replay(tmp_path, capsys):
     if browser.find_chromium() is not None or os.environ.get("CI"):
         empty = tmp_path / "empty.html"
         empty.write_text("<html><body style='margin:0;background:#fff'></body></html>")
-        shot = browser.screenshot(replay, tmp_path / "replay.png", budget_ms=15000)
+        shot = browser.screenshot(replay, tmp_path / "replay.png", wall_ms=20000)
         blank = browser.screenshot(empty, tmp_path / "blank.png")
         assert browser.changed_pixel_fraction(shot, blank) > 0.05
 
