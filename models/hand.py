@@ -336,15 +336,18 @@ class ContactMaterial:
     hunt_crossley_dissipation: float | None = None
 
     def __post_init__(self):
-        stiffness = self.point_contact_stiffness
-        if not (math.isfinite(stiffness) and stiffness > 0):
-            raise ValueError(
-                f"ContactMaterial.point_contact_stiffness={stiffness!r} N/m must be positive"
-            )
+        check_positive(
+            "ContactMaterial.point_contact_stiffness", self.point_contact_stiffness, "N/m"
+        )
         for name in ("relaxation_time", "hunt_crossley_dissipation"):
             value = getattr(self, name)
-            if value is not None and not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"ContactMaterial.{name}={value!r} must be >= 0 (or None)")
+            if value is not None:
+                check_positive(
+                    f"ContactMaterial.{name}",
+                    value,
+                    allow_zero=True,
+                    hint="or None: Drake's default",
+                )
 
 
 # The static models/hand/*.sdf carry this material (the closed loop's, docs/closed_loop.md).
@@ -542,8 +545,7 @@ def add_hand_and_object(
     to (0, -g, 0) (the whole plant: A.3 with gravity in the hand plane).
     Call before ``plant.Finalize()``.
     """
-    if not math.isfinite(contact_offset) or contact_offset < 0.0:
-        raise ValueError(f"contact_offset={contact_offset!r} m must be finite and >= 0")
+    check_positive("contact_offset", contact_offset, "m", allow_zero=True)
     palm = plant.world_frame() if parent_frame is None else parent_frame
     if geometry.gravity_in_plane != 0.0 and parent_frame is not None:
         raise ValueError(

@@ -76,6 +76,20 @@ def add_flag(parser, flag: str, path: str, *, to_params: Callable | None = None,
     specs[path] = (flag, to_params)
 
 
+def add_campaign_flags(parser) -> None:
+    """``--workers``, ``--scheduler``, ``--seed``: the flags of every campaign on the process pool
+    or a Dask cluster (params fields ``workers``, ``scheduler``, ``seed``)."""
+    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
+    add_flag(
+        parser,
+        "--scheduler",
+        "scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler ADDRESS (e.g. tcp://host:8786)",
+    )
+    add_flag(parser, "--seed", "seed", type=int, help="campaign seed (0)")
+
+
 def add_shared_flags(parser: argparse.ArgumentParser, command: Command) -> None:
     """``--out``, ``--json``, ``--meshcat``, ``--no-hold``, ``--config``, ``--set``: every command."""
     shared = parser.add_argument_group("shared by every command")

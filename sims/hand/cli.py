@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 from robust_dexterity.models.hand import Q_EQ, XO_EQ, set_hand_state
-from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.command import Command, add_campaign_flags, add_flag, run_study_command
 from robust_dexterity.sims.common import print_json
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.faults import FAULTS_COMMAND
@@ -230,15 +230,7 @@ def _register_figures(parser) -> None:
 def _register_montecarlo(parser) -> None:
     _add_synthesis_flags(parser)
     add_flag(parser, "--runs", "runs", type=int, help="draws of (delta, x_o0) (20)")
-    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
-    add_flag(
-        parser,
-        "--scheduler",
-        "scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler ADDRESS (e.g. tcp://host:8786)",
-    )
-    add_flag(parser, "--seed", "seed", type=int, help="campaign seed (0)")
+    add_campaign_flags(parser)
     add_flag(parser, "--duration", "duration", type=float, help="seconds (4)")
     add_flag(
         parser,

@@ -35,7 +35,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import DiscreteTimeDelay, Saturation, ZeroOrderHold
 from robust_dexterity.models.checks import check_count, check_finite, check_positive
-from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.command import Command, add_campaign_flags, add_flag, run_study_command
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import clopper_pearson as montecarlo_clopper_pearson
@@ -477,15 +477,7 @@ def _register(parser) -> None:
         help="gain (delta: C^Delta, the scenario controller over the Delta grid)",
     )
     add_flag(parser, "--duration", "duration", type=float, help="seconds (4)")
-    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
-    add_flag(
-        parser,
-        "--scheduler",
-        "scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler ADDRESS (e.g. tcp://host:8786)",
-    )
-    add_flag(parser, "--seed", "seed", type=int, help="campaign seed (0)")
+    add_campaign_flags(parser)
     add_flag(
         parser,
         "--no-bisect",

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from robust_dexterity.models import baxter
 from robust_dexterity.models.checks import check_count, check_positive
-from robust_dexterity.sims.command import Command, add_flag, run_study_command
+from robust_dexterity.sims.command import Command, add_campaign_flags, add_flag, run_study_command
 from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
 from robust_dexterity.synthesis.viability import (
     METHODS,
@@ -551,15 +551,7 @@ def _register(parser) -> None:
         type=int,
         help="real-plant (Drake) episodes per robot that has one (8; 0: none)",
     )
-    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
-    add_flag(
-        parser,
-        "--scheduler",
-        "scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler ADDRESS (e.g. tcp://host:8786)",
-    )
-    add_flag(parser, "--seed", "seed", type=int, help="campaign seed (0)")
+    add_campaign_flags(parser)
 
 
 CAMPAIGN_COMMAND = Command(

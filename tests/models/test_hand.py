@@ -284,9 +284,9 @@ def test_contact_material_is_written_into_every_hand_geometry():
 
 
 def test_bad_contact_material_is_refused():
-    with pytest.raises(ValueError, match=r"point_contact_stiffness=-1\.0"):
+    with pytest.raises(ValueError, match=r"point_contact_stiffness = -1\.0"):
         ContactMaterial(point_contact_stiffness=-1.0)
-    with pytest.raises(ValueError, match="relaxation_time=nan"):
+    with pytest.raises(ValueError, match="relaxation_time = nan"):
         ContactMaterial(relaxation_time=float("nan"))
-    with pytest.raises(ValueError, match=r"hunt_crossley_dissipation=-0\.1"):
+    with pytest.raises(ValueError, match=r"hunt_crossley_dissipation = -0\.1"):
         ContactMaterial(hunt_crossley_dissipation=-0.1)
