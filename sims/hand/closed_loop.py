@@ -163,6 +163,25 @@ class ClosedLoopHandles:
     applied_torque_log: VectorLogSink | None = None
 
 
+def add_hand_plant(builder, config: ClosedLoopConfig):
+    """The hand-object plant of ``config`` (Drake's config, the contact material in the model),
+    finalized, and ``hand_state``: a MatrixGain picking [q1..q4, v1..v4] out of its state.
+    Returns (plant, scene_graph, hand handles, hand_state)."""
+    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
+    hand = add_hand_and_object(plant, config.geometry, material=config.contact)
+    plant.Finalize()
+
+    # hand_state = [q1..q4, v1..v4] picked out of the plant state.
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    select = np.zeros((8, nq + nv))
+    for k, joint in enumerate(hand.finger_joints):
+        select[k, joint.position_start()] = 1.0
+        select[4 + k, nq + joint.velocity_start()] = 1.0
+    hand_state = builder.AddNamedSystem("hand_state", MatrixGain(select))
+    builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
+    return plant, scene_graph, hand, hand_state
+
+
 def build_closed_loop(
     config: ClosedLoopConfig,
     params: ObjectControllerParams,
@@ -179,18 +198,7 @@ def build_closed_loop(
     port`` adding systems between the measured hand state [q, v] (8) and the controller, or between
     the controller's joint torque (4) and the plant; both ends are then logged."""
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
-    hand = add_hand_and_object(plant, config.geometry, material=config.contact)
-    plant.Finalize()
-
-    # hand_state = [q1..q4, v1..v4] picked out of the plant state.
-    nq, nv = plant.num_positions(), plant.num_velocities()
-    select = np.zeros((8, nq + nv))
-    for k, joint in enumerate(hand.finger_joints):
-        select[k, joint.position_start()] = 1.0
-        select[4 + k, nq + joint.velocity_start()] = 1.0
-    hand_state = builder.AddNamedSystem("hand_state", MatrixGain(select))
-    builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
+    plant, scene_graph, hand, hand_state = add_hand_plant(builder, config)
 
     controller = builder.AddNamedSystem(
         "controller", ObjectStateFeedback(params, reference_law=reference_law)
@@ -211,7 +219,8 @@ def build_closed_loop(
         builder.Connect(pose_only.get_output_port(), controller.GetInputPort("reference"))
     if params.use_object_sensor:
         start_q, start_v = hand.object_joint.position_start(), hand.object_joint.velocity_start()
-        pick = np.zeros((6, nq + nv))
+        nq = plant.num_positions()
+        pick = np.zeros((6, nq + plant.num_velocities()))
         pick[0:3, start_q : start_q + 3] = np.eye(3)
         pick[3:6, nq + start_v : nq + start_v + 3] = np.eye(3)
         sensor = builder.AddNamedSystem("object_sensor", MatrixGain(pick))

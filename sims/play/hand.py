@@ -37,16 +37,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba
-from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 from robust_dexterity.models.checks import check_positive, check_range
-from robust_dexterity.models.hand import add_hand_and_object, set_hand_state
+from robust_dexterity.models.hand import set_hand_state
 from robust_dexterity.sims.hand.closed_loop import (
     DIVERGED_DISTANCE,
     INITIAL_CONDITIONS,
     ClosedLoopConfig,
+    add_hand_plant,
 )
 from robust_dexterity.sims.hand.gains import nominal_gain
 from robust_dexterity.sims.play.resynth import (
@@ -229,17 +229,7 @@ def build_play_hand(params: PlayHandParams, meshcat) -> tuple[object, PlayHandHa
     """The live closed loop: plant + scene graph, slider reference, live-gain controller, Meshcat."""
     config = ClosedLoopConfig(ic=params.ic, delta=params.delta_mm * 1e-3)
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
-    hand = add_hand_and_object(plant, config.geometry, material=config.contact)
-    plant.Finalize()
-
-    nq, nv = plant.num_positions(), plant.num_velocities()
-    select = np.zeros((8, nq + nv))
-    for k, joint in enumerate(hand.finger_joints):
-        select[k, joint.position_start()] = 1.0
-        select[4 + k, nq + joint.velocity_start()] = 1.0
-    hand_state = builder.AddNamedSystem("hand_state", MatrixGain(select))
-    builder.Connect(plant.get_state_output_port(), hand_state.get_input_port())
+    plant, scene_graph, hand, hand_state = add_hand_plant(builder, config)
 
     controller = builder.AddNamedSystem(
         "controller",
