@@ -86,3 +86,5 @@ def test_bad_parameters_fail_before_any_work():
         play.PlayArmParams(level=1.5)
     with pytest.raises(ValueError, match="robot"):
         play.PlayArmParams(robot="r2d2")
+    with pytest.raises(ValueError, match=r"record_seconds = 0 s must be finite and > 0"):
+        play.PlayArmParams(record_seconds=0)
