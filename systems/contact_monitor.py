@@ -9,7 +9,8 @@ and (f_x, f_y) the force on the object in world coordinates.
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 from pydrake.common.value import Value
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import LeafSystem
@@ -28,12 +29,14 @@ class FingertipContactMonitor(LeafSystem):
         self.DeclareVectorOutputPort("contact", FIELDS_PER_CONTACT * len(self._tips), self._calc)
 
     def _calc(self, context, output):
+        # Plain floats, not small numpy arrays: this runs every logged tick, and numpy's per-call
+        # overhead on 3-vectors was 5x the cost of reading the contact results themselves.
         results = self._results.Eval(context)
-        force = np.zeros((len(self._tips), 2))  # normal, tangential (per contact, summed vectors)
-        normal_vec = [np.zeros(3) for _ in self._tips]
-        total = [np.zeros(3) for _ in self._tips]
-        slip = np.zeros(len(self._tips))
-        touching = np.zeros(len(self._tips))
+        n_tips = len(self._tips)
+        total = [[0.0, 0.0, 0.0] for _ in range(n_tips)]  # force on the object, world
+        normal = [[0.0, 0.0, 0.0] for _ in range(n_tips)]  # summed contact normals
+        slip = [0.0] * n_tips
+        touching = [0.0] * n_tips
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
             a, b = info.bodyA_index(), info.bodyB_index()
@@ -44,16 +47,23 @@ class FingertipContactMonitor(LeafSystem):
                 continue
             i = self._tips.index(tip)
             # contact_force acts on body B; we want the force on the object.
-            f_object = info.contact_force() if b == self._object else -info.contact_force()
-            total[i] = total[i] + f_object
-            normal_vec[i] = normal_vec[i] + info.point_pair().nhat_BA_W
+            sign = 1.0 if b == self._object else -1.0
+            force = info.contact_force()
+            nhat = info.point_pair().nhat_BA_W
+            for axis in range(3):
+                total[i][axis] += sign * force[axis]
+                normal[i][axis] += nhat[axis]
             slip[i] = max(slip[i], info.slip_speed())
             touching[i] = 1.0
-        for i in range(len(self._tips)):
+        values = []
+        for i in range(n_tips):
+            f_n = f_t = 0.0
             if touching[i]:
-                n = normal_vec[i] / np.linalg.norm(normal_vec[i])
-                f_n = float(total[i] @ n)
-                force[i] = abs(f_n), np.linalg.norm(total[i] - f_n * n)
-        planar = np.array([f[:2] for f in total])
-        values = np.column_stack([force, slip, touching, planar]).ravel()
+                n = normal[i]
+                length = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+                f_along = sum(total[i][axis] * n[axis] for axis in range(3)) / length
+                tangential = [total[i][axis] - f_along * n[axis] / length for axis in range(3)]
+                f_n = abs(f_along)
+                f_t = math.sqrt(sum(x * x for x in tangential))
+            values += [f_n, f_t, slip[i], touching[i], total[i][0], total[i][1]]
         output.SetFromVector(values)
