@@ -8,6 +8,8 @@ this module holds the stage table, the loop and the failure capture, nothing abo
 2. ``hand_model``: the hand's geometry, linearization and Lipschitz constants against the paper,
    its figure and a Meshcat replay of the grasps (``sims/hand/section.py``).
 3. ``hand_closed_loop``: the paper's closed-loop simulations, Figs. 2-6 (``sims/hand/section.py``).
+3b. ``hand_campaigns``: a small live Monte Carlo and faults campaign beside the recorded
+   full-size ones (``sims/hand/section.py``).
 4. ``viability_joint``: the single joint of thesis Sec. 2.4.1 (``sims/viability/section.py``).
 5. ``viability_arm``: Baxter in joint and Cartesian space on the ideal and the multibody plant
    (``sims/viability/section.py``).
@@ -35,7 +37,11 @@ from robust_dexterity.sims.arm_hand.study import ArmHandParams
 from robust_dexterity.sims.common import output_dir, write_json
 from robust_dexterity.sims.config import load_typed
 from robust_dexterity.sims.hand import section as hand_section
-from robust_dexterity.sims.hand.params import ClosedLoopParams, HandModelParams
+from robust_dexterity.sims.hand.params import (
+    CampaignsParams,
+    ClosedLoopParams,
+    HandModelParams,
+)
 from robust_dexterity.sims.kernels import section as kernels_section
 from robust_dexterity.sims.kernels.params import KernelParams
 from robust_dexterity.sims.report import Section, StageContext, Table, write_report
@@ -49,6 +55,7 @@ STAGES = (
     "synthesis",
     "hand_model",
     "hand_closed_loop",
+    "hand_campaigns",
     "viability_joint",
     "viability_arm",
     "kernels",
@@ -73,6 +80,7 @@ class DemoConfig:
     kernels: KernelParams = field(default_factory=KernelParams)
     arm_hand: ArmHandParams = field(default_factory=ArmHandParams)
     closed_loop: ClosedLoopParams = field(default_factory=ClosedLoopParams)
+    campaigns: CampaignsParams = field(default_factory=CampaignsParams)
     # The arm-hand runs with the arm still (the fixed-base baseline), next to the moving ones.
     arm_hand_baseline: bool = True
     # Scenarios of C^Xi_feas and C^Xi_opt; None: the N that Theorems 1 and 2 ask for. A smaller
@@ -101,6 +109,15 @@ def quick_config(config: DemoConfig) -> DemoConfig:
     )
     c.arm_hand = dataclasses.replace(config.arm_hand, duration=0.4)
     c.closed_loop = dataclasses.replace(config.closed_loop, duration=1.0, controllers=["nominal"])
+    c.campaigns = dataclasses.replace(
+        config.campaigns,
+        montecarlo=dataclasses.replace(
+            config.campaigns.montecarlo, runs=1, duration=1.0, controllers=["nominal"]
+        ),
+        faults=dataclasses.replace(
+            config.campaigns.faults, runs=1, duration=1.0, controller="nominal", bisect=False
+        ),
+    )
     c.synthesis_samples = 200
     c.arm_hand_baseline = False
     return c
@@ -122,6 +139,7 @@ STAGE_FUNCTIONS: dict[str, Callable[[StageContext, DemoConfig], Section]] = {
     "synthesis": lambda ctx, c: hand_section.synthesis_stage(ctx, c.synthesis_samples),
     "hand_model": lambda ctx, c: hand_section.hand_model_stage(ctx, c.hand_model),
     "hand_closed_loop": lambda ctx, c: hand_section.closed_loop_stage(ctx, c.closed_loop),
+    "hand_campaigns": lambda ctx, c: hand_section.campaigns_stage(ctx, c.campaigns),
     "viability_joint": lambda ctx, c: viability_section.joint_stage(ctx, c.single_joint),
     "viability_arm": lambda ctx, c: viability_section.arm_stage(
         ctx, c.arm_joint, c.arm_cartesian, c.viability_replays

@@ -15,7 +15,12 @@ from robust_dexterity.sims.command import Command, add_campaign_flags, add_flag,
 from robust_dexterity.sims.common import print_json
 from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
 from robust_dexterity.sims.hand.faults import FAULTS_COMMAND
-from robust_dexterity.sims.hand.figures import run_figures, stroboscopic_figure, tracking_figure
+from robust_dexterity.sims.hand.figures import (
+    montecarlo_figure,
+    run_figures,
+    stroboscopic_figure,
+    tracking_figure,
+)
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
 from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
 from robust_dexterity.sims.hand.params import (
@@ -117,7 +122,7 @@ def _montecarlo_study(params: MonteCarloParams, ctx) -> MonteCarloResult:
     synthesis = params.synthesis.synthesis()
     gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
     with interrupt_once():  # a second Ctrl-C cannot interrupt the clean-up
-        return run_monte_carlo(
+        result = run_monte_carlo(
             params.runs,
             gains,
             seed=params.seed,
@@ -125,6 +130,8 @@ def _montecarlo_study(params: MonteCarloParams, ctx) -> MonteCarloResult:
             workers=params.workers,
             scheduler=params.scheduler,
         )
+    result.figure = str(montecarlo_figure(result, ctx.out / "montecarlo.png"))
+    return result
 
 
 def _montecarlo_text(report: MonteCarloResult) -> str:

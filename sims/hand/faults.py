@@ -383,9 +383,10 @@ UNITS = {
 
 
 def format_report(result: FaultsResult) -> str:
+    interval = f"{result.confidence:.0%} CP"
     lines = [
-        f"{'fault':<11} {'level':<22} {'runs':>5} {'success':>8} {'95% CP':>16} "
-        f"{'grasp kept':>11} {'95% CP':>16}"
+        f"{'fault':<11} {'level':<22} {'runs':>5} {'success':>8} {interval:>16} "
+        f"{'grasp kept':>11} {interval:>16}"
     ]
     for kind, s in result.summary.items():
         level = ", ".join(f"{v:g}" for v in s.levels) + f" {UNITS[kind]}"
@@ -496,3 +497,29 @@ FAULTS_COMMAND = Command(
     run=_run_command,
     uses_gains=True,
 )
+
+
+def result_from_json(data: dict) -> FaultsResult:
+    """A campaign read back from its JSON (``faults.json``): the rows and bisections as written,
+    the summary recomputed from the rows by the same code (at the recorded confidence)."""
+    if data["confidence"] != CONFIDENCE:
+        raise ValueError(
+            f"faults campaign at confidence {data['confidence']}; this code reports {CONFIDENCE}"
+        )
+    rows = [FaultRun(**row) for row in data["rows"]]
+    return FaultsResult(
+        runs=data["runs"],
+        seed=data["seed"],
+        duration_s=data["duration_s"],
+        nominal_peak_torque_Nm=data["nominal_peak_torque_Nm"],
+        bisections=data["bisections"],
+        campaign_levels=CampaignLevels(**data["campaign_levels"]),
+        confidence=data["confidence"],
+        backend=data["backend"],
+        workers=data.get("workers"),
+        scheduler=data.get("scheduler"),
+        summary=summarize(rows),
+        first_failure=[FirstFailure(**b) for b in data["first_failure"]],
+        rows=rows,
+        controller=data.get("controller"),
+    )

@@ -303,3 +303,68 @@ def run_figures(
     )
     write_json(out / "closed_loop_metrics.json", summary)
     return summary
+
+
+def montecarlo_figure(result, path) -> Path:
+    """The Monte Carlo campaign (``montecarlo.run_monte_carlo``'s result): per controller and
+    initial condition, the RMS position-error distribution of the completed runs (box: quartiles,
+    whiskers 5-95 %) and the success and grasp-kept rates with their Clopper-Pearson intervals."""
+    plt = pyplot()
+    fig, (ax_rms, ax_rate) = plt.subplots(1, 2, figsize=(11, 4.2))
+    names = list(result.controllers)
+    positions, data, colors = [], [], []
+    for i, name in enumerate(names):
+        for j, ic in enumerate((1, 2)):
+            values = [
+                r.rms_position_error_mm
+                for r in result.rows
+                if r.controller == name and r.ic == ic and r.completed
+            ]
+            values = [v for v in values if v is not None and math.isfinite(v)]
+            positions.append(3 * i + j)
+            data.append(values or [math.nan])
+            colors.append(COLORS.get(name, "k"))
+    boxes = ax_rms.boxplot(
+        data, positions=positions, widths=0.8, whis=(5, 95), showfliers=True, patch_artist=True
+    )
+    for patch, color, pos in zip(boxes["boxes"], colors, positions, strict=True):
+        patch.set_facecolor(color)
+        patch.set_alpha(0.35 if pos % 3 == 0 else 0.7)
+    ax_rms.set_xticks([3 * i + 0.5 for i in range(len(names))])
+    ax_rms.set_xticklabels([LABELS.get(n, n) for n in names])
+    ax_rms.set_yscale("log")
+    ax_rms.set_ylabel("RMS position error (mm)")
+    ax_rms.set_title("RMS error (light: around IC1, dark: around IC2)")
+    ax_rms.grid(True, which="both", alpha=0.3)
+    for i, name in enumerate(names):
+        summary = result.summary[name]
+        for j, ic in enumerate((1, 2)):
+            rates = summary.by_ic[f"IC{ic}"]
+            for k, (rate, (low, high)) in enumerate(
+                (
+                    (rates.success_rate, rates.success_ci99),
+                    (rates.grasp_kept_rate, rates.grasp_kept_ci99),
+                )
+            ):
+                x = 3 * i + j + (0.2 if k else -0.2)
+                ax_rate.errorbar(
+                    x,
+                    rate,
+                    yerr=[[rate - low], [high - rate]],
+                    fmt="o" if k == 0 else "s",
+                    color=COLORS.get(name, "k"),
+                    mfc="white" if k else COLORS.get(name, "k"),
+                    capsize=3,
+                )
+    ax_rate.set_xticks([3 * i + 0.5 for i in range(len(names))])
+    ax_rate.set_xticklabels([LABELS.get(n, n) for n in names])
+    ax_rate.set_ylim(-0.02, 1.02)
+    ax_rate.set_ylabel("rate (99 % Clopper-Pearson)")
+    ax_rate.set_title("success (filled) and grasp kept (open); IC1 left, IC2 right")
+    ax_rate.grid(True, alpha=0.3)
+    fig.suptitle(
+        f"Monte Carlo: {result.runs} draws of (delta, x_o0) x {len(names)} controllers, "
+        f"{result.duration_s:g} s each"
+    )
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -67,7 +67,15 @@ def clopper_pearson(successes: int, trials: int, confidence: float = CONFIDENCE)
 
 # Ctrl-C during a campaign (``done`` of ``total`` runs finished, their rows in ``results``).
 MonteCarloInterrupted = TasksInterrupted
-__all__ = ["MonteCarloInterrupted", "default_workers", "draw_cases", "run_case", "run_monte_carlo"]
+__all__ = [
+    "MonteCarloInterrupted",
+    "default_workers",
+    "draw_cases",
+    "result_from_json",
+    "run_case",
+    "run_monte_carlo",
+    "summarize",
+]
 
 
 @dataclass(frozen=True)
@@ -160,7 +168,8 @@ def _rates(rows: list[MonteCarloRun]) -> Rates:
     return Rates(runs=n, **rates, rms_position_error_mm=stats)
 
 
-def _summarize(rows: list[MonteCarloRun], controllers) -> dict[str, ControllerSummary]:
+def summarize(rows: list[MonteCarloRun], controllers) -> dict[str, ControllerSummary]:
+    """Rates, intervals and RMS statistics per controller, overall and per IC."""
     summary = {}
     for name in controllers:
         mine = [r for r in rows if r.controller == name]
@@ -228,13 +237,32 @@ def run_monte_carlo(
         client=client,
         progress="Monte Carlo" if progress else None,
     )
-    summary = _summarize(rows, controllers)
+    summary = summarize(rows, controllers)
     return MonteCarloResult(
         runs=runs,
         seed=seed,
         duration_s=duration,
         controllers=list(controllers),
         **backend,
+        summary=summary,
+        ic2_statement=ic2_statement(summary),
+        rows=rows,
+    )
+
+
+def result_from_json(data: dict) -> MonteCarloResult:
+    """A campaign read back from its JSON (``montecarlo.json``): the rows as written, the summary
+    and the IC2 statement recomputed from them by the same code."""
+    rows = [MonteCarloRun(**row) for row in data["rows"]]
+    summary = summarize(rows, data["controllers"])
+    return MonteCarloResult(
+        runs=data["runs"],
+        seed=data["seed"],
+        duration_s=data["duration_s"],
+        controllers=list(data["controllers"]),
+        backend=data["backend"],
+        workers=data.get("workers"),
+        scheduler=data.get("scheduler"),
         summary=summary,
         ic2_statement=ic2_statement(summary),
         rows=rows,

@@ -8,6 +8,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from robust_dexterity.models.checks import check_count, check_positive, check_range
+from robust_dexterity.sims.hand.faults import FaultsParams
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES
 from robust_dexterity.synthesis.controllers import CONTROLLERS, SynthesisConfig
 from robust_dexterity.synthesis.dregion import SOLVER_NAMES, DRegion
@@ -162,6 +163,24 @@ class MonteCarloParams:
             raise ValueError(
                 f"scheduler = {self.scheduler!r} is not an address like tcp://host:8786"
             )
+
+
+def _demo_montecarlo() -> MonteCarloParams:
+    return MonteCarloParams(runs=4, controllers=["delta", "feas", "nominal", "feas_max_decay"])
+
+
+def _demo_faults() -> FaultsParams:
+    return FaultsParams(runs=2, bisect=False)  # the recorded campaign has the bisections
+
+
+@dataclass
+class CampaignsParams:
+    """``rdex demo``'s campaigns stage: a small live Monte Carlo and faults campaign (the pipeline
+    runs end to end), shown beside the recorded full-size campaigns (``sims/hand/recorded``)."""
+
+    montecarlo: MonteCarloParams = field(default_factory=_demo_montecarlo)
+    faults: FaultsParams = field(default_factory=_demo_faults)
+    recorded: bool = True  # also show the recorded full-size campaigns
 
 
 @dataclass

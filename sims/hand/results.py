@@ -193,6 +193,7 @@ class MonteCarloResult:
     summary: dict[str, ControllerSummary] = field(default_factory=dict)  # by controller
     ic2_statement: Ic2Statement | Ic2NotRun | None = None
     rows: list[MonteCarloRun] = field(default_factory=list)  # in case order
+    figure: str | None = field(**_OPTIONAL)  # the command's figure (figures.montecarlo_figure)
 
 
 # --- figures.py ------------------------------------------------------------------------------

@@ -3,16 +3,20 @@ and the closed loop, each from its study's params to a :class:`~robust_dexterity
 
 from __future__ import annotations
 
+import gzip
+import json
 import math
 import time
 from pathlib import Path
 
 from robust_dexterity.models.hand import set_hand_state
 from robust_dexterity.sims.common import output_dir, save_replay, write_json
-from robust_dexterity.sims.hand.figures import run_figures
-from robust_dexterity.sims.hand.gains import load_or_synthesize
-from robust_dexterity.sims.hand.params import ClosedLoopParams, HandModelParams
-from robust_dexterity.sims.hand.results import FiguresResult
+from robust_dexterity.sims.hand import faults as faults_study
+from robust_dexterity.sims.hand import montecarlo as montecarlo_study
+from robust_dexterity.sims.hand.figures import montecarlo_figure, run_figures
+from robust_dexterity.sims.hand.gains import controller_gain, load_or_synthesize
+from robust_dexterity.sims.hand.params import CampaignsParams, ClosedLoopParams, HandModelParams
+from robust_dexterity.sims.hand.results import FiguresResult, MonteCarloResult
 from robust_dexterity.sims.hand.scene import (
     build_hand_scene,
     grasp_path,
@@ -299,4 +303,161 @@ def closed_loop_section(result: FiguresResult, folder: Path) -> Section:
         )
     section.figures += [Path(f) for f in result.figures.values()]
     section.links += [(f"replay {p.stem}", p) for p in sorted(folder.glob("closed_loop*.html"))]
+    return section
+
+
+# ---- campaigns: Monte Carlo and faults ---------------------------------------------------------
+
+# Full-size campaigns of record (their JSON, gzipped), written by the commands named in
+# RECORDED_COMMANDS and read back by the same code that summarizes a live run.
+RECORDED = Path(__file__).resolve().parent / "recorded"
+RECORDED_COMMANDS = {
+    "montecarlo": "rdex hand montecarlo --runs 334 --controllers delta feas nominal "
+    "feas_max_decay --workers 2",
+    "faults": "rdex hand faults --runs 200 --workers 2",
+}
+
+
+def recorded_campaign(name: str):
+    """The recorded full-size campaign ``name`` ("montecarlo" or "faults"), typed, or None."""
+    path = RECORDED / f"{name}.json.gz"
+    if not path.is_file():
+        return None
+    data = json.loads(gzip.decompress(path.read_bytes()))
+    study = montecarlo_study if name == "montecarlo" else faults_study
+    return study.result_from_json(data)
+
+
+def montecarlo_section(result: MonteCarloResult, title: str, figure: Path) -> Section:
+    """The campaign's rates (99 % Clopper-Pearson), RMS statistics per controller and IC, the
+    paper's IC2 statement judged on it, and its figure."""
+    rows = []
+    for name, summary in result.summary.items():
+        for ic, rates in summary.by_ic.items():
+            low, high = rates.success_ci99
+            glow, ghigh = rates.grasp_kept_ci99
+            rms = rates.rms_position_error_mm
+            rows.append(
+                [
+                    name,
+                    ic,
+                    str(rates.runs),
+                    f"{rates.success_rate:.1%} [{low:.1%}, {high:.1%}]",
+                    f"{rates.grasp_kept_rate:.1%} [{glow:.1%}, {ghigh:.1%}]",
+                    "-" if rms is None else f"{rms.median:.2f} / {rms.p95:.2f} / {rms.max:.2f}",
+                ]
+            )
+    section = Section(
+        title,
+        f"{result.runs} draws of (delta on Delta, x_o0 around IC1 or IC2 in turn), each simulated "
+        f"with every controller for {result.duration_s:g} s on the contact plant "
+        f"({len(result.rows)} simulations, {result.backend}); success = grasp kept, slip <= 2 mm, "
+        "RMS errors <= 5 mm and 5 deg (docs/closed_loop.md).",
+    )
+    section.tables.append(
+        Table(
+            [
+                "controller",
+                "around",
+                "runs",
+                "success [99 % CI]",
+                "grasp kept [99 % CI]",
+                "RMS error median / p95 / max [mm]",
+            ],
+            rows,
+        )
+    )
+    statement = result.ic2_statement
+    if statement is not None and statement.verdict != "not run":
+        low, high = statement.ic2_grasp_lost_ci99
+        section.comparisons.append(
+            Comparison(
+                "C^Delta at IC2: share of runs that lose the grasp [99 % CI]",
+                f"{statement.ic2_grasp_lost} of {statement.ic2_runs} [{low:.1%}, {high:.1%}]: "
+                f"{statement.verdict}",
+                "loses stability",
+                ""
+                if statement.verdict == "reproduced"
+                else "the implemented-law design keeps C^Delta's closed-loop poles inside the "
+                "region along these runs (docs/closed_loop.md), so our plant does not lose the "
+                "grasp at IC2",
+            )
+        )
+    section.figures.append(montecarlo_figure(result, figure))
+    return section
+
+
+def campaigns_stage(ctx: StageContext, p: CampaignsParams) -> Section:
+    """A small live Monte Carlo and faults campaign, and the recorded full-size ones."""
+    folder = output_dir(ctx.out, "hand")
+    mc = p.montecarlo
+    synthesis = mc.synthesis.synthesis()
+    gains = {n: controller_gain(n, ctx.out, synthesis)[0] for n in mc.controllers}
+    live = montecarlo_study.run_monte_carlo(
+        mc.runs,
+        gains,
+        seed=mc.seed,
+        duration=mc.duration,
+        workers=mc.workers,
+        scheduler=mc.scheduler,
+        progress=False,
+    )
+    write_json(folder / "demo_montecarlo.json", live)
+    f = p.faults
+    gain, info = controller_gain(f.controller, ctx.out, None)
+    live_faults = faults_study.run_faults(
+        gain,
+        runs=f.runs,
+        seed=f.seed,
+        duration=f.duration,
+        workers=f.workers,
+        scheduler=f.scheduler,
+        bisect=f.bisect,
+        bisections=f.bisections,
+    )
+    live_faults.controller = info
+    write_json(folder / "demo_faults.json", live_faults)
+
+    section = montecarlo_section(
+        live, "Monte Carlo and faults (this run, small)", folder / "demo_montecarlo.png"
+    )
+    section.text += (
+        " This run's campaigns are small so the demo stays short; the full-size ones of record "
+        "follow when recorded (set campaigns.montecarlo.runs and campaigns.faults.runs to rerun "
+        "them here)."
+    )
+    faults_section = faults_study.report_section(live_faults)
+    section.text += "\n\n" + faults_section.text
+    section.tables += faults_section.tables
+    if p.recorded:
+        recorded = recorded_campaign("montecarlo")
+        if recorded is not None:
+            full = montecarlo_section(
+                recorded,
+                "recorded",
+                folder / "recorded_montecarlo.png",
+            )
+            section.text += (
+                "\n\nRecorded full-size Monte Carlo (`"
+                + RECORDED_COMMANDS["montecarlo"]
+                + "`): "
+                + full.text
+            )
+            for table in full.tables:
+                table.caption = "recorded Monte Carlo, " + str(len(recorded.rows)) + " simulations"
+            section.tables += full.tables
+            section.comparisons += full.comparisons
+            section.figures += full.figures
+        recorded_faults = recorded_campaign("faults")
+        if recorded_faults is not None:
+            full = faults_study.report_section(recorded_faults)
+            section.text += (
+                "\n\nRecorded full-size faults campaign (`"
+                + RECORDED_COMMANDS["faults"]
+                + "`): "
+                + full.text
+            )
+            for table in full.tables:
+                table.caption = ("recorded faults campaign " + table.caption).strip()
+            section.tables += full.tables
     return section

@@ -1,8 +1,8 @@
 # rdex demo configuration (schema: sims.demo.DemoConfig, loaded with Drake's yaml_load_typed).
 # These values equal the demo's embedded defaults (tests/test_config.py checks it). A file given to
 # `rdex demo --config FILE.yaml` may set any subset of these fields; unknown keys are errors.
-stages: [synthesis, hand_model, hand_closed_loop, viability_joint, viability_arm,
-  kernels, arm_hand]
+stages: [synthesis, hand_model, hand_closed_loop, hand_campaigns, viability_joint,
+  viability_arm, kernels, arm_hand]
 single_joint:
   q_min: -2.0
   q_max: 2.0
@@ -113,5 +113,24 @@ arm_hand:
 closed_loop:
   duration: 6.0
   controllers: [delta, feas, opt]
+campaigns:  # small live campaigns; the recorded full-size ones are shown beside them
+  montecarlo:
+    runs: 4
+    workers: null
+    scheduler: null
+    seed: 0
+    duration: 4.0
+    controllers: [delta, feas, nominal, feas_max_decay]
+    synthesis: {r: null, mu: null, alpha: null, design_model: null}
+  faults:
+    runs: 2
+    controller: delta
+    duration: 4.0
+    workers: null
+    scheduler: null
+    seed: 0
+    bisect: false
+    bisections: 7
+  recorded: true
 arm_hand_baseline: true
 viability_replays: false

@@ -58,6 +58,17 @@ def test_cli_montecarlo_json(tmp_path, capsys):
     assert 0.0 <= low <= high <= 1.0
     assert report["ic2_statement"]["verdict"] == "not run"  # C^Delta not in this campaign
     assert (tmp_path / "hand" / "montecarlo.json").exists()
+    assert (tmp_path / "hand" / "montecarlo.png").stat().st_size > 10_000  # the figure is drawn
+    assert report["figure"].endswith("montecarlo.png")
+
+    # Read back from the file, the same code recomputes the same summary and IC2 statement.
+    from robust_dexterity.sims.common import to_jsonable
+    from robust_dexterity.sims.hand.montecarlo import result_from_json
+
+    written = json.loads((tmp_path / "hand" / "montecarlo.json").read_text())
+    again = to_jsonable(result_from_json(written))
+    for key in ("summary", "ic2_statement", "rows", "runs", "controllers"):
+        assert again[key] == written[key]
 
 
 def test_scheduler_address_on_loopback_equals_serial_run():

@@ -238,7 +238,7 @@ def test_monte_carlo_result_has_the_json_of_the_old_dict():
     ]
     controllers = ("delta", "nominal")
     typed_rows = [MonteCarloRun(**r) for r in rows]
-    summary = montecarlo._summarize(typed_rows, controllers)
+    summary = montecarlo.summarize(typed_rows, controllers)
     old_summary = _old_summarize(rows, controllers)
     assert summary["nominal"].by_ic["IC1"].rms_position_error_mm is None  # no finite RMS
     for backend in (
