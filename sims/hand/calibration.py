@@ -15,7 +15,8 @@ design squeeze f (N per contact), this solves
 in balanced coordinates (as ``synthesis.controllers`` does), Clarabel, mu = 1, and prints gamma*
 (negative: the region is reachable) and the largest open-loop real pole.
 
-    python -m sims.calibration_sweep [--masses 1 3 10] [--squeeze 0.2 0.05 0.02 0.01 0.005] [--r R] [--json]
+    python -m robust_dexterity.sims.hand.calibration [--masses 1 3 10]
+        [--squeeze 0.2 0.05 0.02 0.01 0.005] [--r R] [--design-model paper|implemented] [--json]
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from robust_dexterity.synthesis.controllers import (
     required_samples,
 )
 from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_region_program
+from robust_dexterity.synthesis.hand_dynamics import DESIGN_MODELS
 from robust_dexterity.synthesis.scenarios import delta_grid, sample_scenarios
 
 # The original calibration that the mass factor multiplies.
@@ -55,24 +57,27 @@ def region_gamma(A: np.ndarray, B: np.ndarray, spec: ProgramSpec) -> float:
     return float(solve_region_program(A_hat, B_hat, spec, require_region=False).gamma)
 
 
-def sweep_point(mass_factor: float, squeeze: float, config: SynthesisConfig) -> dict:
+def sweep_point(
+    mass_factor: float, squeeze: float, config: SynthesisConfig, design_model: str = "paper"
+) -> dict:
     geometry = geometry_for(mass_factor)
     spec = ProgramSpec(config.region, config.mu)
     n_feas = required_samples("feas", config)["N"]
     squeeze_range = (SQUEEZE_RANGE_RATIO[0] * squeeze, SQUEEZE_RANGE_RATIO[1] * squeeze)
     t0 = time.perf_counter()
-    # The sweep calibrates the paper's torques-held model (its squeeze sets the saddle rate); the
-    # implemented-law model has no such dependence (docs/hand.md, "Design models").
-    grid = delta_grid(geometry=geometry, normal_force=squeeze, design_model="paper")
+    # On the paper's torques-held model the squeeze sets the saddle rate; on the implemented-law
+    # model it should not matter at delta = 0 (docs/hand.md, "Design models"): the sweep shows both.
+    grid = delta_grid(geometry=geometry, normal_force=squeeze, design_model=design_model)
     xi = sample_scenarios(
         "xi",
         n_feas,
         seed=config.seed,
         geometry=geometry,
         normal_force_range=squeeze_range,
-        design_model="paper",
+        design_model=design_model,
     )
     row = {
+        "design_model": design_model,
         "mass_factor": mass_factor,
         "link_mass_per_length_kg_per_m": geometry.link_mass_per_length,
         "object_mass_kg": geometry.object_mass,
@@ -115,6 +120,12 @@ def main(argv=None) -> int:
     parser.add_argument("--masses", type=float, nargs="+", default=[1.0, 3.0, 10.0])
     parser.add_argument("--squeeze", type=float, nargs="+", default=[0.2, 0.05, 0.02, 0.01, 0.005])
     parser.add_argument("--r", type=float, default=None, help="disk radius (default: paper's 7)")
+    parser.add_argument(
+        "--design-model",
+        choices=DESIGN_MODELS,
+        default="paper",
+        help="the model the programs are posed on (paper: torques held; implemented: law (3))",
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = parser.parse_args(argv)
     for value in (*args.masses, *args.squeeze):
@@ -126,13 +137,13 @@ def main(argv=None) -> int:
     rows = []
     for k in args.masses:
         for f in args.squeeze:
-            rows.append(sweep_point(k, f, config))
+            rows.append(sweep_point(k, f, config, args.design_model))
     if args.json:
         print_json(rows)
     else:
         region = config.region
         print(
-            f"D-region alpha {region.alpha}, theta {region.theta_deg} deg, r {region.r}; "
+            f"{args.design_model} model; D-region alpha {region.alpha}, theta {region.theta_deg} deg, r {region.r}; "
             f"mu {config.mu}; C^Xi_feas on N = {rows[0]['n_feas']} Xi samples (seed {config.seed})"
         )
         print(format_table(rows))
