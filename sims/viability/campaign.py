@@ -20,14 +20,20 @@ at both ends): the worst position and velocity margins (bound minus the extreme 
 a violation) over every episode are reported, and so is every exit from the robust kernel.
 
 A robot is a parameter (:class:`CampaignRobot`: limits, dt, w_max, steps, optional multibody
-check); ``ROBOTS`` maps a name to a factory, so more robots are one entry each. Episodes run in
-chunks, chunk k seeded by ``SeedSequence(seed, spawn_key=(k,))``, on a process pool, a Dask
-cluster or serially (``sims.parallel``): the rows are the same on every back end.
+check); ``ROBOTS`` maps a name to a factory: the single joint of Sec. 2.4.1, Baxter's 14 joints,
+and the Panda, UR5 and Kinova of ``models.robots`` with the limits, dt and w_max that
+``rdex viability robot`` uses by default. Episodes run in chunks, chunk k seeded by
+``SeedSequence(seed, spawn_key=(k,))``, on a process pool, a Dask cluster or serially
+(``sims.parallel``): the rows are the same on every back end.
 
-The multibody check (Baxter): the real 14-joint MultibodyPlant (continuous, inverse-dynamics
-torque recomputed at 1 kHz, docs/baxter.md) with the true disturbance at ``INJECTED_FRACTION`` of
-the filter's w_max, so that the filter's w_max covers the disturbance plus the measured per-step
-gap between the real and the ideal acceleration (reported per run as the covering ratio).
+The multibody check (UR5, Kinova, Baxter; :class:`MultibodyCheck`): the robot's own
+MultibodyPlant (continuous, computed torque recomputed at 1 kHz, ``add_robust_viability_filter``)
+from random rest configurations, every joint sent past a random one of its limits, with the true
+disturbance at ``injected_fraction`` of the filter's w_max at a dt where every joint admits
+w_max > 0. The guarantee's premise is that the filter's w_max covers the true disturbance plus
+the gap between the real and the ideal acceleration; each run measures that gap per joint and
+reports the covering ratio (injected + gap) / w_max per joint (> 1: flagged, not covered) and
+the torque the actuators were asked for against their effort limits (> 1: flagged, saturated).
 """
 
 from __future__ import annotations
@@ -35,12 +41,23 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache, partial
 
 import numpy as np
-from robust_dexterity.models import baxter
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput
+from robust_dexterity.models import baxter, robots
 from robust_dexterity.models.checks import check_count, check_positive
 from robust_dexterity.sims.command import Command, add_campaign_flags, add_flag, run_study_command
 from robust_dexterity.sims.parallel import TasksInterrupted, interrupt_once, run_tasks
+from robust_dexterity.sims.viability.robot import (
+    RobotDiagramHandles,
+    RobotStudyParams,
+    build_robot_diagram,
+    simulate,
+)
 from robust_dexterity.synthesis.viability import (
     METHODS,
     JointLimits,
@@ -51,6 +68,8 @@ from robust_dexterity.synthesis.viability import (
     min_position_within_step,
     step_double_integrator,
 )
+from robust_dexterity.systems.acceleration_plant import HeldDisturbance
+from robust_dexterity.systems.robot_filter import add_robust_viability_filter
 
 KINDS = ("random", "max", "min", "sign", "bang", "adversarial")
 BEAM = 8  # sequences kept per adversarial search (per joint)
@@ -58,7 +77,33 @@ CANDIDATES = 6  # disturbances tried per kept sequence and step
 CHUNK = 2000  # episodes per task
 SWITCH_PROBABILITY = 0.05  # per step: the command policy of a joint changes
 VIOLATION_TOLERANCE = 1e-9  # rad, rad/s: rounding, not a violation
-INJECTED_FRACTION = 0.75  # multibody: true disturbance / filter's w_max (docs/baxter.md)
+
+
+@dataclass(frozen=True)
+class MultibodyCheck:
+    """The real-plant check of a robot: its own MultibodyPlant (models.robots), the joint-space
+    filter wired by ``add_robust_viability_filter`` with computed torque recomputed every 1 ms,
+    the true disturbance at ``injected_fraction`` of the filter's w_max so that the rest of w_max
+    is left for the measured gap between the real and the ideal acceleration."""
+
+    dt: float  # s, control period (every joint must admit a w_max > 0 by (2.28))
+    injected_fraction: float  # true disturbance / the filter's w_max
+    effort_limits: bool  # actuators clamp at the URDF efforts (Baxter: off, docs/baxter.md)
+    duration: float = 2.0  # s per episode
+    plant_time_step: float = 0.0  # s; 0: continuous (no plant-step latency, docs/baxter.md)
+    servo_period: float = 1e-3  # s, computed torque
+    kp: float = 100.0  # joint PD (2.54), as rdex viability robot
+    target_beyond: float = 0.5  # rad beyond the limit each joint is sent to
+
+
+# dt = 0.01 s: every joint of the three admits w_max = a_max / 3 by (2.28) (Baxter's elbows admit
+# none at 0.05 s). Injected 1/2: in pilot runs at 3/4 the measured gap overflowed the quarter left
+# for it on Baxter's right wrist and reached it on two Kinova wrists (docs/viability.md).
+MULTIBODY_CHECKS = {
+    "ur5": MultibodyCheck(dt=0.01, injected_fraction=0.5, effort_limits=True),
+    "kinova": MultibodyCheck(dt=0.01, injected_fraction=0.5, effort_limits=True),
+    "baxter": MultibodyCheck(dt=0.01, injected_fraction=0.5, effort_limits=False),
+}
 
 
 @dataclass(frozen=True)
@@ -71,8 +116,7 @@ class CampaignRobot:
     w_max: np.ndarray  # rad/s^2 per joint, what the filter is told
     joint_names: tuple[str, ...]
     steps: int  # control steps per episode
-    # Multibody check: (episodes, seed) -> rows, or None when the robot has no real plant here.
-    multibody: Callable[[int, int], list[dict]] | None = None
+    multibody: MultibodyCheck | None = None  # None: no real-plant check here
 
     def __post_init__(self) -> None:
         if len(self.joint_names) != self.limits.n_joints:
@@ -105,13 +149,39 @@ def baxter_robot() -> CampaignRobot:
     limits = JointLimits.from_limits(baxter.baxter_arm_limits())
     w_max, _ = DisturbanceParams().w_max(limits, 0.05)
     return CampaignRobot(
-        "baxter", limits, 0.05, w_max, baxter.ARM_JOINT_NAMES, 80, multibody=baxter_multibody
+        "baxter", limits, 0.05, w_max, baxter.ARM_JOINT_NAMES, 80, MULTIBODY_CHECKS["baxter"]
+    )
+
+
+ARM_DT = 0.01  # s: rdex viability robot's default control period
+ARM_STEPS = 200  # its default 2 s
+
+
+@cache
+def arm_filter(name: str, dt: float):
+    """Joint names, limits and the filter's w_max of an example-robot-data arm exactly as
+    ``rdex viability robot`` sets them by default (a_max published or derived from the efforts,
+    w_max = a_max / 3 capped per joint to what (2.28) admits): read from its ideal-plant diagram.
+    Cached: deriving the UR5's or Kinova's limits takes seconds, once per process."""
+    _, h = build_robot_diagram(RobotStudyParams(robot=name, dt=dt), "ideal")
+    return h.names, h.limits, h.w_max
+
+
+def arm_robot(name: str) -> CampaignRobot:
+    """Panda, UR5 or Kinova (models.robots) at rdex viability robot's defaults: dt = 0.01 s,
+    2 s episodes, w_max = min(1/3, admissible) a_max."""
+    names, limits, w_max = arm_filter(name, ARM_DT)
+    return CampaignRobot(
+        name, limits, ARM_DT, w_max, names, ARM_STEPS, multibody=MULTIBODY_CHECKS.get(name)
     )
 
 
 ROBOTS: dict[str, Callable[[], CampaignRobot]] = {
     "single-joint": single_joint_robot,
     "baxter": baxter_robot,
+    "panda": partial(arm_robot, "panda"),
+    "ur5": partial(arm_robot, "ur5"),
+    "kinova": partial(arm_robot, "kinova"),
 }
 
 
@@ -374,74 +444,204 @@ def run_campaign(
         "table": summarize(rows),
         "multibody": [],
     }
-    for name in robots:
-        robot = ROBOTS[name]()
-        if multibody_episodes and robot.multibody is not None:
-            result["multibody"] += robot.multibody(multibody_episodes, seed)
+    tasks = [
+        MultibodyEpisode(name, k, seed)
+        for name in robots
+        if name in MULTIBODY_CHECKS
+        for k in range(multibody_episodes)
+    ]
+    if tasks:
+        result["multibody"], _ = run_tasks(
+            run_multibody_episode,
+            tasks,
+            workers=workers,
+            scheduler=scheduler,
+            client=client,
+            progress="multibody" if progress else None,
+        )
+    result["multibody_table"] = summarize_multibody(result["multibody"])
     return result
 
 
 # ---- the multibody check -------------------------------------------------------------------------
 
 
-def baxter_multibody(episodes: int, seed: int, duration: float = 2.0) -> list[dict]:
-    """``episodes`` runs of the joint-space test on the real Baxter plant, the kinds in turn, each
-    from a random rest configuration toward a random joint's limit."""
-    from pydrake.multibody.plant import MultibodyPlantConfig
-    from robust_dexterity.sims.viability.arm import (
-        ArmJointParams,
-        DisturbanceParams,
-        MultibodyParams,
-        build_arm_joint_diagram,
-        simulate,
-    )
-    from robust_dexterity.sims.viability.arm_study import acceleration_gap, violation_metrics
+MULTIBODY_KINDS = ("sign", "max", "min", "random")
+COVER_TOLERANCE = 1e-9  # covering ratio above 1 + this: the run is not covered
 
-    limits = JointLimits.from_limits(baxter.baxter_arm_limits())
-    kinds = ("sign", "max", "min", "random")
-    rows = []
-    for k in range(episodes):
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(10**6 + k,)))
-        q0 = limits.q_min + (0.2 + 0.6 * rng.random(limits.n_joints)) * (
-            limits.q_max - limits.q_min
+
+@dataclass(frozen=True)
+class MultibodyEpisode:
+    """One real-plant run: robot, episode number k (its seed: SeedSequence(seed, (10^6 + k,)))."""
+
+    robot: str
+    episode: int
+    seed: int
+    check: MultibodyCheck | None = None  # None: the robot's (MULTIBODY_CHECKS)
+
+
+def _multibody_diagram(name: str, check: MultibodyCheck, q0, target, kind: str, seed: int):
+    names, limits, w_max = arm_filter(name, check.dt)
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, check.plant_time_step)
+    robot = robots.add_robot(plant, name, effort_limits=check.effort_limits)
+    plant.SetDefaultPositions(robot.model_instance, q0)
+    f = add_robust_viability_filter(
+        builder,
+        plant,
+        robot.model_instance,
+        dt=check.dt,
+        w_max=w_max,
+        acceleration_limits=limits.a_max,
+        position_limits=robot.position_limits,
+        actuation="computed_torque",
+        servo_period=check.servo_period,
+    )
+    if f.joints.names != tuple(names):
+        raise RuntimeError(f"{name}: filter joints {f.joints.names} differ from {names}")
+    state = plant.get_state_output_port()
+    injected = check.injected_fraction * f.w_max
+    source = builder.AddSystem(HeldDisturbance(injected, check.dt, kind, seed))
+    builder.Connect(state, source.GetInputPort("state"))
+    builder.Connect(source.GetOutputPort("disturbance"), f.disturbance)
+    n = len(names)
+    kd = 2.0 * np.sqrt(check.kp)
+    pd = builder.AddSystem(
+        AffineSystem(
+            np.zeros((0, 0)),
+            np.zeros((0, 2 * n)),
+            np.zeros(0),
+            np.zeros((n, 0)),
+            np.hstack([-check.kp * np.eye(n), -kd * np.eye(n)]),
+            check.kp * target,
         )
-        params = ArmJointParams(
-            duration=duration,
-            target_joint=int(rng.integers(limits.n_joints)),
-            disturbance=DisturbanceParams(
-                kind=kinds[k % len(kinds)], seed=k, injected_fraction=INJECTED_FRACTION
-            ),
-            multibody=MultibodyParams(
-                plant=MultibodyPlantConfig(time_step=0.0, stiction_tolerance=1e-3),
-                torque_period=1e-3,
-            ),
-            q0=q0,
+    )
+    builder.Connect(state, pd.get_input_port())
+    builder.Connect(pd.get_output_port(), f.desired_acceleration)
+    log_period = check.plant_time_step or check.servo_period
+    handles = RobotDiagramHandles(
+        plant_kind="multibody",
+        names=tuple(names),
+        limits=limits,
+        w_max=f.w_max,
+        injected_w_max=injected,
+        capped=[],
+        derived=None,
+        dt=check.dt,
+        state_log=LogVectorOutput(state, builder, log_period),
+        command_log=LogVectorOutput(f.acceleration, builder, check.dt),
+        bounds_log=LogVectorOutput(f.bounds, builder, check.dt),
+        disturbance_log=LogVectorOutput(source.GetOutputPort("disturbance"), builder, check.dt),
+        log_period=log_period,
+        plant=plant,
+        q0=q0,
+    )
+    # What the computed torque asks of each actuator (before any clamp), at the servo rate.
+    torque_log = LogVectorOutput(
+        f.computed_torque.GetOutputPort("actuation"), builder, check.servo_period
+    )
+    effort = np.array([a.effort_limit() for a in robot.actuators])
+    actuator_rows = np.array([a.input_start() for a in robot.actuators])
+    return builder.Build(), handles, torque_log, actuator_rows, effort
+
+
+def run_multibody_episode(task: MultibodyEpisode) -> dict:
+    """One real-plant run from a random rest configuration (middle 60 % of every range), every
+    joint sent ``target_beyond`` past its upper or lower limit (at random), disturbance kinds in
+    turn. Reports, per joint, the covering ratio (injected w_max + measured per-step gap) / the
+    filter's w_max (<= 1: the run is inside the guarantee's premise) and the largest
+    |computed torque| / effort limit (> 1: the actuator could not deliver a + w)."""
+    check = multibody_check(task.robot) if task.check is None else task.check
+    names, limits, _ = arm_filter(task.robot, check.dt)
+    rng = np.random.default_rng(
+        np.random.SeedSequence(task.seed, spawn_key=(10**6 + task.episode,))
+    )
+    span = limits.q_max - limits.q_min
+    q0 = limits.q_min + (0.2 + 0.6 * rng.random(limits.n_joints)) * span
+    up = rng.random(limits.n_joints) < 0.5
+    target = np.where(up, limits.q_max + check.target_beyond, limits.q_min - check.target_beyond)
+    kind = MULTIBODY_KINDS[task.episode % len(MULTIBODY_KINDS)]
+    diagram, h, torque_log, rows, effort = _multibody_diagram(
+        task.robot, check, q0, target, kind, task.episode
+    )
+    config = SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=1e-3, accuracy=1e-6)
+    run = simulate(
+        diagram,
+        h,
+        check.duration,
+        config=None if check.plant_time_step else config,
+        extra_logs={"torque": torque_log},
+    )
+    gap = np.asarray(run["gap"]["per_step"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cover = np.where(h.w_max > 0.0, (h.injected_w_max + gap) / h.w_max, np.inf)
+    demand = np.abs(run["logs"]["torque"][rows]).max(axis=1)
+    effort_ratio = demand / effort  # effort inf (Baxter, effort limits off): 0
+    m = run["metrics"]
+    return {
+        "robot": task.robot,
+        "episode": task.episode,
+        "kind": kind,
+        "dt": check.dt,
+        "injected_fraction": check.injected_fraction,
+        "duration_s": check.duration,
+        "max_position_violation": m["max_position_violation"],
+        "max_velocity_violation": m["max_velocity_violation"],
+        "steps_in_violation": m["steps_in_violation"],
+        "worst_joint": m["worst_joint"],
+        "gap": dict(zip(names, gap.tolist(), strict=True)),
+        "covering_ratio": dict(zip(names, cover.tolist(), strict=True)),
+        "max_covering_ratio": float(cover.max()),
+        "uncovered_joints": [
+            n for n, c in zip(names, cover, strict=True) if c > 1 + COVER_TOLERANCE
+        ],
+        "max_torque_nm": dict(zip(names, demand.tolist(), strict=True)),
+        "effort_ratio": dict(zip(names, effort_ratio.tolist(), strict=True)),
+        "saturated_joints": [n for n, r in zip(names, effort_ratio, strict=True) if r > 1.0],
+    }
+
+
+def multibody_check(robot: str) -> MultibodyCheck:
+    if robot not in MULTIBODY_CHECKS:
+        raise ValueError(
+            f"robot = {robot!r} has no multibody check; robots with one: {', '.join(MULTIBODY_CHECKS)}"
         )
-        diagram, handles = build_arm_joint_diagram(params, "robust", "multibody")
-        run = simulate(diagram, handles, params.duration)
-        metrics, gap = violation_metrics(run), acceleration_gap(run)
-        filter_ratio = handles.w_max / limits.a_max
-        rows.append(
+    return MULTIBODY_CHECKS[robot]
+
+
+def summarize_multibody(rows: list[dict]) -> list[dict]:
+    """Per robot: runs, runs with violations, runs not covered (a joint's covering ratio > 1 or
+    an actuator asked beyond its effort), the worst covering ratio per joint over the runs."""
+    table = []
+    for robot in dict.fromkeys(r["robot"] for r in rows):
+        mine = [r for r in rows if r["robot"] == robot]
+        joints = list(mine[0]["covering_ratio"])
+        worst = {j: max(r["covering_ratio"][j] for r in mine) for j in joints}
+        table.append(
             {
-                "robot": "baxter",
-                "episode": k,
-                "kind": params.disturbance.kind,
-                "target_joint": baxter.ARM_JOINT_NAMES[params.target_joint],
-                "duration_s": duration,
-                "max_position_violation": metrics["max_position_violation"],
-                "max_velocity_violation": metrics["max_velocity_violation"],
-                "steps_in_violation": metrics["steps_in_violation"],
-                "max_covering_ratio": float(gap["covering_ratio"].max()),
-                # Joints whose filter w_max does not cover injected disturbance + measured gap
-                # (e0, e1 at dt = 0.05 s admit no w_max at all: docs/baxter.md).
-                "uncovered_joints": [
-                    baxter.ARM_JOINT_NAMES[i]
-                    for i in np.flatnonzero(gap["covering_w_max"] > handles.w_max + 1e-12)
-                ],
-                "filter_ratio": float(filter_ratio.max()),
+                "robot": robot,
+                "dt": mine[0]["dt"],
+                "injected_fraction": mine[0]["injected_fraction"],
+                "runs": len(mine),
+                "runs_with_violations": sum(r["steps_in_violation"] > 0 for r in mine),
+                "max_position_violation": max(r["max_position_violation"] for r in mine),
+                "max_velocity_violation": max(r["max_velocity_violation"] for r in mine),
+                "runs_not_covered": sum(
+                    bool(r["uncovered_joints"] or r["saturated_joints"]) for r in mine
+                ),
+                "uncovered": sorted(
+                    {(r["episode"], j) for r in mine for j in r["uncovered_joints"]}
+                ),
+                "saturated": sorted(
+                    {(r["episode"], j) for r in mine for j in r["saturated_joints"]}
+                ),
+                "max_covering_ratio": max(worst.values()),
+                "worst_covering_joint": max(worst, key=worst.get),
+                "covering_ratio_per_joint": worst,
+                "max_effort_ratio": max(max(r["effort_ratio"].values()) for r in mine),
             }
         )
-    return rows
+    return table
 
 
 # ---- command line ----------------------------------------------------------------------------
@@ -458,16 +658,26 @@ def format_table(result: dict) -> str:
             f"{r['kernel_exits']:>12} {r['worst_position_margin']:>24.3e} "
             f"{r['worst_velocity_margin']:>18.3e}  {r['worst_joint']}"
         )
-    mb = result["multibody"]
-    if mb:
+    if result.get("multibody_table"):
         lines.append(
-            f"multibody (real Baxter, injected {INJECTED_FRACTION:g} of w_max, torque at 1 kHz): "
-            f"{len(mb)} episodes, {sum(r['steps_in_violation'] > 0 for r in mb)} with violations, "
-            f"max position violation {max(r['max_position_violation'] for r in mb):.3g} rad, "
-            f"max covering ratio {max(r['max_covering_ratio'] for r in mb):.3f} "
-            f"(filter {max(r['filter_ratio'] for r in mb):.3f}); joints whose gap the filter's "
-            f"w_max does not cover: {sorted({j for r in mb for j in r['uncovered_joints']})}"
+            "multibody (the robot's MultibodyPlant, continuous, computed torque at 1 kHz; "
+            "cover = (injected w_max + measured per-step gap) / filter's w_max, <= 1 needed):"
         )
+        lines.append(
+            f"{'robot':<8} {'dt [s]':>6} {'injected':>8} {'runs':>5} {'violating':>9} "
+            f"{'not covered':>11} {'max cover':>9}  {'worst joint':<20} {'max tau/effort':>14}"
+        )
+        for r in result["multibody_table"]:
+            lines.append(
+                f"{r['robot']:<8} {r['dt']:>6g} {r['injected_fraction']:>8g} {r['runs']:>5} "
+                f"{r['runs_with_violations']:>9} {r['runs_not_covered']:>11} "
+                f"{r['max_covering_ratio']:>9.3f}  {r['worst_covering_joint']:<20} "
+                f"{r['max_effort_ratio']:>14.3f}"
+            )
+            for episode, joint in r["uncovered"]:
+                lines.append(f"  NOT COVERED: {r['robot']} run {episode}, {joint}")
+            for episode, joint in r["saturated"]:
+                lines.append(f"  SATURATED: {r['robot']} run {episode}, {joint}")
     return "\n".join(lines)
 
 
@@ -477,16 +687,20 @@ class CampaignParams:
     disturbances, on the ideal plant and (a few episodes) the real Baxter plant."""
 
     episodes: int = 100_000  # ideal-plant episodes per robot, split over the 6 kinds
-    robot: str = "all"  # one of ROBOTS, or all
-    multibody: int = 8  # real-plant (Drake) episodes per robot that has one (0: none)
+    robot: str = "all"  # one of ROBOTS, a comma-separated list of them, or all
+    multibody: int = 8  # real-plant (Drake) episodes per robot that has a check (0: none)
     workers: int | None = None  # processes (None: one per core)
     scheduler: str | None = None  # Dask scheduler address (e.g. tcp://host:8786)
     seed: int = 0  # campaign seed
 
     def __post_init__(self) -> None:
         check_count("episodes", self.episodes)
-        if self.robot not in (*ROBOTS, "all"):
-            raise ValueError(f"robot = {self.robot!r}; valid: {', '.join((*ROBOTS, 'all'))}")
+        bad = [r for r in self.robots() if r not in ROBOTS]
+        if not isinstance(self.robot, str) or not self.robot or bad:
+            raise ValueError(
+                f"robot = {self.robot!r}; valid: all or a comma-separated list of "
+                + ", ".join(ROBOTS)
+            )
         check_count("multibody", self.multibody, minimum=0)
         if self.workers is not None:
             check_count("workers", self.workers)
@@ -494,7 +708,9 @@ class CampaignParams:
         plan_chunks(self.robots(), self.episodes, self.seed)  # bad input before any work
 
     def robots(self) -> tuple[str, ...]:
-        return tuple(ROBOTS) if self.robot == "all" else (self.robot,)
+        if self.robot == "all":
+            return tuple(ROBOTS)
+        return tuple(dict.fromkeys(r.strip() for r in str(self.robot).split(",")))
 
 
 def _campaign_study(params: CampaignParams, ctx) -> dict:
@@ -539,17 +755,19 @@ def _register(parser) -> None:
     )
     add_flag(
         parser,
-        "--robot",
+        "--robots",
         "robot",
-        choices=(*ROBOTS, "all"),
-        help="which robot (all: " + ", ".join(ROBOTS) + ")",
+        metavar="NAME[,NAME...]",
+        help="robots, comma-separated, or all (all: " + ", ".join(ROBOTS) + ")",
     )
     add_flag(
         parser,
         "--multibody",
         "multibody",
         type=int,
-        help="real-plant (Drake) episodes per robot that has one (8; 0: none)",
+        help="real-plant (Drake) episodes per robot that has a check: "
+        + ", ".join(MULTIBODY_CHECKS)
+        + " (8; 0: none)",
     )
     add_campaign_flags(parser)
 

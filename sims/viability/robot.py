@@ -26,7 +26,7 @@ from pydrake.common.value import Value
 from pydrake.geometry import MeshcatVisualizer
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, ConstantValueSource, LogVectorOutput
 from robust_dexterity.models import make_parser, robots
@@ -336,8 +336,12 @@ def build_robot_diagram(params: RobotStudyParams, plant_kind: str = "ideal", mes
     return diagram, handles
 
 
-def simulate(diagram, h: RobotDiagramHandles, duration: float, meshcat=None) -> dict:
-    """Runs the diagram; returns the per-step arrays, the violations and (multibody) the gap."""
+def simulate(
+    diagram, h: RobotDiagramHandles, duration: float, meshcat=None, config=None, extra_logs=None
+) -> dict:
+    """Runs the diagram; returns the per-step arrays, the violations and (multibody) the gap.
+    ``config``: a ``SimulatorConfig`` for a multibody run (a continuous plant's integrator);
+    ``extra_logs``: {name: VectorLogSink} of the diagram, returned as ``logs[name]`` (data)."""
     dt = h.dt
     steps = round(duration / dt)
     if steps < 1:
@@ -346,6 +350,8 @@ def simulate(diagram, h: RobotDiagramHandles, duration: float, meshcat=None) -> 
     if h.plant is None:
         ResetIntegratorFromFlags(simulator, "runge_kutta2", dt)
         simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    elif config is not None:
+        ApplySimulatorConfig(config, simulator)
     simulator.Initialize()
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)
@@ -420,6 +426,7 @@ def simulate(diagram, h: RobotDiagramHandles, duration: float, meshcat=None) -> 
         "w": w,
         "metrics": metrics,
         "gap": gap,
+        "logs": {name: sink.FindLog(ctx).data() for name, sink in (extra_logs or {}).items()},
     }
 
 

@@ -1,15 +1,23 @@
 """The robust filter under attack: zero violations on the ideal plant, the attack finds the
 non-robust baselines' violations, rows identical on serial, pool and Dask."""
 
+import dataclasses
 import json
 
 import pytest
 from robust_dexterity.sims.viability.campaign import (
     KINDS,
+    ROBOTS,
     CampaignChunk,
+    CampaignParams,
+    MultibodyEpisode,
+    format_table,
+    multibody_check,
     plan_chunks,
     run_campaign,
     run_chunk,
+    run_multibody_episode,
+    summarize_multibody,
 )
 
 
@@ -22,6 +30,35 @@ def test_robust_filter_has_no_violation_under_every_attack():
             assert row["bound_conflicts"] == 0
             assert row["worst_position_margin"] >= -1e-9
             assert row["worst_velocity_margin"] >= -1e-9
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5", "kinova"])
+def test_each_arm_has_no_violation_under_every_attack_and_the_nominal_filter_has(robot):
+    """The arms of models.robots at rdex viability robot's defaults (dt 0.01 s, w_max = min(1/3,
+    admissible) a_max, a_max published or derived): 0 violations and 0 kernel exits under every
+    kind for the robust filter; the same episodes against the nominal viability bounds violate
+    (the velocity-sign adversary and the search), so this zero can fail."""
+    robot_params = ROBOTS[robot]()
+    assert robot_params.dt == 0.01 and robot_params.steps == 200
+    assert robot_params.limits.n_joints == (7 if robot == "panda" else 6)
+    for k, kind in enumerate(KINDS):
+        row = run_chunk(CampaignChunk(robot, kind, k, 96, seed=5))
+        assert row["episodes"] == 96
+        assert row["violations"] == 0 and row["kernel_exits"] == 0, row
+        assert row["bound_conflicts"] == 0
+        assert row["worst_position_margin"] >= -1e-9
+        assert row["worst_velocity_margin"] >= -1e-9
+    nominal = {
+        kind: run_chunk(CampaignChunk(robot, kind, 0, 96, 5, method="viability"))
+        for kind in ("sign", "adversarial", "random")
+    }
+    for kind in ("sign", "adversarial"):
+        row = nominal[kind]
+        assert row["position_violations"] > 0 and row["worst_position_margin"] < -1e-3, row
+    assert (
+        nominal["adversarial"]["worst_position_margin"]
+        <= nominal["random"]["worst_position_margin"]
+    )
 
 
 def test_the_attack_finds_the_violations_of_the_non_robust_filter():
@@ -63,8 +100,15 @@ def test_bad_input_is_one_line_before_any_work(tmp_path, capsys):
 
     with pytest.raises(ValueError, match="--episodes 3 must be an integer >= 6"):
         plan_chunks(("baxter",), 3, 0)
-    with pytest.raises(ValueError, match="robot = 'panda'; valid: single-joint, baxter"):
-        plan_chunks(("panda",), 60, 0)
+    with pytest.raises(ValueError, match="robot = 'puma'; valid: single-joint, baxter, panda"):
+        plan_chunks(("puma",), 60, 0)
+    with pytest.raises(ValueError, match="robot = 'ur5,puma'; valid: all or a comma-separated"):
+        CampaignParams(robot="ur5,puma")
+    assert CampaignParams(robot="ur5, kinova,ur5").robots() == ("ur5", "kinova")
+    with pytest.raises(
+        ValueError, match=r"'panda' has no multibody check; .*: ur5, kinova, baxter"
+    ):
+        multibody_check("panda")
     assert main(["viability", "campaign", "--seed", "-1", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert (
@@ -76,7 +120,7 @@ def test_bad_input_is_one_line_before_any_work(tmp_path, capsys):
 def test_cli_campaign_json(tmp_path, capsys):
     from robust_dexterity.sims.cli import main
 
-    argv = ["viability", "campaign", "--episodes", "60", "--robot", "single-joint"]
+    argv = ["viability", "campaign", "--episodes", "60", "--robots", "single-joint"]
     assert (
         main([*argv, "--workers", "1", "--multibody", "0", "--out", str(tmp_path), "--json"]) == 0
     )
@@ -87,10 +131,34 @@ def test_cli_campaign_json(tmp_path, capsys):
     assert (tmp_path / "viability_campaign" / "campaign.json").exists()
 
 
-@pytest.mark.slow  # ~9 s of Drake simulation per episode
-def test_multibody_baxter_with_the_gap_in_w_max_has_no_violation():
-    from robust_dexterity.sims.viability.campaign import baxter_multibody
+def test_a_multibody_run_reports_its_covering_ratio_per_joint_and_flags_an_uncovered_one():
+    """A short Kinova run of the multibody check: every joint gets a covering ratio (injected +
+    measured gap) / w_max, inside 1 at the check's injected fraction; the same run with the whole
+    w_max injected (as rdex viability robot does) is flagged, joint by joint, since any gap
+    then overflows w_max."""
+    check = dataclasses.replace(multibody_check("kinova"), duration=0.3)
+    covered = run_multibody_episode(MultibodyEpisode("kinova", 1, 0, check))
+    names = ROBOTS["kinova"]().joint_names
+    assert list(covered["covering_ratio"]) == list(names)
+    assert 0.5 <= covered["max_covering_ratio"] < 1.0 and covered["uncovered_joints"] == []
+    assert covered["steps_in_violation"] == 0 and covered["saturated_joints"] == []
+    assert 0.0 < max(covered["effort_ratio"].values()) < 1.0
+    full = dataclasses.replace(check, injected_fraction=1.0)
+    flagged = run_multibody_episode(MultibodyEpisode("kinova", 1, 0, full))
+    assert flagged["max_covering_ratio"] > 1.0
+    assert flagged["uncovered_joints"] == [
+        j for j in names if flagged["covering_ratio"][j] > 1.0 + 1e-9
+    ]
+    assert flagged["uncovered_joints"]
+    (line,) = summarize_multibody([covered, flagged])
+    assert line["runs"] == 2 and line["runs_not_covered"] == 1
 
-    for row in baxter_multibody(2, seed=0, duration=2.0):
+
+@pytest.mark.slow  # ~10 s of Drake simulation per run
+def test_multibody_check_with_the_gap_covered_has_no_violation():
+    result = run_campaign(("ur5", "kinova", "baxter"), episodes=6, workers=2, multibody_episodes=4)
+    assert len(result["multibody"]) == 12
+    for row in result["multibody"]:
+        assert row["uncovered_joints"] == [] and row["saturated_joints"] == [], row
         assert row["steps_in_violation"] == 0, row
-        assert row["max_covering_ratio"] <= row["filter_ratio"]
+    assert "NOT COVERED" not in format_table(result)
