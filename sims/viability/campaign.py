@@ -540,7 +540,8 @@ def _multibody_diagram(name: str, check: MultibodyCheck, q0, target, kind: str, 
     torque_log = LogVectorOutput(
         f.computed_torque.GetOutputPort("actuation"), builder, check.servo_period
     )
-    effort = np.array([a.effort_limit() for a in robot.actuators])
+    # Demand against the URDF efforts even when the plant's actuators are unlimited (Baxter).
+    effort = robots.urdf_limits(name).effort
     actuator_rows = np.array([a.input_start() for a in robot.actuators])
     return builder.Build(), handles, torque_log, actuator_rows, effort
 
@@ -576,7 +577,7 @@ def run_multibody_episode(task: MultibodyEpisode) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         cover = np.where(h.w_max > 0.0, (h.injected_w_max + gap) / h.w_max, np.inf)
     demand = np.abs(run["logs"]["torque"][rows]).max(axis=1)
-    effort_ratio = demand / effort  # effort inf (Baxter, effort limits off): 0
+    effort_ratio = demand / effort
     m = run["metrics"]
     return {
         "robot": task.robot,
@@ -597,6 +598,9 @@ def run_multibody_episode(task: MultibodyEpisode) -> dict:
         ],
         "max_torque_nm": dict(zip(names, demand.tolist(), strict=True)),
         "effort_ratio": dict(zip(names, effort_ratio.tolist(), strict=True)),
+        # Asked beyond the URDF effort: clamped by the plant (effort limits on), or delivered
+        # by an actuator stronger than the real one (off): either way outside the premise.
+        "effort_limits": check.effort_limits,
         "saturated_joints": [n for n, r in zip(names, effort_ratio, strict=True) if r > 1.0],
     }
 
@@ -610,35 +614,37 @@ def multibody_check(robot: str) -> MultibodyCheck:
 
 
 def summarize_multibody(rows: list[dict]) -> list[dict]:
-    """Per robot: runs, runs with violations, runs not covered (a joint's covering ratio > 1 or
-    an actuator asked beyond its effort), the worst covering ratio per joint over the runs."""
+    """Per robot: runs, runs with violations, runs whose gap is not covered (a joint's covering
+    ratio > 1), runs that asked an actuator for more than its URDF effort, and the worst
+    covering ratio per joint over the runs."""
     table = []
     for robot in dict.fromkeys(r["robot"] for r in rows):
         mine = [r for r in rows if r["robot"] == robot]
         joints = list(mine[0]["covering_ratio"])
         worst = {j: max(r["covering_ratio"][j] for r in mine) for j in joints}
+        effort = {j: max(r["effort_ratio"][j] for r in mine) for j in joints}
+        beyond = {j: sum(j in r["saturated_joints"] for r in mine) for j in joints}
         table.append(
             {
                 "robot": robot,
                 "dt": mine[0]["dt"],
                 "injected_fraction": mine[0]["injected_fraction"],
+                "effort_limits": mine[0]["effort_limits"],
                 "runs": len(mine),
                 "runs_with_violations": sum(r["steps_in_violation"] > 0 for r in mine),
                 "max_position_violation": max(r["max_position_violation"] for r in mine),
                 "max_velocity_violation": max(r["max_velocity_violation"] for r in mine),
-                "runs_not_covered": sum(
-                    bool(r["uncovered_joints"] or r["saturated_joints"]) for r in mine
-                ),
+                "runs_not_covered": sum(bool(r["uncovered_joints"]) for r in mine),
+                "runs_beyond_effort": sum(bool(r["saturated_joints"]) for r in mine),
                 "uncovered": sorted(
                     {(r["episode"], j) for r in mine for j in r["uncovered_joints"]}
                 ),
-                "saturated": sorted(
-                    {(r["episode"], j) for r in mine for j in r["saturated_joints"]}
-                ),
+                "beyond_effort_runs_per_joint": {j: n for j, n in beyond.items() if n},
                 "max_covering_ratio": max(worst.values()),
                 "worst_covering_joint": max(worst, key=worst.get),
                 "covering_ratio_per_joint": worst,
-                "max_effort_ratio": max(max(r["effort_ratio"].values()) for r in mine),
+                "effort_ratio_per_joint": effort,
+                "max_effort_ratio": max(effort.values()),
             }
         )
     return table
@@ -660,24 +666,31 @@ def format_table(result: dict) -> str:
         )
     if result.get("multibody_table"):
         lines.append(
-            "multibody (the robot's MultibodyPlant, continuous, computed torque at 1 kHz; "
-            "cover = (injected w_max + measured per-step gap) / filter's w_max, <= 1 needed):"
+            "multibody (the robot's MultibodyPlant, continuous, computed torque at 1 kHz); "
+            "cover = (injected w_max + measured per-step gap) / the filter's w_max, <= 1 needed; "
+            "tau/effort = computed torque / URDF effort, <= 1 needed:"
         )
         lines.append(
             f"{'robot':<8} {'dt [s]':>6} {'injected':>8} {'runs':>5} {'violating':>9} "
-            f"{'not covered':>11} {'max cover':>9}  {'worst joint':<20} {'max tau/effort':>14}"
+            f"{'gap not covered':>15} {'max cover':>9}  {'worst joint':<20} "
+            f"{'beyond effort':>13} {'max tau/effort':>14}"
         )
         for r in result["multibody_table"]:
             lines.append(
                 f"{r['robot']:<8} {r['dt']:>6g} {r['injected_fraction']:>8g} {r['runs']:>5} "
-                f"{r['runs_with_violations']:>9} {r['runs_not_covered']:>11} "
+                f"{r['runs_with_violations']:>9} {r['runs_not_covered']:>15} "
                 f"{r['max_covering_ratio']:>9.3f}  {r['worst_covering_joint']:<20} "
-                f"{r['max_effort_ratio']:>14.3f}"
+                f"{r['runs_beyond_effort']:>13} {r['max_effort_ratio']:>14.3f}"
             )
             for episode, joint in r["uncovered"]:
-                lines.append(f"  NOT COVERED: {r['robot']} run {episode}, {joint}")
-            for episode, joint in r["saturated"]:
-                lines.append(f"  SATURATED: {r['robot']} run {episode}, {joint}")
+                lines.append(f"  GAP NOT COVERED: {r['robot']} run {episode}, {joint}")
+            if r["beyond_effort_runs_per_joint"]:
+                clamp = "clamped by" if r["effort_limits"] else "unlimited actuators, beyond"
+                joints = ", ".join(
+                    f"{j} in {n} of {r['runs']} runs, up to {r['effort_ratio_per_joint'][j]:.2f}x"
+                    for j, n in r["beyond_effort_runs_per_joint"].items()
+                )
+                lines.append(f"  TORQUE BEYOND THE URDF EFFORT ({clamp} it): {joints}")
     return "\n".join(lines)
 
 

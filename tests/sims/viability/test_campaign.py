@@ -151,7 +151,7 @@ def test_a_multibody_run_reports_its_covering_ratio_per_joint_and_flags_an_uncov
     ]
     assert flagged["uncovered_joints"]
     (line,) = summarize_multibody([covered, flagged])
-    assert line["runs"] == 2 and line["runs_not_covered"] == 1
+    assert line["runs"] == 2 and line["runs_not_covered"] == 1 and line["runs_beyond_effort"] == 0
 
 
 @pytest.mark.slow  # ~10 s of Drake simulation per run
@@ -159,6 +159,9 @@ def test_multibody_check_with_the_gap_covered_has_no_violation():
     result = run_campaign(("ur5", "kinova", "baxter"), episodes=6, workers=2, multibody_episodes=4)
     assert len(result["multibody"]) == 12
     for row in result["multibody"]:
-        assert row["uncovered_joints"] == [] and row["saturated_joints"] == [], row
-        assert row["steps_in_violation"] == 0, row
-    assert "NOT COVERED" not in format_table(result)
+        assert row["uncovered_joints"] == [] and row["steps_in_violation"] == 0, row
+        if row["robot"] != "baxter":  # Baxter's thesis a_max need more than its efforts
+            assert row["saturated_joints"] == [], row
+    assert "GAP NOT COVERED" not in format_table(result)
+    # The pool's rows are the serial ones (the multibody runs are deterministic).
+    assert run_multibody_episode(MultibodyEpisode("ur5", 1, 0)) == result["multibody"][1]
