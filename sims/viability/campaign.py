@@ -33,7 +33,7 @@ disturbance at ``injected_fraction`` of the filter's w_max at a dt where every j
 w_max > 0. The guarantee's premise is that the filter's w_max covers the true disturbance plus
 the gap between the real and the ideal acceleration; each run measures that gap per joint and
 reports the covering ratio (injected + gap) / w_max per joint (> 1: flagged, not covered) and
-the torque the actuators were asked for against their effort limits (> 1: flagged, saturated).
+the torque the actuators were asked for against the URDF efforts (> 1: flagged).
 """
 
 from __future__ import annotations
@@ -697,7 +697,7 @@ def format_table(result: dict) -> str:
 @dataclass
 class CampaignParams:
     """``rdex viability campaign``: the robust filter under random, extreme and adversarial
-    disturbances, on the ideal plant and (a few episodes) the real Baxter plant."""
+    disturbances, on the ideal plant, and real-plant runs of UR5, Kinova and Baxter."""
 
     episodes: int = 100_000  # ideal-plant episodes per robot, split over the 6 kinds
     robot: str = "all"  # one of ROBOTS, a comma-separated list of them, or all
