@@ -22,7 +22,7 @@ from robust_dexterity.sims.hand.figures import (
     tracking_figure,
 )
 from robust_dexterity.sims.hand.gains import GAIN_SOURCES, controller_gain, controller_params
-from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_monte_carlo
+from robust_dexterity.sims.hand.montecarlo import MonteCarloInterrupted, run_from_params
 from robust_dexterity.sims.hand.params import (
     HandFiguresParams,
     HandInfoParams,
@@ -119,17 +119,8 @@ def run_figures_command(args) -> int:
 
 
 def _montecarlo_study(params: MonteCarloParams, ctx) -> MonteCarloResult:
-    synthesis = params.synthesis.synthesis()
-    gains = {n: controller_gain(n, ctx.root, synthesis)[0] for n in params.controllers}
     with interrupt_once():  # a second Ctrl-C cannot interrupt the clean-up
-        result = run_monte_carlo(
-            params.runs,
-            gains,
-            seed=params.seed,
-            duration=params.duration,
-            workers=params.workers,
-            scheduler=params.scheduler,
-        )
+        result = run_from_params(params, ctx.root)
     result.figure = str(montecarlo_figure(result, ctx.out / "montecarlo.png"))
     return result
 

@@ -436,22 +436,28 @@ class FaultsParams:
 FAULT_CONTROLLERS = ("delta", "feas", "nominal")
 
 
-def _faults_study(params: FaultsParams, ctx) -> FaultsResult:
-    gain, info = controller_gain(params.controller, ctx.root, None)
-    with interrupt_once():
-        result = run_faults(
-            gain,
-            runs=params.runs,
-            seed=params.seed,
-            duration=params.duration,
-            workers=params.workers,
-            scheduler=params.scheduler,
-            bisect=params.bisect,
-            bisections=params.bisections,
-            progress=True,
-        )
+def run_from_params(params: FaultsParams, gains_root, *, progress: bool = True) -> FaultsResult:
+    """The campaign of ``params``, its gain from the cache under ``gains_root``: what
+    ``rdex hand faults`` and the demo run."""
+    gain, info = controller_gain(params.controller, gains_root, None)
+    result = run_faults(
+        gain,
+        runs=params.runs,
+        seed=params.seed,
+        duration=params.duration,
+        workers=params.workers,
+        scheduler=params.scheduler,
+        bisect=params.bisect,
+        bisections=params.bisections,
+        progress=progress,
+    )
     result.controller = info
     return result
+
+
+def _faults_study(params: FaultsParams, ctx) -> FaultsResult:
+    with interrupt_once():
+        return run_from_params(params, ctx.root)
 
 
 def _run_command(args) -> int:

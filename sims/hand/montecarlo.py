@@ -28,7 +28,7 @@ from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopConfig,
     run_closed_loop,
 )
-from robust_dexterity.sims.hand.gains import controller_params
+from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.results import (
     ControllerSummary,
     Ic2NotRun,
@@ -73,6 +73,7 @@ __all__ = [
     "draw_cases",
     "result_from_json",
     "run_case",
+    "run_from_params",
     "run_monte_carlo",
     "summarize",
 ]
@@ -266,4 +267,20 @@ def result_from_json(data: dict) -> MonteCarloResult:
         summary=summary,
         ic2_statement=ic2_statement(summary),
         rows=rows,
+    )
+
+
+def run_from_params(params, gains_root, *, progress: bool = True) -> MonteCarloResult:
+    """The campaign of a ``sims.hand.params.MonteCarloParams``, its gains from the cache under
+    ``gains_root`` (synthesized there when missing): what ``rdex hand montecarlo`` and the demo run."""
+    synthesis = params.synthesis.synthesis()
+    gains = {n: controller_gain(n, gains_root, synthesis)[0] for n in params.controllers}
+    return run_monte_carlo(
+        params.runs,
+        gains,
+        seed=params.seed,
+        duration=params.duration,
+        workers=params.workers,
+        scheduler=params.scheduler,
+        progress=progress,
     )

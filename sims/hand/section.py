@@ -14,7 +14,7 @@ from robust_dexterity.sims.common import output_dir, save_replay, write_json
 from robust_dexterity.sims.hand import faults as faults_study
 from robust_dexterity.sims.hand import montecarlo as montecarlo_study
 from robust_dexterity.sims.hand.figures import montecarlo_figure, run_figures
-from robust_dexterity.sims.hand.gains import controller_gain, load_or_synthesize
+from robust_dexterity.sims.hand.gains import load_or_synthesize
 from robust_dexterity.sims.hand.params import CampaignsParams, ClosedLoopParams, HandModelParams
 from robust_dexterity.sims.hand.results import FiguresResult, MonteCarloResult
 from robust_dexterity.sims.hand.scene import (
@@ -390,32 +390,9 @@ def montecarlo_section(result: MonteCarloResult, title: str, figure: Path) -> Se
 def campaigns_stage(ctx: StageContext, p: CampaignsParams) -> Section:
     """A small live Monte Carlo and faults campaign, and the recorded full-size ones."""
     folder = output_dir(ctx.out, "hand")
-    mc = p.montecarlo
-    synthesis = mc.synthesis.synthesis()
-    gains = {n: controller_gain(n, ctx.out, synthesis)[0] for n in mc.controllers}
-    live = montecarlo_study.run_monte_carlo(
-        mc.runs,
-        gains,
-        seed=mc.seed,
-        duration=mc.duration,
-        workers=mc.workers,
-        scheduler=mc.scheduler,
-        progress=False,
-    )
+    live = montecarlo_study.run_from_params(p.montecarlo, ctx.out, progress=False)
     write_json(folder / "demo_montecarlo.json", live)
-    f = p.faults
-    gain, info = controller_gain(f.controller, ctx.out, None)
-    live_faults = faults_study.run_faults(
-        gain,
-        runs=f.runs,
-        seed=f.seed,
-        duration=f.duration,
-        workers=f.workers,
-        scheduler=f.scheduler,
-        bisect=f.bisect,
-        bisections=f.bisections,
-    )
-    live_faults.controller = info
+    live_faults = faults_study.run_from_params(p.faults, ctx.out, progress=False)
     write_json(folder / "demo_faults.json", live_faults)
 
     section = montecarlo_section(
@@ -430,34 +407,19 @@ def campaigns_stage(ctx: StageContext, p: CampaignsParams) -> Section:
     section.text += "\n\n" + faults_section.text
     section.tables += faults_section.tables
     if p.recorded:
-        recorded = recorded_campaign("montecarlo")
-        if recorded is not None:
-            full = montecarlo_section(
-                recorded,
-                "recorded",
-                folder / "recorded_montecarlo.png",
-            )
-            section.text += (
-                "\n\nRecorded full-size Monte Carlo (`"
-                + RECORDED_COMMANDS["montecarlo"]
-                + "`): "
-                + full.text
-            )
+        for name in ("montecarlo", "faults"):
+            recorded = recorded_campaign(name)
+            if recorded is None:
+                continue
+            if name == "montecarlo":
+                full = montecarlo_section(recorded, "", folder / "recorded_montecarlo.png")
+            else:
+                full = faults_study.report_section(recorded)
+            label = f"recorded full-size {name} campaign"
+            section.text += f"\n\nThe {label} (`{RECORDED_COMMANDS[name]}`): {full.text}"
             for table in full.tables:
-                table.caption = "recorded Monte Carlo, " + str(len(recorded.rows)) + " simulations"
+                table.caption = f"{label} {table.caption}".strip()
             section.tables += full.tables
             section.comparisons += full.comparisons
             section.figures += full.figures
-        recorded_faults = recorded_campaign("faults")
-        if recorded_faults is not None:
-            full = faults_study.report_section(recorded_faults)
-            section.text += (
-                "\n\nRecorded full-size faults campaign (`"
-                + RECORDED_COMMANDS["faults"]
-                + "`): "
-                + full.text
-            )
-            for table in full.tables:
-                table.caption = ("recorded faults campaign " + table.caption).strip()
-            section.tables += full.tables
     return section
