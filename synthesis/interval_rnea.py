@@ -120,6 +120,10 @@ class IntervalInverseDynamics:
                 pending.remove(j)
         self._joints = order
         self._world = int(world)
+        self.damping = np.zeros(self.num_velocities)  # N m s/rad per velocity (viscous)
+        for j in order:
+            if j.dof >= 0:
+                self.damping[j.dof] = j.damping
         # Actuators' reflected (rotor) inertia adds to the mass matrix diagonal.
         self._reflected = np.zeros(self.num_velocities)
         for index in plant.GetJointActuatorIndices():
@@ -128,17 +132,129 @@ class IntervalInverseDynamics:
             if joint.num_velocities() == 1:
                 self._reflected[joint.velocity_start()] += actuator.default_reflected_inertia()
 
-    def torque(self, q: Interval, v: Interval, qdd: Interval, *, gravity: bool = True):
+    def torque(
+        self, q: Interval, v: Interval, qdd: Interval, *, gravity=True, damping: bool = True
+    ) -> Interval:
         """Enclosure of the joint torques, shape ``(nv, batch...)``; ``q``, ``v``, ``qdd`` are
-        Intervals of shape ``(nv, batch...)`` (plant velocity order; nq == nv)."""
+        Intervals of shape ``(nv, batch...)`` (plant velocity order; nq == nv). ``gravity``:
+        a bool or per-batch factors (0 or 1) of the gravity field; ``damping=False`` leaves
+        out the joints' viscous damping ``D v``."""
+        tau, batch = self._torque_terms(q, v, qdd, gravity, damping)
+        lo = np.stack([np.broadcast_to(t.lo, batch) for t in tau])
+        hi = np.stack([np.broadcast_to(t.hi, batch) for t in tau])
+        return Interval._raw(lo, hi)
+
+    def torque_affine(
+        self, q: AffineForm, v: Interval, qdd: Interval, *, gravity=True, damping: bool = True
+    ) -> list:
+        """The torques as :class:`AffineForm` (one per velocity, shape ``batch``) over position
+        boxes given as affine forms (:meth:`AffineForm.seeded`); ``v`` and ``qdd`` Intervals."""
+        tau, _ = self._torque_terms(q, v, qdd, gravity, damping)
+        return [t if isinstance(t, AffineForm) else q[0]._lift(t) * 1.0 for t in tau]
+
+    def torque_ball(self, q_mid, q_rad, v: Interval, qdd: Interval, *, gravity=True):
+        """Enclosure of ``tau - D v`` (damping left out) for ``q`` in ``q_mid +- q_rad``
+        (arrays ``(nv, batch)``) and ``v``, ``qdd`` in Intervals ``(nv, batch)``, by the same
+        recursion in **ball arithmetic**: every 3-vector is a centre and a Euclidean radius.
+        A rotation keeps a ball's radius, and a rotation by an uncertain angle ``theta_c +- r``
+        about a unit axis sweeps the centre's component ``x_perp`` normal to the axis over an
+        arc, enclosed by the ball centred on the arc's chord midpoint with radius
+        ``|x_perp| sin r`` (``r <= pi/2``; else centred on the axis, radius ``|x_perp|``). So there is no wrapping effect along the
+        chain: on a full turn of every joint the enclosure is a triangle-inequality bound
+        (exact for a stretched arm), and it shrinks linearly with the cells. Float rounding is
+        covered by a relative slack of ``1e-12`` per operation (over 1000 times the error of a
+        3-term float dot product)."""
+        q_mid = np.asarray(q_mid, dtype=float)
+        q_rad = np.asarray(q_rad, dtype=float)
+        batch = q_mid.shape[1:]
+        vc, vr = v.mid, _up(0.5 * v.width)
+        ac, ar = qdd.mid, _up(0.5 * qdd.width)
+        factor = np.broadcast_to(np.asarray(gravity, dtype=float), batch)
+        zero = _Ball(np.zeros((3, *batch)), np.zeros(batch))
+        kin = {self._world: (zero, zero, _Ball(-self.gravity[:, None] * factor, np.zeros(batch)))}
+        rots = {}
+        for j in self._joints:
+            w_P, al_P, a_P = kin[j.parent]
+            R_FP = j.R_PF.T
+            a_F = (a_P + al_P.cross_const(j.p_PF) + w_P.cross(w_P.cross_const(j.p_PF))).rot(R_FP)
+            w_F, al_F = w_P.rot(R_FP), al_P.rot(R_FP)
+            if j.kind == "revolute":
+                th, r = q_mid[j.dof], q_rad[j.dof]
+                ax = j.axis
+                qd = _Ball(ax[:, None] * vc[j.dof], vr[j.dof])
+                w_M0 = w_F.rot_axis(ax, -th, r)
+                w_M = w_M0 + qd
+                al_M = al_F.rot_axis(ax, -th, r) + _Ball(ax[:, None] * ac[j.dof], ar[j.dof])
+                al_M = al_M + w_M0.cross(qd)
+                a_M = a_F.rot_axis(ax, -th, r)
+                p_FM = None
+            elif j.kind == "prismatic":
+                ax = j.axis
+                d = _Ball(ax[:, None] * q_mid[j.dof], q_rad[j.dof])
+                dd = _Ball(ax[:, None] * vc[j.dof], vr[j.dof])
+                w_M, al_M = w_F, al_F
+                a_M = a_F + al_F.cross(d) + w_F.cross(w_F.cross(d)) + w_F.cross(dd).scale(2.0)
+                a_M = a_M + _Ball(ax[:, None] * ac[j.dof], ar[j.dof])
+                p_FM = d
+            else:
+                R_MF = j.R_FM0.T
+                p = j.p_FM0
+                a_M = (a_F + al_F.cross_const(p) + w_F.cross(w_F.cross_const(p))).rot(R_MF)
+                w_M, al_M = w_F.rot(R_MF), al_F.rot(R_MF)
+                p_FM = _Ball(
+                    np.repeat(p[:, None], int(np.prod(batch)), 1).reshape(3, *batch),
+                    np.zeros(batch),
+                )
+            R_CM, pc = j.R_MC.T, j.p_MC
+            a_C = (a_M + al_M.cross_const(pc) + w_M.cross(w_M.cross_const(pc))).rot(R_CM)
+            kin[j.child] = (w_M.rot(R_CM), al_M.rot(R_CM), a_C)
+            rots[j.child] = p_FM
+        force = {}
+        for b, (w, al, a) in kin.items():
+            if b == self._world or b not in self._bodies:
+                continue
+            body = self._bodies[b]
+            m, c, inertia = body.mass, body.com, body.inertia
+            a_com = a + al.cross_const(c) + w.cross(w.cross_const(c))
+            f = a_com.scale(m)
+            n = al.matvec(inertia) + w.cross(w.matvec(inertia)) - a.scale(m).cross_const(c)
+            force[b] = (f, n)
+        lo = np.zeros((self.num_velocities, *batch))
+        hi = np.zeros((self.num_velocities, *batch))
+        for j in reversed(self._joints):
+            f_C, n_C = force[j.child]
+            f_M = f_C.rot(j.R_MC)
+            n_M = n_C.rot(j.R_MC) - f_M.cross_const(j.p_MC)
+            if j.kind != "weld":
+                wrench = n_M if j.kind == "revolute" else f_M
+                t = wrench.dot_const(j.axis) + Interval._raw(
+                    ac[j.dof] - ar[j.dof], ac[j.dof] + ar[j.dof]
+                ) * float(self._reflected[j.dof])
+                lo[j.dof], hi[j.dof] = t.lo, t.hi
+            if j.kind == "revolute":
+                f_F = f_M.rot_axis(j.axis, q_mid[j.dof], q_rad[j.dof])
+                n_F = n_M.rot_axis(j.axis, q_mid[j.dof], q_rad[j.dof])
+            else:
+                R_FM = np.eye(3) if j.kind == "prismatic" else j.R_FM0
+                f_F, n_F = f_M.rot(R_FM), n_M.rot(R_FM)
+                if rots[j.child] is not None:
+                    n_F = n_F + rots[j.child].cross(f_F)
+            f_P = f_F.rot(j.R_PF)
+            n_P = n_F.rot(j.R_PF) - f_P.cross_const(j.p_PF)
+            if j.parent in force:
+                fp, npar = force[j.parent]
+                force[j.parent] = (fp + f_P, npar + n_P)
+        return Interval._raw(lo, hi)
+
+    def _torque_terms(self, q, v, qdd, gravity, damping):
         batch = q.lo.shape[1:]
         zero = Interval(np.zeros(batch))
+        factor = np.broadcast_to(np.asarray(gravity, dtype=float), batch)
 
-        def vec(x):
-            return [Interval(np.full(batch, float(c))) for c in x]
+        def vec(x, scale=1.0):
+            return [Interval(np.full(batch, float(c)) * scale) for c in x]
 
-        g = -self.gravity if gravity else np.zeros(3)
-        kin = {self._world: ([zero] * 3, [zero] * 3, vec(g))}  # omega, alpha, a_origin
+        kin = {self._world: ([zero] * 3, [zero] * 3, vec(-self.gravity, factor))}
         rots = {}
         for j in self._joints:
             w_P, al_P, a_P = kin[j.parent]
@@ -149,7 +265,7 @@ class IntervalInverseDynamics:
             )
             w_F, al_F = _rot(R_FP, w_P), _rot(R_FP, al_P)
             if j.kind == "revolute":
-                c, s = icos(q[j.dof]), isin(q[j.dof])
+                c, s = _cos(q[j.dof]), _sin(q[j.dof])
                 R_FM = _rodrigues(j.axis, c, s)
                 R_MF = _transpose(R_FM)
                 qd, qa = v[j.dof], qdd[j.dof]
@@ -206,7 +322,9 @@ class IntervalInverseDynamics:
             f_M = _rot(j.R_MC, f_C)
             n_M = _add(_rot(j.R_MC, n_C), _cross(j.p_MC, f_M))
             if j.kind != "weld":
-                own = v[j.dof] * j.damping + qdd[j.dof] * float(self._reflected[j.dof])
+                own = qdd[j.dof] * float(self._reflected[j.dof])
+                if damping:
+                    own = own + v[j.dof] * j.damping
                 wrench = n_M if j.kind == "revolute" else f_M
                 tau[j.dof] = _dot(j.axis, wrench) + own
             # To the parent: about Fo in F, then about Po in P.
@@ -219,9 +337,231 @@ class IntervalInverseDynamics:
             if j.parent in force:
                 fp, npar = force[j.parent]
                 force[j.parent] = (_add(fp, f_P), _add(npar, n_P))
-        lo = np.stack([np.broadcast_to(t.lo, batch) for t in tau])
-        hi = np.stack([np.broadcast_to(t.hi, batch) for t in tau])
-        return Interval._raw(lo, hi)
+        return tau, batch
+
+
+_EPS = float(np.finfo(float).eps)
+_TINY = 1e-290  # absolute slack for underflow in rounding-error bounds
+_SUM_SLACK = 1.0 + 1e-13  # relative slack on float sums of a few dozen non-negative terms
+
+
+class AffineForm(Interval):
+    """A first-order form ``x = c + sum_k a_k delta_k + e`` over a box ``|delta_k| <= r_k``:
+    float centre ``c``, float coefficients ``a`` (shape ``(m, *c.shape)``), radii ``r`` (shape
+    ``(m, *batch)``, shared by every form of one evaluation) and an interval remainder ``e``
+    that absorbs everything nonlinear and every float rounding error (bounded by ``2 eps`` per
+    operation, four times the round-to-nearest error). Linear dependencies on ``delta`` are
+    carried exactly, so the wrapping effect of a chain of interval rotations acts only on the
+    second-order remainder (affine arithmetic restricted to the position deltas). ``lo``/``hi``
+    are its enclosure. Only what the RNEA pass uses is defined (``+ - *``, cos, sin, indexing).
+    """
+
+    __slots__ = ("a", "c", "e", "r")
+
+    def __init__(self, c, a, e: Interval, r):
+        self.c, self.a, self.e, self.r = c, a, e, r
+
+    def enclosure(self) -> Interval:
+        X = self.spread()
+        return Interval._raw(self.c, self.c) + Interval._raw(-X, X) + self.e
+
+    @property
+    def lo(self):
+        return self.enclosure().lo
+
+    @property
+    def hi(self):
+        return self.enclosure().hi
+
+    @classmethod
+    def seeded(cls, centre, radius, seeds) -> AffineForm:
+        """``centre[i] + sum_k seeds[k, i] delta_k`` with ``|delta_k| <= radius[k]``
+        (``centre``: shape ``(n, batch...)``; ``radius``: ``(m, batch...)``; ``seeds``:
+        ``(m, n)``)."""
+        centre = np.asarray(centre, dtype=float)
+        seeds = np.asarray(seeds, dtype=float)
+        a = np.broadcast_to(
+            seeds.reshape(seeds.shape + (1,) * (centre.ndim - 1)), (seeds.shape[0], *centre.shape)
+        ).copy()
+        return cls(centre, a, Interval(np.zeros(centre.shape)), np.asarray(radius, dtype=float))
+
+    def spread(self) -> np.ndarray:
+        """Upper bound of ``|sum_k a_k delta_k|``."""
+        return np.sum(np.abs(self.a) * _bcast(self.r, self.a), axis=0) * _SUM_SLACK
+
+    def __getitem__(self, index) -> AffineForm:
+        return AffineForm(self.c[index], self.a[(slice(None), index)], self.e[index], self.r)
+
+    def _lift(self, other) -> AffineForm:
+        if isinstance(other, AffineForm):
+            return other
+        iv = Interval._coerce(other)
+        shape = np.broadcast_shapes(iv.lo.shape, self.c.shape)
+        lo, hi = np.broadcast_to(iv.lo, shape), np.broadcast_to(iv.hi, shape)
+        c = 0.5 * (lo + hi)
+        e = Interval._raw(lo, hi) - c
+        return AffineForm(c, np.zeros((self.a.shape[0], *c.shape)), e, self.r)
+
+    def _rounding(self, c, terms) -> Interval:
+        u = 2.0 * _EPS * (np.abs(c) + terms) * _SUM_SLACK + _TINY
+        return Interval._raw(-u, u)
+
+    def __add__(self, other) -> AffineForm:
+        o = self._lift(other)
+        c = self.c + o.c
+        a = self.a + o.a
+        terms = np.sum(np.abs(a) * _bcast(self.r, a), axis=0)
+        return AffineForm(c, a, self.e + o.e + self._rounding(c, terms), self.r)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> AffineForm:
+        return AffineForm(-self.c, -self.a, -self.e, self.r)
+
+    def __sub__(self, other) -> AffineForm:
+        return self + (-self._lift(other))
+
+    def __rsub__(self, other) -> AffineForm:
+        return self._lift(other) + (-self)
+
+    def __mul__(self, other) -> AffineForm:
+        if not isinstance(other, Interval):
+            k = float(other)
+            c, a = self.c * k, self.a * k
+            terms = np.sum(np.abs(a) * _bcast(self.r, a), axis=0)
+            return AffineForm(c, a, self.e * k + self._rounding(c, terms), self.r)
+        o = self._lift(other)
+        c = self.c * o.c
+        a = self.c * o.a + o.c * self.a
+        r = _bcast(self.r, a)
+        terms = np.sum((np.abs(self.c) * np.abs(o.a) + np.abs(o.c) * np.abs(self.a)) * r, axis=0)
+        X, Y = self.spread(), o.spread()
+        sx, sy = Interval._raw(-X, X), Interval._raw(-Y, Y)
+        rem = (
+            sx * sy
+            + (Interval._raw(self.c, self.c) + sx) * o.e
+            + (Interval._raw(o.c, o.c) + sy) * self.e
+            + self.e * o.e
+        )
+        return AffineForm(c, a, rem + self._rounding(c, terms), self.r)
+
+    __rmul__ = __mul__
+
+
+def _bcast(r, a):
+    """Radii ``(m, *batch)`` against coefficients ``(m, *lead, *batch)``."""
+    extra = a.ndim - r.ndim
+    return r.reshape(r.shape[:1] + (1,) * extra + r.shape[1:]) if extra > 0 else r
+
+
+def _trig(x: AffineForm, primary, slope, curvature) -> AffineForm:
+    """``f(c + t) = f(c) + f'(c) t + f''(xi) t^2 / 2`` for ``f`` = cos or sin, ``t`` the form's
+    deviation from its centre (``|t| <= R``), ``xi`` within ``R`` of ``c``."""
+    c0 = x.c
+    R = _up_arr((x.spread() + x.e.mag()) * _SUM_SLACK)
+    f, df = primary(c0), slope(c0)
+    a = df * x.a
+    r = _bcast(x.r, a)
+    terms = np.sum((np.abs(a) + np.abs(x.a)) * r, axis=0)
+    slope_iv = Interval._raw(df - 2.0 * _EPS, df + 2.0 * _EPS)
+    square = Interval._raw(np.zeros_like(R), _up_arr(0.5 * R * R * _SUM_SLACK))
+    rem = slope_iv * x.e + curvature(Interval._raw(c0, c0) + Interval._raw(-R, R)) * square
+    u = 2.0 * _EPS * (1.0 + terms) + _TINY  # libm's 1 ulp on f and f' included
+    return AffineForm(f, a, rem + Interval._raw(-u, u), x.r)
+
+
+def _cos(x):
+    if isinstance(x, AffineForm):
+        return _trig(x, np.cos, lambda t: -np.sin(t), lambda iv: -icos(iv))
+    return icos(x)
+
+
+def _sin(x):
+    if isinstance(x, AffineForm):
+        return _trig(x, np.sin, np.cos, lambda iv: -isin(iv))
+    return isin(x)
+
+
+def _up_arr(x):
+    return np.nextafter(x, np.inf)
+
+
+_SLACK = 1e-12  # relative, per ball operation (see IntervalInverseDynamics.torque_ball)
+
+
+def _up(x):
+    return np.nextafter(x, np.inf)
+
+
+def _pad(centre, radius):
+    """Radius widened to cover the float rounding of one operation on this ball."""
+    norm = np.sqrt(np.sum(centre * centre, axis=0))
+    return radius * (1.0 + _SLACK) + _SLACK * norm + 1e-300
+
+
+class _Ball:
+    """A batch of 3-vector balls: centre ``(3, batch...)``, Euclidean radius ``(batch...)``."""
+
+    __slots__ = ("c", "r")
+
+    def __init__(self, c, r):
+        self.c, self.r = c, r
+
+    def norm(self):
+        return np.sqrt(np.sum(self.c * self.c, axis=0))
+
+    def __add__(self, o):
+        c = self.c + o.c
+        return _Ball(c, _pad(c, self.r + o.r))
+
+    def __sub__(self, o):
+        c = self.c - o.c
+        return _Ball(c, _pad(c, self.r + o.r))
+
+    def scale(self, k: float):
+        c = self.c * k
+        return _Ball(c, _pad(c, self.r * abs(k)))
+
+    def rot(self, R):
+        """Constant rotation (orthonormal up to rounding: radius kept)."""
+        c = np.einsum("ij,j...->i...", R, self.c)
+        return _Ball(c, _pad(c, self.r))
+
+    def matvec(self, M):
+        """Constant symmetric matrix (an inertia): radius times its spectral norm."""
+        c = np.einsum("ij,j...->i...", M, self.c)
+        return _Ball(c, _pad(c, self.r * float(np.abs(np.linalg.eigvalsh(M)).max())))
+
+    def cross_const(self, p):
+        p = np.asarray(p, dtype=float)
+        c = np.cross(self.c, p[:, None] if self.c.ndim == 2 else p, axis=0)
+        return _Ball(c, _pad(c, self.r * float(np.linalg.norm(p))))
+
+    def cross(self, o):
+        c = np.cross(self.c, o.c, axis=0)
+        return _Ball(c, _pad(c, self.norm() * o.r + self.r * o.norm() + self.r * o.r))
+
+    def dot_const(self, axis) -> Interval:
+        axis = np.asarray(axis, dtype=float)
+        m = np.einsum("i,i...->...", axis, self.c)
+        rad = _pad(m[None], self.r * float(np.linalg.norm(axis)))
+        return Interval._raw(np.nextafter(m - rad, -np.inf), _up(m + rad))
+
+    def rot_axis(self, axis, theta, r):
+        """Rotation by ``theta +- r`` (arrays over the batch) about the unit ``axis``."""
+        a = np.asarray(axis, dtype=float)[:, None] if self.c.ndim == 2 else np.asarray(axis)
+        along = np.sum(a * self.c, axis=0)
+        par = a * along
+        perp = self.c - par
+        cth, sth = np.cos(theta), np.sin(theta)
+        rotated = par + cth * perp + sth * np.cross(a, perp, axis=0)
+        rho = np.sqrt(np.sum(perp * perp, axis=0))
+        # Smallest ball around the arc {R(theta) perp : |theta - theta_c| <= r}: centred on
+        # its chord's midpoint, radius rho sin r (r <= pi/2), else on the axis, radius rho.
+        half = r <= 0.5 * np.pi
+        c = par + np.where(half, np.cos(np.minimum(r, 0.5 * np.pi)), 0.0) * (rotated - par)
+        move = np.where(half, rho * np.sin(np.minimum(r, 0.5 * np.pi)), rho)
+        return _Ball(c, _pad(c, self.r + move))
 
 
 # ---- small 3-vector helpers on lists of Intervals (constant float operands where possible) ----
@@ -313,85 +653,3 @@ def _rodrigues(axis, c: Interval, s: Interval):
             row.append(entry)
         R.append(row)
     return R
-
-
-def _down(x):
-    return np.nextafter(x, -np.inf)
-
-
-def cell_scales(
-    dynamics: IntervalInverseDynamics, lo, hi, v_max, direction, tau_min, tau_max
-) -> np.ndarray:
-    """Certified scale ``s`` per position cell ``[lo, hi]`` (shape ``(n, cells)``): every
-    ``|qdd_j| <= s d_j`` needs torques within ``[tau_min, tau_max]`` at every ``q`` in the cell
-    and every ``|v| <= v_max`` (eq. 3.12 with interval RNEA enclosures; ``<= 0`` where even
-    ``qdd = 0`` is not certified)."""
-    n, cells = lo.shape
-    Q = Interval(lo, hi)
-    zero = Interval(np.zeros((n, cells)))
-    vm = np.asarray(v_max, dtype=float)[:, None]
-    V = Interval(np.broadcast_to(-vm, (n, cells)), np.broadcast_to(vm, (n, cells)))
-    h = dynamics.torque(Q, V, zero)
-    demand = np.zeros((n, cells))
-    d = np.asarray(direction, dtype=float)
-    for j in range(n):
-        e = np.zeros((n, cells))
-        e[j] = 1.0
-        column = dynamics.torque(Q, zero, Interval(e), gravity=False)  # M[:, j] enclosure
-        demand = np.nextafter(demand + column.mag() * d[j], np.inf)
-    upper = np.asarray(tau_max, dtype=float)[:, None]
-    lower = np.asarray(tau_min, dtype=float)[:, None]
-    room = np.minimum(_down(upper - h.hi), _down(h.lo - lower))
-    scale = np.where(room < 0.0, room, _down(room / demand))
-    return scale.min(axis=0)
-
-
-def certified_scale(
-    dynamics: IntervalInverseDynamics,
-    q_min,
-    q_max,
-    v_max,
-    direction,
-    tau_min,
-    tau_max,
-    *,
-    iterations: int = 40,
-    split: int = 32,
-) -> tuple[float, int]:
-    """The largest certified scale over the whole position box by branch and bound: the
-    ``split`` worst cells are bisected each iteration along the dimension that matters most
-    (width times the sensitivity of the root box's scale to that joint), ``iterations`` times.
-    Returns ``(scale, cells)``; the scale is certified whatever the budget."""
-    q_min = np.asarray(q_min, dtype=float)
-    q_max = np.asarray(q_max, dtype=float)
-    n = q_min.size
-    root = cell_scales(dynamics, q_min[:, None], q_max[:, None], v_max, direction, tau_min, tau_max)
-    # Sensitivity: the root scale with one joint frozen at its midpoint.
-    lo = np.repeat(q_min[:, None], n, axis=1)
-    hi = np.repeat(q_max[:, None], n, axis=1)
-    mid = 0.5 * (q_min + q_max)
-    lo[np.arange(n), np.arange(n)] = mid
-    hi[np.arange(n), np.arange(n)] = mid
-    frozen = cell_scales(dynamics, lo, hi, v_max, direction, tau_min, tau_max)
-    weight = np.maximum(frozen - root[0], 0.0) + 1e-9
-    weight = weight / (q_max - q_min)  # improvement per unit width
-    cells_lo, cells_hi = q_min[:, None].copy(), q_max[:, None].copy()
-    scales = root.copy()
-    for _ in range(iterations):
-        worst = np.argsort(scales)[:split]
-        keep = np.setdiff1d(np.arange(scales.size), worst)
-        w_lo, w_hi = cells_lo[:, worst], cells_hi[:, worst]
-        score = (w_hi - w_lo) * (weight[:, None] * (q_max - q_min)[:, None]) * (w_hi - w_lo)
-        dim = np.argmax(score, axis=0)
-        cut = 0.5 * (w_lo[dim, np.arange(worst.size)] + w_hi[dim, np.arange(worst.size)])
-        a_hi = w_hi.copy()
-        a_hi[dim, np.arange(worst.size)] = cut
-        b_lo = w_lo.copy()
-        b_lo[dim, np.arange(worst.size)] = cut
-        new_lo = np.concatenate([w_lo, b_lo], axis=1)
-        new_hi = np.concatenate([a_hi, w_hi], axis=1)
-        new = cell_scales(dynamics, new_lo, new_hi, v_max, direction, tau_min, tau_max)
-        cells_lo = np.concatenate([cells_lo[:, keep], new_lo], axis=1)
-        cells_hi = np.concatenate([cells_hi[:, keep], new_hi], axis=1)
-        scales = np.concatenate([scales[keep], new])
-    return float(scales.min()), int(scales.size)

@@ -32,7 +32,10 @@ import dataclasses
 
 import numpy as np
 from pydrake.multibody.tree import MultibodyForces
-from robust_dexterity.synthesis.interval_rnea import IntervalInverseDynamics, certified_scale
+from robust_dexterity.synthesis.torque_certificate import (
+    StructuredTorqueBounds,
+    TorqueCertificate,
+)
 from scipy.optimize import minimize
 
 METHODS = ("interval", "sampled")
@@ -51,6 +54,8 @@ class DerivedAccelerationLimits:
     cells: int  # interval cells (0 for "sampled")
     sampled_scale: float  # min of the exact scale over the samples (>= scale when certified)
     margin: float  # "sampled": the fraction taken off
+    certificate: TorqueCertificate | None = None  # "interval": what the branch and bound did
+    velocity_fraction: float = 1.0  # the box was |v| <= velocity_fraction * v_max
 
 
 class _PlantDynamics:
@@ -138,7 +143,8 @@ def derive_acceleration_limits(
     samples: int = 2000,
     margin: float = 0.2,
     iterations: int = 20,
-    split: int = 32,
+    split: int = 64,
+    tolerance: float = 0.1,
     upper=None,
     refine: int = 8,
     velocity_fraction: float = 1.0,
@@ -162,6 +168,10 @@ def derive_acceleration_limits(
         raise ValueError(f"margin = {margin} must be in [0, 1)")
     if samples < 1:
         raise ValueError(f"samples = {samples} must be >= 1")
+    if not 0.0 <= tolerance < 1.0:
+        raise ValueError(f"tolerance = {tolerance} must be in [0, 1)")
+    if iterations < 0 or split < 1:
+        raise ValueError(f"iterations = {iterations} must be >= 0 and split = {split} >= 1")
     vi = np.asarray(velocity_indices, dtype=int)
     pi = np.asarray(position_indices, dtype=int)
     tau_min, tau_max = _efforts(plant, vi, effort)
@@ -201,29 +211,48 @@ def derive_acceleration_limits(
     if method == "sampled":
         scale = (1.0 - margin) * sampled
         return DerivedAccelerationLimits(
-            _capped(scale * d, upper), d, scale, method, False, samples, 0, sampled, margin
+            _capped(scale * d, upper),
+            d,
+            scale,
+            method,
+            False,
+            samples,
+            0,
+            sampled,
+            margin,
+            None,
+            velocity_fraction,
         )
 
-    n = len(vi)
-    if plant.num_velocities() != n:
-        raise ValueError(
-            "method='interval' needs every plant velocity among the filtered joints "
-            f"(plant has {plant.num_velocities()}, filtered {n})"
-        )
-    if not np.array_equal(vi, np.arange(n)) or not np.array_equal(pi, np.arange(n)):
-        raise ValueError("method='interval' needs the joints in plant order (q and v indices)")
-    dynamics = IntervalInverseDynamics(plant)
-    scale, cells = certified_scale(
-        dynamics, q_min, q_max, v_max, d, tau_min, tau_max, iterations=iterations, split=split
+    bounds = StructuredTorqueBounds(plant, vi, pi, q_min, q_max, v_max)
+    cert = bounds.certify(
+        d,
+        tau_min,
+        tau_max,
+        target=sampled,
+        tolerance=tolerance,
+        iterations=iterations,
+        split=split,
     )
-    if scale <= 0.0:
+    if cert.scale <= 0.0:
         raise ValueError(
             "method='interval' certified no positive acceleration on this joint box in "
-            f"{cells} cells (the enclosure is too loose: worst certified room {scale:.3g}); "
-            "use method='sampled', more iterations, or a smaller box (velocity_fraction)"
+            f"{cert.cells} cells (worst certified torque room {cert.scale:.3g} N m; the sampled "
+            f"estimate is {sampled:.3g}): use a smaller velocity box (velocity_fraction = "
+            f"{velocity_fraction:g} now), more iterations, or method='sampled'"
         )
     return DerivedAccelerationLimits(
-        _capped(scale * d, upper), d, scale, method, True, samples, cells, sampled, 0.0
+        _capped(cert.scale * d, upper),
+        d,
+        cert.scale,
+        method,
+        True,
+        samples,
+        cert.cells,
+        sampled,
+        0.0,
+        cert,
+        velocity_fraction,
     )
 
 

@@ -8,8 +8,9 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
 from robust_dexterity.models import pendulums, robots
-from robust_dexterity.synthesis.interval_rnea import IntervalInverseDynamics, cell_scales
+from robust_dexterity.synthesis.interval_rnea import AffineForm, IntervalInverseDynamics
 from robust_dexterity.synthesis.intervals import Interval
+from robust_dexterity.synthesis.torque_certificate import StructuredTorqueBounds
 
 
 def _plant(name):
@@ -58,13 +59,60 @@ def test_points_equal_drake_and_boxes_enclose(name):
             assert np.all(box.lo[:, k] <= tau) and np.all(tau <= box.hi[:, k])
 
 
+@pytest.mark.parametrize(
+    "name",
+    ["double_pendulum", "panda", "ur5", "kinova", pytest.param("baxter", marks=pytest.mark.slow)],
+)
+def test_ball_and_affine_forms_enclose_sampled_states(name):
+    # Cells from narrow (affine territory) to a full turn of every joint (ball territory);
+    # the velocity either a point or the whole box |v| <= 2. Damping is left out of both.
+    plant = _plant(name)
+    rnea = IntervalInverseDynamics(plant)
+    ctx, forces = plant.CreateDefaultContext(), MultibodyForces(plant)
+    n = plant.num_velocities()
+    rng = np.random.default_rng(3)
+    for radius in (0.02, 0.3, 1.2, np.pi):
+        C = 6
+        centre = rng.uniform(-np.pi, np.pi, size=(n, C))
+        rad = np.full((n, C), radius)
+        v_mid = rng.normal(size=(n, C))
+        a_mid = rng.normal(size=(n, C))
+        V_box = Interval(-np.full((n, C), 2.0), np.full((n, C), 2.0))
+        ball_point = rnea.torque_ball(centre, rad, Interval(v_mid), Interval(a_mid))
+        ball_box = rnea.torque_ball(centre, rad, V_box, Interval(a_mid))
+        forms = rnea.torque_affine(
+            AffineForm.seeded(centre, rad, np.eye(n)),
+            Interval(v_mid),
+            Interval(a_mid),
+            damping=False,
+        )
+        affine = [f.enclosure() for f in forms]
+        for k in range(C):
+            for _ in range(25):
+                q = centre[:, k] + rng.uniform(-radius, radius, n)
+                v = v_mid[:, k]
+                tau = _drake_tau(plant, ctx, forces, q, v, a_mid[:, k]) - rnea.damping * v
+                assert np.all(ball_point.lo[:, k] <= tau) and np.all(tau <= ball_point.hi[:, k])
+                for i in range(n):
+                    assert affine[i].lo[k] <= tau[i] <= affine[i].hi[k]
+                vb = rng.uniform(-2.0, 2.0, n)
+                tau_b = _drake_tau(plant, ctx, forces, q, vb, a_mid[:, k]) - rnea.damping * vb
+                assert np.all(ball_box.lo[:, k] <= tau_b) and np.all(tau_b <= ball_box.hi[:, k])
+        if radius == np.pi and name != "double_pendulum":
+            # Not vacuous: over a full turn the ball is far tighter than naive intervals.
+            naive = rnea.torque(
+                Interval(centre - rad, centre + rad), V_box, Interval(a_mid), damping=False
+            )
+            assert np.median(ball_box.width) < 0.2 * np.median(naive.width)
+
+
 def test_cell_scale_is_sound_at_sampled_states():
     plant = _plant("double_pendulum")
-    rnea = IntervalInverseDynamics(plant)
     lo, hi = np.array([[-0.6], [-0.6]]), np.array([[0.0], [0.6]])
+    bounds = StructuredTorqueBounds(plant, [0, 1], [0, 1], lo[:, 0], hi[:, 0], [2.0, 2.0])
     d = np.array([1.0, 1.0])
     effort = np.array([25.0, 10.0])
-    s = float(cell_scales(rnea, lo, hi, [2.0, 2.0], d, -effort, effort)[0])
+    s = float(bounds.cell_scales(lo, hi, d, -effort, effort)[0][0])
     assert s > 0.0
     ctx, forces = plant.CreateDefaultContext(), MultibodyForces(plant)
     rng = np.random.default_rng(0)
