@@ -100,19 +100,21 @@ def _structure(plant, velocity_indices):
         if joint.num_velocities() == 1:
             by_dof[joint.velocity_start()] = joint
     gravity = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
-    joints, frozen, roots = [], [], []
+    joints, frozen, roots, tilt = [], [], [], []
     for dof in velocity_indices:
         joint = by_dof[int(dof)]
         ancestors = _moving_ancestors(plant, joint)
         joints.append(joint)
         roots.append(ancestors[-1].velocity_start() if ancestors else joint.velocity_start())
-        is_frozen = False
+        is_frozen, sin_tilt = False, 1.0
         if not ancestors and joint.type_name() == "revolute":
             axis = _axis_in_world(plant, context, joint)
             g = np.linalg.norm(gravity)
-            is_frozen = g == 0.0 or np.linalg.norm(np.cross(axis, gravity)) <= 1e-12 * g
+            sin_tilt = 0.0 if g == 0.0 else float(np.linalg.norm(np.cross(axis, gravity)) / g)
+            is_frozen = sin_tilt <= 1e-9
         frozen.append(is_frozen)
-    return joints, np.array(frozen), np.array(roots)
+        tilt.append(sin_tilt + 1e-15)  # + rounding of the axis and the cross product
+    return joints, np.array(frozen), np.array(roots), np.array(tilt)
 
 
 class StructuredTorqueBounds:
@@ -134,7 +136,22 @@ class StructuredTorqueBounds:
         self.n = vi.size
         self.q0 = np.asarray(plant.GetPositions(plant.CreateDefaultContext()), dtype=float)
         self.v_max = np.asarray(v_max, dtype=float).copy()
-        joints, self.frozen, roots = _structure(plant, vi)
+        joints, self.frozen, roots, tilt = _structure(plant, vi)
+        # A frozen joint's gravity torque comes only from the gravity component normal to its
+        # axis (|g| sin tilt, tilt ~ 1e-16 from the model's rounding): at most that times
+        # sum_b m_b |r_b|, with |r_b| <= the sum of every fixed offset of the tree.
+        reach = sum(
+            np.linalg.norm(j.p_PF) + np.linalg.norm(j.p_MC) + np.linalg.norm(j.p_FM0)
+            for j in self.dynamics._joints
+        ) + max((np.linalg.norm(b.com) for b in self.dynamics._bodies.values()), default=0.0)
+        reach += sum(
+            max(abs(q_min[k]), abs(q_max[k]))
+            for k, j in enumerate(joints)
+            if j.type_name() == "prismatic"
+        )
+        mass = sum(b.mass for b in self.dynamics._bodies.values())
+        g = float(np.linalg.norm(self.dynamics.gravity))
+        self.frozen_gravity = 1.01 * tilt * g * mass * reach  # N m, per filtered joint
         q_min = np.asarray(q_min, dtype=float).copy()
         q_max = np.asarray(q_max, dtype=float).copy()
         periodic = np.array(
@@ -245,13 +262,28 @@ class StructuredTorqueBounds:
             return Interval._raw(np.maximum(e.lo, g.lo), np.minimum(e.hi, g.hi)), np.abs(f.a)
 
         g_enc, g_mag = combine([0], [1.0])
-        demand = Interval(np.zeros((n, C)))
-        sens = g_mag.copy()
-        m_mags = []
+        # A joint about the gravity axis with no moving ancestor feels no gravity torque
+        # (g_i = dV/dq_i and the potential V does not change with q_i), up to the model's
+        # rounding of its axis (frozen_gravity, ~1e-12 N m).
+        still = self.frozen[rows][:, None]
+        eps = self.frozen_gravity[rows][:, None]
+        g_enc = Interval._raw(
+            np.where(still, np.maximum(g_enc.lo, -eps), g_enc.lo),
+            np.where(still, np.minimum(g_enc.hi, eps), g_enc.hi),
+        )
+        columns, m_mags = [], []
         for j in range(n):
             enc, mag = combine([1 + j], [1.0])
-            demand = demand + Interval(enc.mag()) * float(direction[j])
+            columns.append(enc.mag())
             m_mags.append(mag * float(direction[j]))
+        # M is symmetric positive definite: |M_ij| <= sqrt(M_ii M_jj), often far tighter
+        # than the enclosure of a light wrist's coupling to the shoulder.
+        diag = np.array([columns[j][j] for j in range(n)])  # (n, C): upper bounds of M_jj
+        demand = Interval(np.zeros((n, C)))
+        for j in range(n):
+            cross = _up(np.sqrt(_up(diag * diag[j])))
+            demand = demand + Interval(np.minimum(columns[j], cross)) * float(direction[j])
+        sens = g_mag.copy()
         v_lo = Interval(np.zeros((n, C)))
         v_hi = Interval(np.zeros((n, C)))
         for j in range(n):

@@ -71,6 +71,29 @@ def test_finer_cells_are_less_conservative():
     assert 0.0 < coarse.scale < fine.scale <= fine.sampled_scale
 
 
+@pytest.mark.parametrize("name, fraction", [("ur5", 0.25), ("kinova", 1.0), ("panda", 0.1)])
+def test_certified_bounds_are_deliverable_on_the_arms(name, fraction):
+    # The certificate on the arms' whole position box (one cell, no splitting: seconds), and
+    # Drake's exact torques at 3000 fresh states of the box (a quarter at |v| = v_max, q
+    # anywhere) at every vertex of the certified acceleration box.
+    plant = MultibodyPlant(0.0)
+    h = robots.add_robot(plant, name)
+    rj = robot_joints(plant, h.model_instance, 1.0, position_limits=h.position_limits)
+    derived = derive_acceleration_limits(
+        plant,
+        *_args(rj),
+        method="interval",
+        samples=300,
+        refine=2,
+        iterations=0,
+        velocity_fraction=fraction,
+    )
+    assert derived.certified and derived.certificate.frozen == (0,)
+    assert 0.05 * derived.sampled_scale < derived.scale < derived.sampled_scale
+    v_max = fraction * rj.limits.v_max
+    assert _worst_torque_ratio(plant, rj, derived.a_max, v_max, 3000, 13) <= 1.0
+
+
 @pytest.mark.parametrize("name", ["ur5", "kinova"])
 def test_sampled_bounds_hold_on_fresh_states(name):
     plant = MultibodyPlant(0.0)
