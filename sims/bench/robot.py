@@ -9,6 +9,11 @@ ratios are the point):
    time, as their code is written; it lives here, not in the library). Target <= 20 us for 14.
 2. The ideal-plant closed loop of ``rdex viability robot`` (joint task, sign disturbance):
    real-time factor (target >= 5) and wall time per control tick (bounds + filter + plant).
+3. Torque-aware acceleration limits per arm: the certified scale (``method="interval"``,
+   ``synthesis.torque_certificate``) against the sampled exact one (its conservatism), the
+   cells and the time of the certificate beside the time of the sampled estimate (the
+   baseline, same process), over the largest velocity box certified (``velocity_fraction``),
+   and what happens over the full speed range.
 
 Run: ``python -m robust_dexterity.sims.bench.robot [--quick]``.
 """
@@ -20,18 +25,23 @@ import sys
 import timeit
 
 import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
 from robust_dexterity.models import baxter, robots
 from robust_dexterity.sims.common import bench_main
 from robust_dexterity.sims.viability.robot import RobotStudyParams, build_robot_diagram, simulate
+from robust_dexterity.synthesis.torque_bounds import derive_acceleration_limits
 from robust_dexterity.synthesis.viability import (
     JointLimits,
     acceleration_bounds,
     discrete_time_condition,
     is_viable,
 )
+from robust_dexterity.systems.robot_filter import robot_joints
 
 TARGET_US_14 = 20.0
 TARGET_REALTIME_FACTOR = 5.0
+# (robot, velocity fraction certified in docs/robot_filter.md); Baxter: its left arm.
+TORQUE_CASES = (("ur5", 0.25), ("kinova", 1.0), ("panda", 0.1), ("baxter", 0.1))
 
 
 def _del_prete_upper(q, v, q_max, v_max, a_max, dt):
@@ -131,6 +141,47 @@ def bench_closed_loop(robot: str, duration: float) -> dict:
     }
 
 
+def _arm_joints(robot: str):
+    plant = MultibodyPlant(0.0)
+    h = robots.add_robot(plant, robot)
+    keep = baxter.LEFT_ARM_JOINT_NAMES if robot == "baxter" else None
+    limits = {k: v for k, v in h.position_limits.items() if keep is None or k in keep}
+    rj = robot_joints(plant, h.model_instance, 1.0, position_limits=limits, joints=keep)
+    L = rj.limits
+    args = (rj.velocity_indices, rj.position_indices, L.q_min, L.q_max, L.v_max, rj.effort)
+    return plant, rj, args
+
+
+def bench_torque(robot: str, fraction: float, iterations: int) -> dict:
+    """Certified vs sampled scale over ``fraction`` of the speed range, and the full range."""
+    plant, rj, args = _arm_joints(robot)
+    out = {"robot": robot, "joints": len(rj.names), "velocity_fraction": fraction}
+    for key, f in (("reduced", fraction), ("full", 1.0)):
+        try:
+            t0 = timeit.default_timer()
+            derive_acceleration_limits(plant, *args, velocity_fraction=f, names=rj.names)
+            t1 = timeit.default_timer()
+            cert = derive_acceleration_limits(
+                plant,
+                *args,
+                method="interval",
+                velocity_fraction=f,
+                iterations=iterations if key == "reduced" else 0,
+                names=rj.names,
+            )
+            out[key] = {
+                "certified_scale": cert.scale,
+                "sampled_scale": cert.sampled_scale,
+                "ratio": cert.scale / cert.sampled_scale,
+                "cells": cert.cells,
+                "certificate_s": cert.certificate.seconds,
+                "sampled_s": t1 - t0,
+            }
+        except ValueError as error:
+            out[key] = {"refused": str(error)}
+    return out
+
+
 def run(quick: bool = False) -> dict:
     number = 500 if quick else 3000
     panda = robots.urdf_limits("panda")
@@ -145,6 +196,7 @@ def run(quick: bool = False) -> dict:
             bench_bounds("baxter", baxter_limits, 0.01, number),
         ],
         "closed_loop": [bench_closed_loop(r, duration) for r in ("panda", "baxter")],
+        "torque": [bench_torque(r, f, 2 if quick else 10) for r, f in TORQUE_CASES],
     }
 
 
@@ -169,6 +221,23 @@ def print_report(results: dict, file=None) -> None:
             f"{c['violations']} steps in violation",
             file=file,
         )
+
+    print("torque-aware acceleration limits (certified vs sampled exact scale):", file=file)
+    for t in results.get("torque", []):
+        for key in ("reduced", "full"):
+            f = t["velocity_fraction"] if key == "reduced" else 1.0
+            r = t[key]
+            head = f"  {t['robot']:7s} {t['joints']} joints, |v| <= {f:g} v_max:"
+            if "refused" in r:
+                print(f"{head} refused: {r['refused']}", file=file)
+                continue
+            print(
+                f"{head} certified {r['certified_scale']:.4g} / sampled {r['sampled_scale']:.4g}"
+                f" = {r['ratio']:.3f}, {r['cells']} cells, {r['certificate_s']:.1f} s"
+                f" ({r['certificate_s'] / r['sampled_s']:.1f}x the sampled estimate's"
+                f" {r['sampled_s']:.1f} s)",
+                file=file,
+            )
 
 
 def main(argv=None) -> int:
