@@ -10,6 +10,13 @@ encloses ``tau = M(q) qdd + C(q, v) v - tau_g(q) + D v`` (``M`` with the actuato
 inertia) for every state in the boxes (a batch of
 boxes per call). On degenerate intervals it reproduces Drake's ``CalcInverseDynamics`` (tested).
 
+The same recursion runs on two tighter representations over position cells (used by
+``synthesis.torque_certificate``): :meth:`IntervalInverseDynamics.torque_ball` in ball
+arithmetic (3-vectors as centre and radius: rotations keep radii, so no wrapping effect along
+the chain; best on wide cells) and :meth:`IntervalInverseDynamics.torque_affine` on
+:class:`AffineForm` (linear in the position deltas plus an interval remainder; best on narrow
+cells).
+
 Supported: trees of revolute, prismatic and weld joints (the filter's scope).
 """
 

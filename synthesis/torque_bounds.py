@@ -12,12 +12,15 @@ look for ``a = s d`` along a direction ``d`` and the largest scale ``s`` valid o
 
 Two ways to get ``s``:
 
-* ``"interval"`` (certified): ``synthesis.interval_rnea`` encloses the inverse dynamics over
-  boxes by an interval recursive Newton-Euler pass on the float plant's link data (sound,
-  outward rounded; chapter 3's symbolic ``PlantIntervalDynamics`` did not finish for a 7-DOF arm
-  in 2 minutes) and branch and bound splits the position box (the worst cells first) for
-  ``iterations`` rounds. The velocity box is not split; on 6- and 7-DOF arms over their whole
-  speed range the enclosure stays too loose to certify anything (an error says so).
+* ``"interval"`` (certified): :mod:`synthesis.torque_certificate` takes the worst case over the
+  acceleration box exactly, bounds the velocity terms through their quadratic-form structure,
+  and needs interval enclosures over positions only (natural intervals, ball arithmetic and
+  affine forms of the inverse dynamics, ``synthesis.interval_rnea``), with branch and bound on
+  the position box (``iterations`` rounds of ``split`` bisections, until ``(1 - tolerance)``
+  times the sampled estimate is certified). Sound and outward rounded; on the 6- and 7-DOF
+  arms it certifies the whole position box but, for the UR5 and the Panda, only a reduced
+  velocity box (``velocity_fraction``; docs/robot_filter.md has the numbers); where nothing
+  positive is certified, a ``ValueError`` says so.
 * ``"sampled"`` (not certified): the exact ``s`` at ``samples`` random states of the box (Drake's
   ``CalcMassMatrix`` and inverse dynamics), its minimum times ``1 - margin``. It is an estimate:
   a state that is not sampled may need more torque. :func:`deliverable_scale_at_samples` measures
@@ -159,8 +162,12 @@ def derive_acceleration_limits(
     deliverable): a light wrist would otherwise get hundreds of rad/s^2. ``refine``: the worst
     samples are improved by a bounded local search (L-BFGS-B) on the exact scale, which finds
     worse states than sampling alone (on the Panda 2000 samples alone overestimated the worst
-    case by 2x). ``names`` only label the errors. Raises ``ValueError`` when an effort limit is missing or gravity alone cannot
-    be held somewhere in the box (no positive scale).
+    case by 2x). ``names`` only label the errors. ``velocity_fraction``: the box is
+    ``|v| <= velocity_fraction * v_max``. ``iterations``, ``split``, ``tolerance``: the
+    certified method's branch and bound (see the module docstring); plant joints that are not
+    filtered are held at their default positions, at rest. Raises ``ValueError`` when an
+    effort limit is missing, gravity alone cannot be held somewhere in the box (no positive
+    scale), or ``"interval"`` certifies no positive scale.
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
@@ -178,6 +185,10 @@ def derive_acceleration_limits(
     if not 0.0 < velocity_fraction <= 1.0:
         raise ValueError(f"velocity_fraction = {velocity_fraction} must be in (0, 1]")
     v_max = velocity_fraction * np.asarray(v_max, dtype=float)
+    # Unsupported joints or index layouts are refused before the sampling.
+    bounds = (
+        StructuredTorqueBounds(plant, vi, pi, q_min, q_max, v_max) if method == "interval" else None
+    )
     rng = np.random.default_rng(seed)
     q, v = sample_states(q_min, q_max, v_max, samples, rng)
     dyn = _PlantDynamics(plant, vi, pi)
@@ -224,7 +235,6 @@ def derive_acceleration_limits(
             velocity_fraction,
         )
 
-    bounds = StructuredTorqueBounds(plant, vi, pi, q_min, q_max, v_max)
     cert = bounds.certify(
         d,
         tau_min,

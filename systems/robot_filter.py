@@ -322,9 +322,9 @@ def add_robust_viability_filter(
     ``dt``: control period (s), the command is held for it. ``w_max``: disturbance bound
     (rad/s^2; scalar, per joint or {joint: value}); it must satisfy (2.28) per joint.
     ``acceleration_limits``: rad/s^2 (scalar, per joint, mapping) or ``"derive"`` (the largest
-    symmetric bounds the actuators' effort limits deliver over the whole joint box, certified by
-    interval arithmetic: ``synthesis.torque_bounds.derive_acceleration_limits``; with
-    ``derive_options``). ``task``: ``"joint"`` (the desired acceleration is clamped into the
+    symmetric bounds the actuators' effort limits deliver over the whole joint box:
+    ``synthesis.torque_bounds.derive_acceleration_limits``, by default a sampled estimate;
+    ``derive_options={"method": "interval"}`` certifies them, docs/robot_filter.md). ``task``: ``"joint"`` (the desired acceleration is clamped into the
     bounds) or ``"cartesian"`` (``frame``: the end-effector frame's name; all plant velocities
     must belong to the filtered joints). ``actuation="computed_torque"`` also connects
     :class:`ComputedTorque` (every ``servo_period``) to the plant's actuation input.
