@@ -5,8 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import MultibodyForces
+from pydrake.multibody.tree import (
+    FixedOffsetFrame,
+    MultibodyForces,
+    PrismaticJoint,
+    RevoluteJoint,
+    SpatialInertia,
+)
 from robust_dexterity.models import pendulums, robots
 from robust_dexterity.synthesis.interval_rnea import AffineForm, IntervalInverseDynamics
 from robust_dexterity.synthesis.intervals import Interval
@@ -122,3 +129,52 @@ def test_cell_scale_is_sound_at_sampled_states():
         for signs in ([1, 1], [1, -1], [-1, 1], [-1, -1]):
             tau = _drake_tau(plant, ctx, forces, q, v, s * d * np.array(signs))
             assert np.all(np.abs(tau) <= effort)
+
+
+def _prismatic_revolute_plant():
+    """A slider (prismatic along an oblique axis) carrying a revolute link with an offset
+    mass, plus a damped joint: the prismatic path of every enclosure."""
+    plant = MultibodyPlant(0.0)
+    cart = plant.AddRigidBody("cart", SpatialInertia.SolidBoxWithMass(2.0, 0.2, 0.1, 0.1))
+    link = plant.AddRigidBody(
+        "link", SpatialInertia.SolidCylinderWithMass(1.0, 0.05, 0.6, [0.0, 0.0, 1.0])
+    )
+    tilt = RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.1, 0.0, 0.2])
+    plant.AddJoint(
+        PrismaticJoint(
+            "slide", plant.world_frame(), cart.body_frame(), [1.0, 0.0, 0.0], damping=0.5
+        )
+    )
+    frame = plant.AddFrame(FixedOffsetFrame("pivot", cart.body_frame(), tilt))
+    plant.AddJoint(RevoluteJoint("hinge", frame, link.body_frame(), [0.0, 1.0, 0.0], damping=0.2))
+    plant.Finalize()
+    return plant
+
+
+def test_prismatic_joints_are_enclosed_by_every_representation():
+    plant = _prismatic_revolute_plant()
+    rnea = IntervalInverseDynamics(plant)
+    ctx, forces = plant.CreateDefaultContext(), MultibodyForces(plant)
+    rng = np.random.default_rng(8)
+    C = 8
+    centre = rng.uniform(-1.0, 1.0, size=(2, C))
+    rad = np.full((2, C), 0.2)
+    v_mid, a_mid = rng.normal(size=(2, 2, C))
+    ball = rnea.torque_ball(centre, rad, Interval(v_mid), Interval(a_mid))
+    forms = rnea.torque_affine(
+        AffineForm.seeded(centre, rad, np.eye(2)), Interval(v_mid), Interval(a_mid), damping=False
+    )
+    natural = rnea.torque(Interval(centre - rad, centre + rad), Interval(v_mid), Interval(a_mid))
+    for k in range(C):
+        for _ in range(40):
+            q = centre[:, k] + rng.uniform(-0.2, 0.2, 2)
+            tau = _drake_tau(plant, ctx, forces, q, v_mid[:, k], a_mid[:, k])
+            undamped = tau - rnea.damping * v_mid[:, k]
+            tol = 1e-12 * (1.0 + np.abs(tau).max())  # Drake's own float rounding
+            assert np.all(natural.lo[:, k] - tol <= tau) and np.all(tau <= natural.hi[:, k] + tol)
+            assert np.all(ball.lo[:, k] - tol <= undamped)
+            assert np.all(undamped <= ball.hi[:, k] + tol)
+            for i in range(2):
+                e = forms[i].enclosure()
+                assert e.lo[k] - tol <= undamped[i] <= e.hi[k] + tol
+    np.testing.assert_allclose(rnea.damping, [0.5, 0.2])
