@@ -54,6 +54,58 @@ class _Body:
     inertia: np.ndarray  # about Bo, in B
 
 
+def _merge_welds(plant, ctx, order, bodies, world):
+    """Every body welded (directly or through welds) to another becomes part of it: its
+    inertia joins its host's (bodies welded to the world drop out) and the moving joints'
+    parent frames are re-expressed in their host. Same torques, far fewer operations (Baxter
+    has 57 joints, 14 of them moving)."""
+    host = {world: world}
+    for j in order:  # topological: a parent's host is known before its child's
+        host[j.child] = host[j.parent] if j.kind == "weld" else j.child
+    merged = {}
+    for b, body in bodies.items():
+        h = host[b]
+        if h == world:
+            continue
+        X_HB = plant.CalcRelativeTransform(
+            ctx,
+            plant.get_body(BodyIndex(h)).body_frame(),
+            plant.get_body(BodyIndex(b)).body_frame(),
+        )
+        R, p = X_HB.rotation().matrix(), X_HB.translation()
+        com_H = p + R @ body.com
+        # Inertia about Ho in H: re-express about Bo, then shift Bo -> Ho by the parallel-axis
+        # rule applied through the body's own centre of mass.
+        I_Bcm = body.inertia - body.mass * _skew_sq(body.com)
+        I_Ho = R @ I_Bcm @ R.T + body.mass * _skew_sq(com_H)
+        m0, c0, I0 = merged.get(h, (0.0, np.zeros(3), np.zeros((3, 3))))
+        merged[h] = (m0 + body.mass, c0 + body.mass * com_H, I0 + I_Ho)
+    out_bodies = {}
+    for h, (m, mc, inertia) in merged.items():
+        out_bodies[h] = _Body(m, mc / m if m > 0.0 else np.zeros(3), inertia)
+    out_joints = []
+    for j in order:
+        if j.kind == "weld":
+            continue
+        h = host[j.parent]
+        if h != j.parent:
+            X_HP = plant.CalcRelativeTransform(
+                ctx,
+                plant.get_body(BodyIndex(h)).body_frame(),
+                plant.get_body(BodyIndex(j.parent)).body_frame(),
+            )
+            R, p = X_HP.rotation().matrix(), X_HP.translation()
+            j = dataclasses.replace(j, parent=h, R_PF=R @ j.R_PF, p_PF=p + R @ j.p_PF)
+        out_joints.append(j)
+    return out_joints, out_bodies
+
+
+def _skew_sq(c):
+    """``-[c]x^2 = |c|^2 I - c c^T``: the point-mass inertia of unit mass at ``c``."""
+    c = np.asarray(c, dtype=float)
+    return float(c @ c) * np.eye(3) - np.outer(c, c)
+
+
 class IntervalInverseDynamics:
     """``tau(q, v, qdd)`` for boxes, from the float plant's topology and inertias."""
 
@@ -74,7 +126,6 @@ class IntervalInverseDynamics:
                 np.asarray(M.get_com(), dtype=float),
                 np.asarray(M.CalcRotationalInertia().CopyToFullMatrix3(), dtype=float),
             )
-        self._bodies = bodies
         joints = []
         for index in plant.GetJointIndices():
             joint = plant.get_joint(index)
@@ -125,6 +176,8 @@ class IntervalInverseDynamics:
                 order.append(j)
                 known.add(j.child)
                 pending.remove(j)
+        order, bodies = _merge_welds(plant, ctx, order, bodies, int(world))
+        self._bodies = bodies
         self._joints = order
         self._world = int(world)
         self.damping = np.zeros(self.num_velocities)  # N m s/rad per velocity (viscous)
@@ -286,7 +339,7 @@ class IntervalInverseDynamics:
                 a_M = _matvec_i(R_MF, a_F)
                 p_FM = None
             elif j.kind == "prismatic":
-                R_FM = _const(np.eye(3), batch)
+                R_FM = np.eye(3)  # float: a constant rotation costs no interval products
                 qd, qa, qq = v[j.dof], qdd[j.dof], q[j.dof]
                 d = [qq * float(a) for a in j.axis]
                 dd = [qd * float(a) for a in j.axis]
@@ -297,7 +350,7 @@ class IntervalInverseDynamics:
                 )
                 p_FM = d
             else:
-                R_FM = _const(j.R_FM0, batch)
+                R_FM = j.R_FM0
                 R_MF = j.R_FM0.T
                 p = j.p_FM0
                 a_M = _rot(R_MF, _add(a_F, _add(_cross(al_F, p), _cross(w_F, _cross(w_F, p)))))
@@ -335,8 +388,9 @@ class IntervalInverseDynamics:
                 wrench = n_M if j.kind == "revolute" else f_M
                 tau[j.dof] = _dot(j.axis, wrench) + own
             # To the parent: about Fo in F, then about Po in P.
-            f_F = _matvec_i(R_FM, f_M)
-            n_F = _matvec_i(R_FM, n_M)
+            rotate = _rot if isinstance(R_FM, np.ndarray) else _matvec_i
+            f_F = rotate(R_FM, f_M)
+            n_F = rotate(R_FM, n_M)
             if p_FM is not None:
                 n_F = _add(n_F, _cross_ii(p_FM, f_F))
             f_P = _rot(j.R_PF, f_F)
