@@ -12,12 +12,15 @@ look for ``a = s d`` along a direction ``d`` and the largest scale ``s`` valid o
 
 Two ways to get ``s``:
 
-* ``"interval"`` (certified): ``synthesis.interval_rnea`` encloses the inverse dynamics over
-  boxes by an interval recursive Newton-Euler pass on the float plant's link data (sound,
-  outward rounded; chapter 3's symbolic ``PlantIntervalDynamics`` did not finish for a 7-DOF arm
-  in 2 minutes) and branch and bound splits the position box (the worst cells first) for
-  ``iterations`` rounds. The velocity box is not split; on 6- and 7-DOF arms over their whole
-  speed range the enclosure stays too loose to certify anything (an error says so).
+* ``"interval"`` (certified): :mod:`synthesis.torque_certificate` takes the worst case over the
+  acceleration box exactly, bounds the velocity terms through their quadratic-form structure,
+  and needs interval enclosures over positions only (natural intervals, ball arithmetic and
+  affine forms of the inverse dynamics, ``synthesis.interval_rnea``), with branch and bound on
+  the position box (``iterations`` rounds of ``split`` bisections, until ``(1 - tolerance)``
+  times the sampled estimate is certified). Sound and outward rounded; on the 6- and 7-DOF
+  arms it certifies the whole position box but, for the UR5 and the Panda, only a reduced
+  velocity box (``velocity_fraction``; docs/robot_filter.md has the numbers); where nothing
+  positive is certified, a ``ValueError`` says so.
 * ``"sampled"`` (not certified): the exact ``s`` at ``samples`` random states of the box (Drake's
   ``CalcMassMatrix`` and inverse dynamics), its minimum times ``1 - margin``. It is an estimate:
   a state that is not sampled may need more torque. :func:`deliverable_scale_at_samples` measures
@@ -32,7 +35,10 @@ import dataclasses
 
 import numpy as np
 from pydrake.multibody.tree import MultibodyForces
-from robust_dexterity.synthesis.interval_rnea import IntervalInverseDynamics, certified_scale
+from robust_dexterity.synthesis.torque_certificate import (
+    StructuredTorqueBounds,
+    TorqueCertificate,
+)
 from scipy.optimize import minimize
 
 METHODS = ("interval", "sampled")
@@ -51,6 +57,8 @@ class DerivedAccelerationLimits:
     cells: int  # interval cells (0 for "sampled")
     sampled_scale: float  # min of the exact scale over the samples (>= scale when certified)
     margin: float  # "sampled": the fraction taken off
+    certificate: TorqueCertificate | None = None  # "interval": what the branch and bound did
+    velocity_fraction: float = 1.0  # the box was |v| <= velocity_fraction * v_max
 
 
 class _PlantDynamics:
@@ -138,7 +146,8 @@ def derive_acceleration_limits(
     samples: int = 2000,
     margin: float = 0.2,
     iterations: int = 20,
-    split: int = 32,
+    split: int = 64,
+    tolerance: float = 0.1,
     upper=None,
     refine: int = 8,
     velocity_fraction: float = 1.0,
@@ -153,8 +162,12 @@ def derive_acceleration_limits(
     deliverable): a light wrist would otherwise get hundreds of rad/s^2. ``refine``: the worst
     samples are improved by a bounded local search (L-BFGS-B) on the exact scale, which finds
     worse states than sampling alone (on the Panda 2000 samples alone overestimated the worst
-    case by 2x). ``names`` only label the errors. Raises ``ValueError`` when an effort limit is missing or gravity alone cannot
-    be held somewhere in the box (no positive scale).
+    case by 2x). ``names`` only label the errors. ``velocity_fraction``: the box is
+    ``|v| <= velocity_fraction * v_max``. ``iterations``, ``split``, ``tolerance``: the
+    certified method's branch and bound (see the module docstring); plant joints that are not
+    filtered are held at their default positions, at rest. Raises ``ValueError`` when an
+    effort limit is missing, gravity alone cannot be held somewhere in the box (no positive
+    scale), or ``"interval"`` certifies no positive scale.
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; valid: {', '.join(METHODS)}")
@@ -162,12 +175,20 @@ def derive_acceleration_limits(
         raise ValueError(f"margin = {margin} must be in [0, 1)")
     if samples < 1:
         raise ValueError(f"samples = {samples} must be >= 1")
+    if not 0.0 <= tolerance < 1.0:
+        raise ValueError(f"tolerance = {tolerance} must be in [0, 1)")
+    if iterations < 0 or split < 1:
+        raise ValueError(f"iterations = {iterations} must be >= 0 and split = {split} >= 1")
     vi = np.asarray(velocity_indices, dtype=int)
     pi = np.asarray(position_indices, dtype=int)
     tau_min, tau_max = _efforts(plant, vi, effort)
     if not 0.0 < velocity_fraction <= 1.0:
         raise ValueError(f"velocity_fraction = {velocity_fraction} must be in (0, 1]")
     v_max = velocity_fraction * np.asarray(v_max, dtype=float)
+    # Unsupported joints or index layouts are refused before the sampling.
+    bounds = (
+        StructuredTorqueBounds(plant, vi, pi, q_min, q_max, v_max) if method == "interval" else None
+    )
     rng = np.random.default_rng(seed)
     q, v = sample_states(q_min, q_max, v_max, samples, rng)
     dyn = _PlantDynamics(plant, vi, pi)
@@ -201,29 +222,47 @@ def derive_acceleration_limits(
     if method == "sampled":
         scale = (1.0 - margin) * sampled
         return DerivedAccelerationLimits(
-            _capped(scale * d, upper), d, scale, method, False, samples, 0, sampled, margin
+            _capped(scale * d, upper),
+            d,
+            scale,
+            method,
+            False,
+            samples,
+            0,
+            sampled,
+            margin,
+            None,
+            velocity_fraction,
         )
 
-    n = len(vi)
-    if plant.num_velocities() != n:
-        raise ValueError(
-            "method='interval' needs every plant velocity among the filtered joints "
-            f"(plant has {plant.num_velocities()}, filtered {n})"
-        )
-    if not np.array_equal(vi, np.arange(n)) or not np.array_equal(pi, np.arange(n)):
-        raise ValueError("method='interval' needs the joints in plant order (q and v indices)")
-    dynamics = IntervalInverseDynamics(plant)
-    scale, cells = certified_scale(
-        dynamics, q_min, q_max, v_max, d, tau_min, tau_max, iterations=iterations, split=split
+    cert = bounds.certify(
+        d,
+        tau_min,
+        tau_max,
+        target=sampled,
+        tolerance=tolerance,
+        iterations=iterations,
+        split=split,
     )
-    if scale <= 0.0:
+    if cert.scale <= 0.0:
         raise ValueError(
             "method='interval' certified no positive acceleration on this joint box in "
-            f"{cells} cells (the enclosure is too loose: worst certified room {scale:.3g}); "
-            "use method='sampled', more iterations, or a smaller box (velocity_fraction)"
+            f"{cert.cells} cells (worst certified torque room {cert.scale:.3g} N m; the sampled "
+            f"estimate is {sampled:.3g}): use a smaller velocity box (velocity_fraction = "
+            f"{velocity_fraction:g} now), more iterations, or method='sampled'"
         )
     return DerivedAccelerationLimits(
-        _capped(scale * d, upper), d, scale, method, True, samples, cells, sampled, 0.0
+        _capped(cert.scale * d, upper),
+        d,
+        cert.scale,
+        method,
+        True,
+        samples,
+        cert.cells,
+        sampled,
+        0.0,
+        cert,
+        velocity_fraction,
     )
 
 
