@@ -6,10 +6,15 @@ package; ``.ci/run`` installs it when missing.
 
 from __future__ import annotations
 
+import base64
+import json
+import os
 import re
+import select
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -129,3 +134,153 @@ def report_images_loaded(html: Path) -> tuple[int, int]:
     if match is None:
         raise RuntimeError(f"{html} has no image check element (not a report from sims.report?)")
     return int(match.group(1)), int(match.group(2))
+
+
+class LivePage:
+    """A live page in headless Chromium, driven over the DevTools protocol on a pipe.
+
+    ``--dump-dom`` and ``--screenshot`` wait for the page to settle (virtual time or a wall-clock
+    timeout), which a live Meshcat page streaming meshes may never do. Here Chromium is started
+    with ``--remote-debugging-pipe`` (commands on fd 3, answers on fd 4, NUL-separated JSON), so
+    a test reads the DOM and takes screenshots *while* the page streams, as often as it likes.
+    Standard library only; use as a context manager (closing ends Chromium).
+    """
+
+    def __init__(self, url: str, *, size=(1000, 700)):
+        self._profile = tempfile.TemporaryDirectory(prefix="rdex-chromium-")
+        to_child_r, self._to_child = os.pipe()
+        self._from_child, from_child_w = os.pipe()
+
+        def pipes_on_3_and_4():  # runs in the child, before exec
+            os.dup2(to_child_r, 3)
+            os.dup2(from_child_w, 4)
+
+        self._proc = subprocess.Popen(
+            [
+                _require_chromium(),
+                *_QUIET_FLAGS,
+                f"--user-data-dir={self._profile.name}",
+                f"--window-size={size[0]},{size[1]}",
+                "--remote-debugging-pipe",
+                url,
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            pass_fds=(3, 4),
+            preexec_fn=pipes_on_3_and_4,
+        )
+        os.close(to_child_r)
+        os.close(from_child_w)
+        self._buffer, self._next_id, self._session = b"", 0, None
+        self._size = size
+
+    def __enter__(self) -> LivePage:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._proc.poll() is None:
+            try:
+                self._send("Browser.close", timeout_s=5)
+            except (RuntimeError, OSError):
+                pass
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        for fd in (self._to_child, self._from_child):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._profile.cleanup()
+
+    def _read_message(self, deadline: float) -> dict:
+        while b"\0" not in self._buffer:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._from_child], [], [], left)[0]:
+                raise RuntimeError("chromium did not answer over the DevTools pipe in time")
+            chunk = os.read(self._from_child, 1 << 20)
+            if not chunk:
+                raise RuntimeError("chromium closed the DevTools pipe")
+            self._buffer += chunk
+        message, self._buffer = self._buffer.split(b"\0", 1)
+        return json.loads(message)
+
+    def _send(self, method: str, params=None, *, session: bool = False, timeout_s=30.0) -> dict:
+        self._next_id += 1
+        command = {"id": self._next_id, "method": method, "params": params or {}}
+        if session:
+            command["sessionId"] = self._page_session(timeout_s)
+        os.write(self._to_child, json.dumps(command).encode() + b"\0")
+        deadline = time.monotonic() + timeout_s
+        while True:  # events (no "id") are skipped: no domain is enabled
+            message = self._read_message(deadline)
+            if message.get("id") == command["id"]:
+                if "error" in message:
+                    raise RuntimeError(f"DevTools {method}: {message['error']}")
+                return message.get("result", {})
+
+    def _page_session(self, timeout_s: float) -> str:
+        if self._session is None:
+            deadline = time.monotonic() + timeout_s
+            while True:
+                targets = self._send("Target.getTargets", timeout_s=timeout_s)["targetInfos"]
+                pages = [t for t in targets if t["type"] == "page"]
+                if pages:
+                    break
+                if time.monotonic() > deadline:
+                    raise RuntimeError("chromium opened no page")
+                time.sleep(0.1)
+            attached = self._send(
+                "Target.attachToTarget",
+                {"targetId": pages[0]["targetId"], "flatten": True},
+                timeout_s=timeout_s,
+            )
+            self._session = attached["sessionId"]
+            # The viewport the one-shot screenshots have (a window of that size has a smaller one).
+            width, height = self._size
+            self._send(
+                "Emulation.setDeviceMetricsOverride",
+                {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+                session=True,
+                timeout_s=timeout_s,
+            )
+        return self._session
+
+    def evaluate(self, expression: str, *, timeout_s: float = 30.0):
+        """The value of a JavaScript expression in the page (JSON-serializable results)."""
+        result = self._send(
+            "Runtime.evaluate",
+            {"expression": expression, "returnByValue": True},
+            session=True,
+            timeout_s=timeout_s,
+        )
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"{expression!r} raised in the page: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    def wait_for(self, expression: str, *, timeout_s: float = 30.0, poll_s: float = 0.2):
+        """Polls ``expression`` until it is truthy; returns its value (RuntimeError on timeout)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            value = self.evaluate(expression, timeout_s=timeout_s)
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{expression!r} still false after {timeout_s} s")
+            time.sleep(poll_s)
+
+    def screenshot(self, png: Path, *, timeout_s: float = 60.0) -> Path:
+        """A PNG of what the page shows now."""
+        data = self._send(
+            "Page.captureScreenshot", {"format": "png"}, session=True, timeout_s=timeout_s
+        )["data"]
+        png = Path(png)
+        png.parent.mkdir(parents=True, exist_ok=True)
+        png.write_bytes(base64.b64decode(data))
+        return png

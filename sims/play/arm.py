@@ -238,6 +238,7 @@ class PlayArmHandles:
     controller: LiveTaskSpaceFilter
     disturbance: LiveDisturbance
     visualizer: MeshcatVisualizer
+    ee_frame: object  # the end-effector Frame of ``plant``
     ee_start: RigidTransform
 
 
@@ -284,7 +285,7 @@ def build_play_arm(params: PlayArmParams, meshcat) -> tuple[object, PlayArmHandl
         MeshcatVisualizerParams(delete_on_initialization_event=False, publish_period=1.0 / 30.0),
     )
     handles = PlayArmHandles(
-        robot, plant, tuple(joints), ideal, controller, dist, visualizer, ee_start
+        robot, plant, tuple(joints), ideal, controller, dist, visualizer, ee_frame, ee_start
     )
     return builder.Build(), handles
 
@@ -315,7 +316,7 @@ def joint_states(q, limits: JointLimits, warning_fraction: float) -> list[str]:
 @dataclass
 class PlayArmResult:
     events: list[dict] = field(default_factory=list)
-    # t, method, level, q, the filter's bounds at probe_state, joint states
+    # t, method, level, q, target (the QP's), ee (position), bounds at probe_state, joint states
     trace: list[dict] = field(default_factory=list)
     max_excess_by_method: dict = field(default_factory=dict)  # rad, at control instants
     simulated_time: float = 0.0
@@ -360,6 +361,7 @@ def run_play_arm(
     simulator.set_target_realtime_rate(params.realtime_rate)
     context = simulator.get_mutable_context()
     ideal_context = h.ideal_plant.GetMyMutableContextFromRoot(context)
+    controller_context = h.controller.GetMyContextFromRoot(context)
     plant_context = h.plant.CreateDefaultContext()
     n = limits.n_joints
     result = PlayArmResult()
@@ -418,7 +420,9 @@ def run_play_arm(
                     "method": method,
                     "level": level,
                     "q": q.copy(),
-                    "target": meshcat.GetSliderValue(SLIDER_X),
+                    # what the QP is steering to, and where the end effector is (world, m)
+                    "target": h.controller.GetInputPort("target_position").Eval(controller_context),
+                    "ee": h.ee_frame.CalcPoseInWorld(plant_context).translation(),
                     "bounds_at_probe": (lb, ub),  # see probe_state
                     "joint_states": states,
                 }
