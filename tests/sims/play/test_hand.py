@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 import pytest
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, Role
 from robust_dexterity.sims.play import hand as play
 from robust_dexterity.sims.play.resynth import certified_gain
 from robust_dexterity.synthesis.dregion import (
@@ -16,7 +16,7 @@ from robust_dexterity.synthesis.dregion import (
 from robust_dexterity.synthesis.scenarios import delta_grid
 
 from tests import browser
-from tests.sims.play.live import BrowserLook, control_names, empty_page_screenshot
+from tests.sims.play.live import BrowserLook, PageCheck, control_names, empty_page_screenshot
 
 needs_browser = pytest.mark.skipif(
     browser.find_chromium() is None and not os.environ.get("CI"),
@@ -60,6 +60,61 @@ def test_delta_slider_restarts_the_episode_at_the_new_contact(meshcat):
     restarts = [e for e in result.events if e["kind"] == "episode restarted"]
     assert len(restarts) == 1 and restarts[0]["delta_mm"] == 3.0
     assert result.episodes == 2
+
+
+@needs_browser
+def test_hand_page_in_a_real_browser(meshcat, tmp_path):
+    """The live page in headless Chromium: the hand is drawn and the control panel has every
+    control and the status line; a target slider moved from Python shows in the page and the
+    object follows it."""
+    _, h = play.build_play_hand(play.PlayHandParams(), meshcat)
+    meshes = len(h.scene_graph.model_inspector().GetAllGeometryIds(Role.kIllustration))
+    controls = (
+        play.SLIDER_DELTA,
+        play.SLIDER_X,
+        play.SLIDER_Y,
+        play.SLIDER_THETA,
+        play.SLIDER_SQUEEZE,
+        play.SLIDER_CONTROLLER,
+        play.SLIDER_ALPHA,
+        play.SLIDER_R,
+        play.SLIDER_SECTOR,
+        play.BUTTON_RESTART,
+    )
+    check = PageCheck(meshcat.web_url(), tmp_path / "hand.png", controls, meshes)
+    step_mm = 8.0
+    seen = {}
+
+    def on_poll(t, result):
+        if "before" not in seen:
+            if check.poll():
+                seen["before"] = result.trace[-1]
+                meshcat.SetSliderValue(play.SLIDER_X, seen["before"]["target"][0] * 1e3 + step_mm)
+        elif "shown" not in seen:  # the browser gets the new value a moment later
+            goal_mm = seen["before"]["target"][0] * 1e3 + step_mm
+            if check.slider(play.SLIDER_X) == pytest.approx(goal_mm, abs=0.26):  # step 0.5 mm
+                seen["shown"] = t
+
+    def stop(result):
+        return "shown" in seen and result.simulated_time > seen["before"]["t"] + 1.4
+
+    params = play.PlayHandParams(duration=60.0, realtime_rate=0.0)
+    try:
+        result = play.run_play_hand(params, meshcat, on_poll=on_poll, stop=stop)
+    finally:
+        check.close()
+    assert "before" in seen, f"the page never completed: {check.mesh_count} meshes, {check.names}"
+    assert any(n.startswith(play.STATUS_PREFIX) for n in check.names), check.names
+    drawn = browser.changed_pixel_fraction(check.png, empty_page_screenshot(tmp_path / "e.png"))
+    assert drawn > 0.02, f"only {drawn:.2%} of the live page differs from an empty scene"
+
+    before, after = seen["before"], result.trace[-1]
+    goal = before["target"][0] + step_mm * 1e-3
+    assert "shown" in seen, "the browser never showed the target set from Python"
+    assert after["target"][0] == pytest.approx(goal, abs=0.3e-3)
+    moved = after["pose"][0] - before["pose"][0]
+    assert moved > 0.6 * step_mm * 1e-3, f"the object moved {moved * 1e3:.2f} of {step_mm} mm"
+    assert result.episodes == 1
 
 
 @pytest.mark.slow  # ~2.5 min: two background syntheses (one infeasible) and a browser look
