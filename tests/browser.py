@@ -284,3 +284,94 @@ class LivePage:
         png.parent.mkdir(parents=True, exist_ok=True)
         png.write_bytes(base64.b64decode(data))
         return png
+
+
+# ---- what a self-contained Meshcat replay holds ------------------------------------------------
+
+_EMBEDDED_COMMAND_RE = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)')
+
+
+def _unpack(data: bytes, at: int = 0):
+    """(value, next offset) of the MessagePack object at ``data[at]`` (the subset Meshcat writes:
+    nil, bool, ints, floats, str, bin, ext, arrays, maps)."""
+    import struct
+
+    tag = data[at]
+    at += 1
+    if tag <= 0x7F:
+        return tag, at
+    if tag >= 0xE0:
+        return tag - 0x100, at
+    if 0x80 <= tag <= 0x8F or tag in (0xDE, 0xDF):
+        if tag <= 0x8F:
+            n = tag & 0x0F
+        else:
+            size = 2 if tag == 0xDE else 4
+            n, at = int.from_bytes(data[at : at + size], "big"), at + size
+        out = {}
+        for _ in range(n):
+            key, at = _unpack(data, at)
+            out[key], at = _unpack(data, at)
+        return out, at
+    if 0x90 <= tag <= 0x9F or tag in (0xDC, 0xDD):
+        if tag <= 0x9F:
+            n = tag & 0x0F
+        else:
+            size = 2 if tag == 0xDC else 4
+            n, at = int.from_bytes(data[at : at + size], "big"), at + size
+        out = []
+        for _ in range(n):
+            item, at = _unpack(data, at)
+            out.append(item)
+        return out, at
+    if 0xA0 <= tag <= 0xBF or tag in (0xD9, 0xDA, 0xDB):
+        if tag <= 0xBF:
+            n = tag & 0x1F
+        else:
+            size = {0xD9: 1, 0xDA: 2, 0xDB: 4}[tag]
+            n, at = int.from_bytes(data[at : at + size], "big"), at + size
+        return data[at : at + n].decode(), at + n
+    if tag == 0xC0:
+        return None, at
+    if tag in (0xC2, 0xC3):
+        return tag == 0xC3, at
+    if tag in (0xC4, 0xC5, 0xC6):
+        size = {0xC4: 1, 0xC5: 2, 0xC6: 4}[tag]
+        n, at = int.from_bytes(data[at : at + size], "big"), at + size
+        return data[at : at + n], at + n
+    if tag in (0xC7, 0xC8, 0xC9):  # ext: typed arrays (vertex buffers); kept as raw bytes
+        size = {0xC7: 1, 0xC8: 2, 0xC9: 4}[tag]
+        n, at = int.from_bytes(data[at : at + size], "big"), at + size
+        return data[at + 1 : at + 1 + n], at + 1 + n
+    if 0xD4 <= tag <= 0xD8:  # fixext 1..16
+        n = 1 << (tag - 0xD4)
+        return data[at + 1 : at + 1 + n], at + 1 + n
+    if tag == 0xCA:
+        return struct.unpack(">f", data[at : at + 4])[0], at + 4
+    if tag == 0xCB:
+        return struct.unpack(">d", data[at : at + 8])[0], at + 8
+    if 0xCC <= tag <= 0xCF:
+        size = 1 << (tag - 0xCC)
+        return int.from_bytes(data[at : at + size], "big"), at + size
+    if 0xD0 <= tag <= 0xD3:
+        size = 1 << (tag - 0xD0)
+        return int.from_bytes(data[at : at + size], "big", signed=True), at + size
+    raise ValueError(f"not a MessagePack type byte: {tag:#x} at offset {at - 1}")
+
+
+def replay_commands(html: Path) -> list[dict]:
+    """The Meshcat commands a self-contained replay (``Meshcat.StaticHtml()``) replays on load."""
+    text = Path(html).read_text()
+    return [_unpack(base64.b64decode(blob))[0] for blob in _EMBEDDED_COMMAND_RE.findall(text)]
+
+
+def animation_tracks(html: Path) -> dict[tuple[str, str], list]:
+    """{(path, track name): keyframes [{"time": frame, "value": ...}]} of a replay's animation."""
+    tracks = {}
+    for command in replay_commands(html):
+        if command.get("type") != "set_animation":
+            continue
+        for animation in command["animations"]:
+            for track in animation["clip"]["tracks"]:
+                tracks[(animation["path"], track["name"])] = track["keys"]
+    return tracks

@@ -55,6 +55,7 @@ from robust_dexterity.models.hand import (
 from robust_dexterity.synthesis.grasp import check_delta
 from robust_dexterity.synthesis.hand_dynamics import inverse_kinematics
 from robust_dexterity.systems.contact_monitor import FIELDS_PER_CONTACT, FingertipContactMonitor
+from robust_dexterity.systems.contact_overlay import ContactForceOverlay
 from robust_dexterity.systems.object_controller import ObjectControllerParams, ObjectStateFeedback
 
 # Paper Sec. IV-D: initial conditions (q0 rad, x_o0 m, m, rad), zero velocities.
@@ -158,6 +159,7 @@ class ClosedLoopHandles:
     reference_log: VectorLogSink
     contact_log: VectorLogSink
     visualizer: object | None
+    overlay: ContactForceOverlay | None = None  # with Meshcat: forces and friction cones
     # With a fault hook (sims.hand.faults): what the controller read and what the plant received.
     sensed_state_log: VectorLogSink | None = None
     applied_torque_log: VectorLogSink | None = None
@@ -271,6 +273,14 @@ def build_closed_loop(
         handles.applied_torque_log = log(applied, "applied_torque_log")
     if meshcat is not None:
         handles.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+        # Forces and friction cones, drawn live and into the replay (run_closed_loop records).
+        handles.overlay = builder.AddNamedSystem(
+            "contact_overlay",
+            ContactForceOverlay(
+                meshcat, hand.fingertip_bodies, hand.object_body, config.geometry.friction
+            ),
+        )
+        builder.Connect(plant.get_contact_results_output_port(), handles.overlay.get_input_port())
     return builder.Build(), handles
 
 
@@ -341,6 +351,7 @@ def run_closed_loop(
     ApplySimulatorConfig(config.simulator, simulator)
     if h.visualizer is not None:
         h.visualizer.StartRecording()
+        h.overlay.record_into(h.visualizer.get_mutable_recording())
     start = time.perf_counter()
     completed, failure = True, None
     try:
@@ -360,6 +371,7 @@ def run_closed_loop(
     wall = time.perf_counter() - start
     if h.visualizer is not None:
         h.visualizer.StopRecording()
+        h.overlay.stop_recording()
         h.visualizer.PublishRecording()
 
     times, state = _logged(h.state_log, context)

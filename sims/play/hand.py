@@ -23,7 +23,8 @@ without the object slipping along the fingertip, so a change of the delta slider
 episode from the grasp at the new delta (fingers at IK(x_o0, delta), object at x_o0, at rest).
 
 Contact forces (green, ``force_scale`` m per N) and friction cones (grey wedges, mu of the model)
-are drawn at every poll from the plant's contact results.
+are drawn by ``systems.contact_overlay.ContactForceOverlay`` at 30 Hz from the plant's contact
+results, live and into a ``--record``ed replay.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
@@ -58,6 +59,7 @@ from robust_dexterity.synthesis.dregion import DRegion
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import inverse_kinematics
 from robust_dexterity.synthesis.scenarios import POSE_BOX
+from robust_dexterity.systems.contact_overlay import ContactForceOverlay
 from robust_dexterity.systems.object_controller import ObjectControllerParams, ObjectStateFeedback
 
 # The controller slider's values, in order.
@@ -177,8 +179,11 @@ class LiveGainFeedback(ObjectStateFeedback):
 
     def update_params(self, **changes) -> ObjectControllerParams:
         new = dataclasses.replace(self.params, **changes)  # validates before anything changes
+        # The per-tick fast path caches the gain and squeeze at construction: rebuild it too,
+        # or the tick keeps computing with the old parameters.
+        law = None if self._law is None else type(self._law)(new)
         with self._lock:
-            self.params = new
+            self.params, self._law = new, law
         return new
 
     def _write(self, context, discrete_state, origin):
@@ -194,6 +199,7 @@ class PlayHandHandles:
     controller: LiveGainFeedback
     reference: SliderReference
     visualizer: MeshcatVisualizer
+    overlay: ContactForceOverlay
     config: ClosedLoopConfig
 
 
@@ -256,64 +262,22 @@ def build_play_hand(params: PlayHandParams, meshcat) -> tuple[object, PlayHandHa
         meshcat,
         MeshcatVisualizerParams(delete_on_initialization_event=False, publish_period=1.0 / 30.0),
     )
-    handles = PlayHandHandles(plant, scene_graph, hand, controller, reference, visualizer, config)
+    overlay = builder.AddNamedSystem(
+        "contact_overlay",
+        ContactForceOverlay(
+            meshcat,
+            hand.fingertip_bodies,
+            hand.object_body,
+            config.geometry.friction,
+            force_scale=params.force_scale,
+            prefix="/play/contacts",
+        ),
+    )
+    builder.Connect(plant.get_contact_results_output_port(), overlay.get_input_port())
+    handles = PlayHandHandles(
+        plant, scene_graph, hand, controller, reference, visualizer, overlay, config
+    )
     return builder.Build(), handles
-
-
-# ---- contact drawing ----------------------------------------------------------------------------
-
-
-def contact_overlays(
-    plant, plant_context, hand
-) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-    """(finger, point, inward normal, force on the object) of every fingertip-object contact."""
-    results = plant.get_contact_results_output_port().Eval(plant_context)
-    object_index = hand.object_body.index()
-    fingers = {body.index(): i for i, body in enumerate(hand.fingertip_bodies)}
-    found = []
-    for k in range(results.num_point_pair_contacts()):
-        info = results.point_pair_contact_info(k)
-        a, b = info.bodyA_index(), info.bodyB_index()
-        nhat_ba = info.point_pair().nhat_BA_W  # from B into A
-        if b == object_index and a in fingers:
-            finger, normal, force = fingers[a], -nhat_ba, info.contact_force()
-        elif a == object_index and b in fingers:
-            finger, normal, force = fingers[b], nhat_ba, -info.contact_force()
-        else:
-            continue
-        found.append((finger, np.array(info.contact_point()), normal, np.array(force)))
-    return found
-
-
-def draw_contacts(meshcat, overlays, mu: float, force_scale: float, cone_length=0.012) -> None:
-    """Green force arrows and grey friction-cone wedges (in the hand plane) at the contacts."""
-    seen = set()
-    for finger, point, normal, force in overlays:
-        seen.add(finger)
-        tangent = np.array([-normal[1], normal[0], 0.0])
-        edges = [
-            point + cone_length * (normal + side * mu * tangent) / math.hypot(1.0, mu)
-            for side in (-1.0, 1.0)
-        ]
-        meshcat.SetLine(
-            f"/play/contacts/cone_{finger}",
-            np.column_stack([edges[0], point, edges[1]]),
-            2.0,
-            Rgba(0.55, 0.55, 0.55, 1.0),
-        )
-        meshcat.SetLine(
-            f"/play/contacts/force_{finger}",
-            np.column_stack([point, point + force_scale * force]),
-            4.0,
-            Rgba(0.1, 0.75, 0.1, 1.0),
-        )
-        meshcat.SetProperty(f"/play/contacts/cone_{finger}", "visible", True)
-        meshcat.SetProperty(f"/play/contacts/force_{finger}", "visible", True)
-    for finger in {0, 1} - seen:
-        for kind in ("cone", "force"):
-            path = f"/play/contacts/{kind}_{finger}"
-            if meshcat.HasPath(path):
-                meshcat.SetProperty(path, "visible", False)
 
 
 # ---- the play loop ------------------------------------------------------------------------------
@@ -392,7 +356,6 @@ def run_play_hand(
     add_hand_sliders(meshcat, params, x_o0)
     meshcat.SetCameraPose([-0.02, -0.07, 0.17], [-0.02, 0.04, 0.0])
     diagram, h = build_play_hand(params, meshcat)
-    mu = h.config.geometry.friction
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(params.realtime_rate)
     context = simulator.get_mutable_context()
@@ -435,6 +398,7 @@ def run_play_hand(
     start_episode(delta_mm)
     if params.record:
         h.visualizer.StartRecording(set_transforms_while_recording=True)
+        h.overlay.record_into(h.visualizer.get_mutable_recording())
     recording = params.record
     wall_start = time.perf_counter()
     try:
@@ -442,6 +406,7 @@ def run_play_hand(
             if recording and context.get_time() >= params.record_seconds - 1e-9:
                 # The replay embeds every recorded frame: stop at the window so it stays small.
                 h.visualizer.StopRecording()
+                h.overlay.stop_recording()
                 recording = False
                 event("recording stopped", after_s=params.record_seconds)
             t_next = context.get_time() + params.poll_period
@@ -553,9 +518,6 @@ def run_play_hand(
                     )
             result.status = status.text
             result.simulated_time = context.get_time()
-            draw_contacts(
-                meshcat, contact_overlays(h.plant, plant_context, h.hand), mu, params.force_scale
-            )
             if stop is not None and stop(result):
                 break
     except KeyboardInterrupt:
@@ -568,5 +530,6 @@ def run_play_hand(
     if params.record:
         if recording:
             h.visualizer.StopRecording()
+            h.overlay.stop_recording()
         h.visualizer.PublishRecording()
     return result

@@ -1,11 +1,15 @@
 """rdex play hand in process: sliders moved from Python change the simulation; a region change
 installs a certified gain and an infeasible region installs none; a real browser shows the page."""
 
+import dataclasses
 import os
 
 import numpy as np
 import pytest
 from pydrake.geometry import Meshcat, Role
+from robust_dexterity.sims.common import save_replay
+from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig
+from robust_dexterity.sims.hand.gains import controller_params, nominal_gain
 from robust_dexterity.sims.play import hand as play
 from robust_dexterity.sims.play.resynth import certified_gain
 from robust_dexterity.synthesis.dregion import (
@@ -14,6 +18,7 @@ from robust_dexterity.synthesis.dregion import (
     pole_region_margins,
 )
 from robust_dexterity.synthesis.scenarios import delta_grid
+from robust_dexterity.systems.object_controller import ObjectStateFeedback
 
 from tests import browser
 from tests.sims.play.live import BrowserLook, PageCheck, control_names, empty_page_screenshot
@@ -47,6 +52,32 @@ def test_target_slider_moves_the_object(meshcat):
     moved = last["pose"][0] - first["pose"][0]
     assert moved > 0.7 * 8e-3, f"the object moved {moved * 1e3:.2f} mm of 8 mm"
     assert result.events == [] or all(e["kind"] != "episode restarted" for e in result.events)
+
+
+def test_a_swapped_gain_and_squeeze_act_on_the_torque():
+    """After update_params the tick computes exactly what a controller built with the new
+    parameters computes (the per-tick fast path must not keep the old gain or squeeze)."""
+    config = ClosedLoopConfig()
+    params = controller_params(nominal_gain(), normal_force=0.2)
+    new = {"gain": 1.7 * nominal_gain(), "normal_force": 0.5}
+
+    def torque(controller):
+        context = controller.CreateDefaultContext()
+        hand = np.concatenate(
+            [config.q0 + np.array([0.02, -0.01, 0.015, 0.01]), [0.1, -0.2, 0.05, 0.0]]
+        )
+        controller.GetInputPort("hand_state").FixValue(context, hand)
+        reference = np.concatenate([config.x_o0 + np.array([3e-3, -2e-3, 0.05]), np.zeros(3)])
+        controller.GetInputPort("reference").FixValue(context, reference)
+        controller.ExecuteInitializationEvents(context)
+        return controller.GetOutputPort("joint_torque").Eval(context).copy()
+
+    live = play.LiveGainFeedback(params)
+    before = torque(live)
+    live.update_params(**new)
+    expected = torque(ObjectStateFeedback(dataclasses.replace(params, **new)))
+    assert torque(live) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert np.abs(expected - before).max() > 1e-3  # the swap changed the torque
 
 
 def test_delta_slider_restarts_the_episode_at_the_new_contact(meshcat):
@@ -115,6 +146,53 @@ def test_hand_page_in_a_real_browser(meshcat, tmp_path):
     moved = after["pose"][0] - before["pose"][0]
     assert moved > 0.6 * step_mm * 1e-3, f"the object moved {moved * 1e3:.2f} of {step_mm} mm"
     assert result.episodes == 1
+
+
+def test_recorded_replay_has_the_force_and_cone_overlays(meshcat, tmp_path):
+    """The replay animates the contact overlays: the squeeze raised mid-recording shows as longer
+    force arrows later in the replay, in the HTML's animation tracks and in a browser seeking it."""
+
+    def on_poll(t, result):
+        if abs(t - 0.5) < 1e-6:
+            meshcat.SetSliderValue(play.SLIDER_SQUEEZE, 0.5)
+
+    params = play.PlayHandParams(duration=1.6, realtime_rate=0.0, record=True, squeeze=0.2)
+    result = play.run_play_hand(params, meshcat, on_poll=on_poll)
+    assert [e["normal_force"] for e in result.events if e["kind"] == "squeeze"] == [0.5]
+    replay = save_replay(meshcat, tmp_path / "play_hand.html")
+    assert replay.stat().st_size <= 10e6
+    tracks = browser.animation_tracks(replay)
+    early, late = 9, 45  # frames at 30 /s: 0.3 s (squeeze 0.2 N) and 1.5 s (0.5 N)
+    lengths = {}
+    for k in (0, 1):
+        force, cone = f"/play/contacts/force_{k}", f"/play/contacts/cone_{k}"
+        for path, name in (
+            (force, ".position"),
+            (force, ".quaternion"),
+            (force, ".visible"),
+            (cone, ".position"),
+            (cone, ".quaternion"),
+            (cone, ".visible"),
+        ):
+            assert len(tracks[(path, name)]) >= 1.5 * 30, (path, name)
+        scale = {key["time"]: key["value"][0] for key in tracks[(f"{force}/length", ".scale")]}
+        lengths[k] = (scale[early], scale[late])
+        # 0.05 m per N of |f| >= the squeeze (the normal force), and inside the cone's bound.
+        mu = 0.8
+        assert 0.05 * 0.2 * 0.9 < scale[early] < 0.05 * 0.2 * np.hypot(1, mu) * 1.5
+        assert 0.05 * 0.5 * 0.9 < scale[late] < 0.05 * 0.5 * np.hypot(1, mu) * 1.5
+    if browser.find_chromium() is None and not os.environ.get("CI"):
+        return
+    with browser.LivePage(replay.as_uri()) as page:
+        page.wait_for("typeof viewer !== 'undefined' && viewer.animator.actions.length > 0")
+        for k in (0, 1):
+            for frame, recorded in zip((early, late), lengths[k], strict=True):
+                shown = page.evaluate(
+                    f"(() => {{ viewer.animator.pause(); viewer.animator.seek({frame / 30});"
+                    f" const f = viewer.scene_tree.find(['play', 'contacts', 'force_{k}']);"
+                    " return [f.find(['length']).object.scale.x, f.object.visible]; })()"
+                )
+                assert shown == [pytest.approx(recorded, rel=1e-6), True], (k, frame)
 
 
 @pytest.mark.slow  # ~2.5 min: two background syntheses (one infeasible) and a browser look
