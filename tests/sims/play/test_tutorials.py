@@ -18,6 +18,15 @@ def test_there_are_three_tutorials():
     ]
 
 
+def test_the_filter_tutorial_uses_the_one_call_api():
+    (path,) = [p for p in TUTORIALS if p.stem == "robust_filter"]
+    code = "\n".join(
+        c.source for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code"
+    )
+    assert "add_robust_viability_filter(" in code
+    assert "RobustViabilityFilter(" not in code  # not wired by hand
+
+
 @pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.stem)
 def test_tutorial_runs(path, tmp_path):
     notebook = nbformat.read(path, as_version=4)
