@@ -60,6 +60,24 @@ def test_disturbance_slider_changes_the_robust_bounds(meshcat):
     assert any(e["kind"] == "filter" and e["level"] == 0.3 for e in result.events)
 
 
+def test_method_slider_switches_the_filter(meshcat):
+    """The method slider swaps the filter between steps: naive bounds at the probe state are the
+    plain acceleration limits' side, the robust ones brake there."""
+
+    def on_poll(t, result):
+        if abs(t - 0.2) < 1e-6:
+            meshcat.SetSliderValue(play.SLIDER_METHOD, 0)  # naive
+
+    params = play.PlayArmParams(method="robust", duration=0.4, realtime_rate=0.0)
+    result = play.run_play_arm(params, meshcat, on_poll=on_poll)
+    assert [e["method"] for e in result.events if e["kind"] == "filter"] == ["naive"]
+    first, last = result.trace[0], result.trace[-1]
+    assert first["method"] == "robust" and last["method"] == "naive"
+    # Near the upper bounds, moving toward them: the robust filter asks for braking the naive one
+    # does not.
+    assert (last["bounds_at_probe"][1] > first["bounds_at_probe"][1] + 1.0).sum() >= 6
+
+
 @pytest.mark.skipif(
     browser.find_chromium() is None and not os.environ.get("CI"),
     reason="headless Chromium not installed: `apt-get install chromium` (.ci/run does this)",
