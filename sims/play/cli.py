@@ -20,8 +20,15 @@ MESHCAT_HELP = "accepted for symmetry with the other commands: play always serve
 def _serve(args, play, name: str) -> int:
     params = args.params
     meshcat = start_meshcat()
-    print(f"open {meshcat.web_url()} and move the sliders; Ctrl-C stops", file=sys.stderr)
-    result = play(params, meshcat)
+    announced = []
+
+    def announce(t, result) -> None:
+        # Once the loop runs: the page then has the scene and the sliders.
+        if not announced:
+            print(f"open {meshcat.web_url()} and move the sliders; Ctrl-C stops", file=sys.stderr)
+            announced.append(t)
+
+    result = play(params, meshcat, on_poll=announce)
     payload = {
         "events": result.events,
         "simulated_time_s": result.simulated_time,

@@ -92,6 +92,7 @@ def test_a_session_serves_until_ctrl_c(tmp_path):
         lines.wait_for("until Ctrl-C", 60)  # the session ended; the server stays
         with urllib.request.urlopen(url, timeout=30) as page:
             assert page.status == 200
+        time.sleep(1.0)  # the line is printed just before the wait for Ctrl-C begins
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 0
     finally:
