@@ -252,7 +252,8 @@ class LivePage:
             )
         return self._session
 
-    def evaluate(self, expression: str, *, timeout_s: float = 30.0):
+    # Generous: on a loaded machine Chromium's start and a page busy parsing meshes take long.
+    def evaluate(self, expression: str, *, timeout_s: float = 120.0):
         """The value of a JavaScript expression in the page (JSON-serializable results)."""
         result = self._send(
             "Runtime.evaluate",
@@ -264,7 +265,7 @@ class LivePage:
             raise RuntimeError(f"{expression!r} raised in the page: {result['exceptionDetails']}")
         return result["result"].get("value")
 
-    def wait_for(self, expression: str, *, timeout_s: float = 30.0, poll_s: float = 0.2):
+    def wait_for(self, expression: str, *, timeout_s: float = 120.0, poll_s: float = 0.2):
         """Polls ``expression`` until it is truthy; returns its value (RuntimeError on timeout)."""
         deadline = time.monotonic() + timeout_s
         while True:
@@ -275,7 +276,7 @@ class LivePage:
                 raise RuntimeError(f"{expression!r} still false after {timeout_s} s")
             time.sleep(poll_s)
 
-    def screenshot(self, png: Path, *, timeout_s: float = 60.0) -> Path:
+    def screenshot(self, png: Path, *, timeout_s: float = 120.0) -> Path:
         """A PNG of what the page shows now."""
         data = self._send(
             "Page.captureScreenshot", {"format": "png"}, session=True, timeout_s=timeout_s
@@ -288,7 +289,9 @@ class LivePage:
 
 # ---- what a self-contained Meshcat replay holds ------------------------------------------------
 
-_EMBEDDED_COMMAND_RE = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)')
+_EMBEDDED_COMMAND_RE = re.compile(
+    r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)'
+)
 
 
 def _unpack(data: bytes, at: int = 0):

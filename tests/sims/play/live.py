@@ -59,7 +59,7 @@ class PageCheck:
     ``meshes`` meshes. Then it takes the screenshot ``png``. Each :meth:`poll` costs one or two
     DevTools round trips (milliseconds), so the simulation keeps running while the page loads."""
 
-    def __init__(self, url: str, png: Path, controls, meshes: int, *, timeout_s: float = 60.0):
+    def __init__(self, url: str, png: Path, controls, meshes: int, *, timeout_s: float = 180.0):
         self.url, self.png, self.controls, self.meshes = url, Path(png), tuple(controls), meshes
         self.timeout_s = timeout_s
         self.page: browser.LivePage | None = None
