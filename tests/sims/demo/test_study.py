@@ -35,6 +35,13 @@ def test_quick_demo_writes_the_report_with_its_figures(quick_demo):
         assert stage in text
     assert "discrepancy explained" in text
     assert "arm_hand_replay.html" in text
+    # Issue 16: a self-contained replay stays <= 10 MB. Baxter's simplified meshes are most of it
+    # (44.8 MB with the original COLLADA meshes); the 6 s default run adds about 1 MB of animation.
+    replay = out / "arm_hand" / "arm_hand_replay.html"
+    assert 1e6 < replay.stat().st_size <= 10e6
+    # The campaigns stage ran its small live campaigns and showed the recorded full-size ones.
+    assert "recorded full-size montecarlo campaign" in text
+    assert "recorded full-size faults campaign" in text
 
 
 def test_exit_status_matches_the_stage_outcomes(quick_demo):

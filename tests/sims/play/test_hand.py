@@ -195,7 +195,7 @@ def test_recorded_replay_has_the_force_and_cone_overlays(meshcat, tmp_path):
                 assert shown == [pytest.approx(recorded, rel=1e-6), True], (k, frame)
 
 
-@pytest.mark.slow  # ~2.5 min: two background syntheses (one infeasible) and a browser look
+# ~50 s on an idle machine: two background syntheses (one infeasible) and a browser look.
 def test_region_change_installs_only_certified_gains(meshcat, tmp_path):
     """C^Delta for the paper's region is synthesized in the background and installed; then an
     infeasible region (alpha = 5 inside a disk r = 6) is refused and the gain stays."""
