@@ -518,6 +518,17 @@ class ObjectStateFeedback(LeafSystem):
         # The first command must exist before the first tick is held.
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
 
+    def replace_params(self, params: ObjectControllerParams) -> None:
+        """New parameters (gain, squeeze, ...) for the following ticks, with the per-tick fast
+        path rebuilt from them. The ports are fixed at construction, so ``params`` must keep the
+        port layout (reference size, object sensor, feed-forward)."""
+        layout = ("reference_size", "use_object_sensor", "wrench_feedforward")
+        changed = [k for k in layout if getattr(params, k) != getattr(self.params, k)]
+        if changed:
+            raise ValueError(f"replace_params cannot change the ports ({', '.join(changed)})")
+        law = None if self._law is None else _FastLaw(params)
+        self.params, self._law = params, law
+
     def _initialize(self, context, discrete_state):
         hand = self._hand_state.Eval(context)
         theta_0 = estimate_object_state(hand[:4], hand[4:], self.params.geometry)[2]

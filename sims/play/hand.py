@@ -179,11 +179,8 @@ class LiveGainFeedback(ObjectStateFeedback):
 
     def update_params(self, **changes) -> ObjectControllerParams:
         new = dataclasses.replace(self.params, **changes)  # validates before anything changes
-        # The per-tick fast path caches the gain and squeeze at construction: rebuild it too,
-        # or the tick keeps computing with the old parameters.
-        law = None if self._law is None else type(self._law)(new)
         with self._lock:
-            self.params, self._law = new, law
+            self.replace_params(new)  # also rebuilds the per-tick fast path
         return new
 
     def _write(self, context, discrete_state, origin):

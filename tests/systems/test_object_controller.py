@@ -265,3 +265,28 @@ def test_fast_tick_equals_the_reference_law(rolling, reference_size):
         got = fast(q, v, ref, None, origin, feedforward)
         for a, b in zip(got, want, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+
+
+def test_replaced_params_act_from_the_next_tick():
+    """replace_params swaps gain and squeeze for the following ticks (the fast path included):
+    the command then equals a controller built with the new parameters; the ports cannot change."""
+    x_o = XO_EQ + np.array([0.002, -0.003, 0.04])
+    hand_state = np.concatenate([inverse_kinematics(x_o), [0.1, -0.2, 0.05, 0.3]])
+    reference = np.array([-0.03, 0.06, -0.1, 0.01, 0.0, -0.05])
+    old = ObjectControllerParams(gain=GAIN, internal_force="fixed", normal_force=0.5)
+    new = ObjectControllerParams(gain=2.0 * GAIN, internal_force="fixed", normal_force=0.3)
+    system = ObjectStateFeedback(old)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("hand_state").FixValue(context, hand_state)
+    system.GetInputPort("reference").FixValue(context, reference)
+    simulator = Simulator(system, context)
+    simulator.Initialize()
+    before = system.GetOutputPort("joint_torque").Eval(context).copy()
+    system.replace_params(new)
+    simulator.AdvanceTo(new.control_period)
+    after = system.GetOutputPort("joint_torque").Eval(context)
+    expected = _fixed_output(new, hand_state, reference)["joint_torque"]
+    assert np.abs(after - before).max() > 1e-3  # the swap changed the command
+    np.testing.assert_allclose(after, expected, rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="reference_size"):
+        system.replace_params(ObjectControllerParams(gain=GAIN, reference_size=3))
