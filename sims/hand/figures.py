@@ -333,6 +333,8 @@ def montecarlo_figure(result, path) -> Path:
     ax_rms.set_xticks([3 * i + 0.5 for i in range(len(names))])
     ax_rms.set_xticklabels([LABELS.get(n, n) for n in names])
     ax_rms.set_yscale("log")
+    ax_rms.yaxis.set_major_formatter(plt.FuncFormatter(lambda y, _: f"{y:g}"))
+    ax_rms.yaxis.set_minor_formatter(plt.FuncFormatter(lambda y, _: f"{y:g}"))
     ax_rms.set_ylabel("RMS position error (mm)")
     ax_rms.set_title("RMS error (light: around IC1, dark: around IC2)")
     ax_rms.grid(True, which="both", alpha=0.3)
