@@ -242,8 +242,10 @@ def test_region_change_installs_only_certified_gains(meshcat, tmp_path):
         assert drawn > 0.02, f"only {drawn:.2%} of the live page differs from an empty scene"
 
 
-def test_certified_gain_is_verified():
-    gain = certified_gain("delta", DRegion(alpha=1.0, theta_deg=40.0, r=6.0))
+@pytest.mark.parametrize("controller", ["delta", "feas"])
+def test_certified_gain_is_verified(controller):
+    # The re-synthesis the region sliders start: C^Delta on the grid, C^Xi on its Xi scenarios.
+    gain = certified_gain(controller, DRegion(alpha=1.0, theta_deg=40.0, r=6.0))
     assert gain.max_lmi_violation <= 1e-7 and gain.min_pole_margin > 0
     assert gain.gain.shape == (3, 6) and np.isfinite(gain.gain).all()
     with pytest.raises(ValueError, match="controller"):
