@@ -14,8 +14,13 @@ import importlib
 import importlib.metadata
 import signal
 import sys
+from typing import TYPE_CHECKING
 
-from robust_dexterity.sims.command import Command, add_shared_flags, prepare
+if TYPE_CHECKING:
+    from robust_dexterity.sims.command import Command
+
+# robust_dexterity.sims.command (and so pydrake) is imported inside main(), where a Ctrl-C during
+# its start-up is the one line "rdex: interrupted" instead of a traceback.
 
 # (module, one-line help). Modules are imported only when their command runs, so `rdex --help`
 # stays fast and one broken group cannot hide the others.
@@ -70,6 +75,8 @@ def _add_command(subparsers, name: str, command: Command) -> None:
         name, help=command.help, description=command.description or command.help
     )
     command.register(parser)
+    from robust_dexterity.sims.command import add_shared_flags
+
     add_shared_flags(parser, command)
 
 
@@ -108,6 +115,14 @@ def _name(args) -> str:
     return f"{args.command} {sub}" if sub else args.command
 
 
+def _caused_by_interrupt(err: BaseException) -> bool:
+    while err is not None:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
@@ -116,8 +131,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rdex: interrupted", file=sys.stderr)
         return INTERRUPTED
+    except ImportError as err:
+        # Ctrl-C while a compiled module (pydrake) initializes surfaces as its ImportError.
+        if not _caused_by_interrupt(err):
+            raise
+        print("rdex: interrupted", file=sys.stderr)
+        return INTERRUPTED
     name = _name(args)
     try:
+        from robust_dexterity.sims.command import prepare
+
         prepare(args, name)  # every layer of params and the output folder, before any work
         return int(args._command.run(args) or 0)
     except (ValueError, RuntimeError) as err:

@@ -1,7 +1,9 @@
 """``rdex play hand | arm``: the simulations live in Meshcat, driven by sliders (docs/play.md).
 
-Both always serve Meshcat (``--meshcat`` is accepted and changes nothing), print the URL, and keep
-the server up until Ctrl-C unless ``--duration`` bounds the run or ``--no-hold`` is given.
+Both always serve Meshcat (``--meshcat`` is accepted and changes nothing), print the URL and run
+until Ctrl-C: the session then stops at once, writes its replay (``--record``) and summary, prints
+one line and exits 130, like every other command. A run bounded by ``--duration`` (tests,
+scripts) exits 0 at its end.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ from __future__ import annotations
 import sys
 
 from robust_dexterity.sims.command import Command, add_flag, study_folder
-from robust_dexterity.sims.common import keep_meshcat_alive, print_json, save_replay, start_meshcat
+from robust_dexterity.sims.common import print_json, save_replay, start_meshcat
 from robust_dexterity.sims.play.arm import ROBOTS, PlayArmParams, run_play_arm
 from robust_dexterity.sims.play.hand import CONTROLLER_CHOICES, PlayHandParams, run_play_hand
 from robust_dexterity.synthesis.viability import METHODS
@@ -46,9 +48,10 @@ def _serve(args, play, name: str) -> int:
             f"simulated {result.simulated_time:.2f} s in {result.wall_time:.2f} s "
             f"(real-time factor {result.realtime_factor:.2f})"
         )
-    # A bounded run (--duration) is for tests and scripts: it does not hold the server.
-    keep_meshcat_alive(meshcat, hold=params.duration is None and not args.no_hold)
-    return 0
+    if any(e.get("kind") == "stopped" and e.get("reason") == "Ctrl-C" for e in result.events):
+        print(f"rdex play: {name} stopped by Ctrl-C", file=sys.stderr)
+        return 130
+    return 0  # a bounded run (--duration) ended by itself
 
 
 def _register_session(parser) -> None:

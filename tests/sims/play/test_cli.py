@@ -76,8 +76,8 @@ class _Lines:
 
 
 def test_a_session_serves_until_ctrl_c(tmp_path):
-    """`rdex play arm` without --duration: prints the URL, runs until Ctrl-C, then keeps serving
-    the page until a second Ctrl-C, and exits 0."""
+    """`rdex play arm` without --duration: prints the URL, serves the live page until Ctrl-C, then
+    stops at once with one line and exit status 130 (issue 13's contract for every command)."""
     code = "from robust_dexterity.sims.cli import main; raise SystemExit(main())"
     argv = [sys.executable, "-c", code, "play", "arm", "--out", str(tmp_path)]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -89,12 +89,8 @@ def test_a_session_serves_until_ctrl_c(tmp_path):
         time.sleep(1.0)  # the session runs
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
-        lines.wait_for("until Ctrl-C", 60)  # the session ended; the server stays
-        with urllib.request.urlopen(url, timeout=30) as page:
-            assert page.status == 200
-        time.sleep(1.0)  # the line is printed just before the wait for Ctrl-C begins
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=60) == 0
+        lines.wait_for("stopped by Ctrl-C", 60)
+        assert proc.wait(timeout=60) == 130
     finally:
         if proc.poll() is None:
             proc.kill()
