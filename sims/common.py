@@ -77,6 +77,8 @@ def write_text_atomic(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w") as file:
             file.write(text)
+            file.flush()
+            os.fsync(file.fileno())  # on disk before the rename: a crash leaves old or new
         # mkstemp makes the file private (0600); give it the mode a plain write would.
         os.chmod(tmp, path.stat().st_mode & 0o777 if path.exists() else 0o644)
         os.replace(tmp, path)

@@ -4,17 +4,14 @@ gain, converted to SI for ``ObjectControllerParams``."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
-from robust_dexterity.sims.common import to_jsonable
+from robust_dexterity.sims.common import write_json
 from robust_dexterity.synthesis.controllers import (
     CONTROLLERS,
     N_INPUT,
@@ -129,24 +126,6 @@ def gains_path(out_dir: Path | str, name: str, config: SynthesisConfig | None = 
     return Path(out_dir, "gains", f"{name}-{spec_hash(name, config, model_fingerprint())}.json")
 
 
-def _write_atomic(path: Path, text: str) -> Path:
-    """Temporary file in the same folder, flushed, then os.replace: a reader sees the old file or
-    the new one, never an empty or partial one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def save_gains(
     gains: ControllerGains, out_dir: Path | str, config: SynthesisConfig | None = None
 ) -> Path:
@@ -161,7 +140,7 @@ def save_gains(
         "metadata": {k: v for k, v in gains.metadata.items() if k != "cache"},
     }
     path = gains_path(out_dir, gains.name, config)
-    return _write_atomic(path, json.dumps(to_jsonable(payload), indent=2) + "\n")
+    return write_json(path, payload)
 
 
 def load_gains(path: Path | str, expected_hash: str | None = None) -> ControllerGains:
