@@ -135,9 +135,12 @@ def main(argv=None) -> int:
     if args.r is not None:
         config = SynthesisConfig(region=DRegion(r=args.r))
     rows = []
-    for k in args.masses:
-        for f in args.squeeze:
-            rows.append(sweep_point(k, f, config, args.design_model))
+    try:
+        for k in args.masses:
+            for f in args.squeeze:
+                rows.append(sweep_point(k, f, config, args.design_model))
+    except ValueError as err:  # e.g. a squeeze the implemented model refuses: one line, no trace
+        parser.error(f"mass factor {k:g}, squeeze {f:g} N: {err}")
     if args.json:
         print_json(rows)
     else:

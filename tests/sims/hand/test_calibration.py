@@ -13,3 +13,15 @@ def test_default_calibration_reaches_the_paper_region_for_c_delta():
         geometry=HandGeometry(), normal_force=400 * F_N_NOMINAL, design_model="paper"
     )
     assert region_gamma(heavy_squeeze.A, heavy_squeeze.B, ProgramSpec()) >= 0
+
+
+def test_a_squeeze_outside_the_friction_cone_is_one_line(capsys):
+    """The implemented model refuses a squeeze without friction margin: the sweep says which row."""
+    import pytest
+    from robust_dexterity.sims.hand.calibration import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--design-model", "implemented", "--masses", "10", "--squeeze", "0.01"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "squeeze 0.01 N" in err and "friction cone" in err

@@ -61,3 +61,15 @@ def test_recorded_campaigns_are_full_size_and_summarize_as_recorded(name):
     else:
         assert data["runs"] >= 200  # issue 13: >= 200 runs per fault
         assert len(data["first_failure"]) == 6
+
+
+def test_a_recorded_campaign_at_another_confidence_is_refused():
+    import gzip
+    import json
+
+    from robust_dexterity.sims.hand import faults
+
+    data = json.loads(gzip.decompress((section.RECORDED / "faults.json.gz").read_bytes()))
+    data["confidence"] = 0.9
+    with pytest.raises(ValueError, match=r"confidence 0\.9"):
+        faults.result_from_json(data)
