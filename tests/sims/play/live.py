@@ -1,21 +1,16 @@
 """Headless Chromium on a LIVE Meshcat page while a play loop runs in this process.
 
 Meshcat may only be called from the thread that created it, so the play loop stays on the test's
-thread. Two ways to look at the page:
-
-* :class:`tests.browser.LivePage` (the fast one): Chromium driven over the DevTools pipe, polled
-  from the loop's ``on_poll`` without blocking it; it reads the control panel and the three.js
-  scene while the page streams and takes a screenshot when the scene is complete. :class:`PageCheck`
-  wraps the steps the browser tests share.
-* :class:`BrowserLook`: Chromium's one-shot ``--screenshot`` / ``--dump-dom`` in a helper thread,
-  with a wall-clock timeout (screenshot) and a virtual-time budget (DOM).
+thread. The page is looked at through :class:`tests.browser.LivePage`: Chromium driven over the
+DevTools pipe, polled from the loop's ``on_poll`` without blocking it; it reads the control panel
+and the three.js scene while the page streams and takes a screenshot when the scene is complete.
+:class:`PageCheck` wraps the steps the browser tests share. (One-shot ``--dump-dom`` runs in a
+helper thread were dropped: on two loaded cores their virtual-time budget could take minutes.)
 """
 
 from __future__ import annotations
 
 import json
-import re
-import threading
 import time
 from pathlib import Path
 
@@ -26,6 +21,11 @@ from tests import browser
 
 # JavaScript run in the Meshcat page (Drake's meshcat.html keeps the viewer in a global `viewer`).
 CONTROL_NAMES_JS = "Array.from(document.querySelectorAll('.property-name'), e => e.textContent)"
+# Counts animation frames from now on (the viewer renders in its own requestAnimationFrame loop).
+COUNT_FRAMES_JS = (
+    "window.rdexFrames = 0;"
+    " (function count() { window.rdexFrames++; requestAnimationFrame(count); })(); true"
+)
 MESH_COUNT_JS = (
     "(() => { if (typeof viewer === 'undefined') return 0; let n = 0;"
     " viewer.scene.traverse(o => { if (o.isMesh) n++; }); return n; })()"
@@ -97,52 +97,14 @@ class PageCheck:
             self.page.close()
 
 
-class BrowserLook:
-    """Screenshot and DOM of ``url``, taken in a background thread."""
-
-    def __init__(self, url: str, png: Path, *, budget_ms: int = 6000, dom: bool = True):
-        self.url, self.png, self.budget_ms, self.want_dom = url, Path(png), budget_ms, dom
-        self.dom: str | None = None
-        self.error: str | None = None
-        self._thread = threading.Thread(target=self._look, daemon=True)
-
-    def start(self) -> None:
-        if not self._thread.is_alive() and self.dom is None and self.error is None:
-            self._thread.start()
-
-    @property
-    def started(self) -> bool:
-        return self._thread.ident is not None
-
-    @property
-    def done(self) -> bool:
-        return self.dom is not None or self.error is not None
-
-    def _look(self) -> None:
-        try:
-            # The screenshot is taken after a wall-clock timeout (the scene arrives within it);
-            # the control panel is built by scripts that run in virtual time.
-            stop = f"--timeout={self.budget_ms}"
-            browser._run(["--window-size=1000,700", stop, f"--screenshot={self.png}", self.url], 60)
-            if not self.want_dom:
-                self.dom = ""
-                return
-            budget = f"--virtual-time-budget={self.budget_ms}"
-            self.dom = browser._run([budget, "--dump-dom", self.url], 90).stdout
-        except Exception as err:  # reported by the test, which fails on it
-            self.error = repr(err)
-
-
-def control_names(dom: str) -> list[str]:
-    """The names of the controls in Meshcat's panel (sliders, buttons) as the browser built it."""
-    return re.findall(r'class="property-name"[^>]*>([^<]*)', dom)
-
-
 def empty_page_screenshot(png: Path) -> Path:
-    """A screenshot of a Meshcat page with nothing added (the baseline of 'the scene is drawn')."""
+    """A screenshot of a Meshcat page with nothing added (the baseline of 'the scene is drawn'),
+    taken once the viewer exists and has rendered a few frames."""
     from pydrake.geometry import Meshcat
 
     empty = Meshcat()
-    args = ["--window-size=1000,700", "--timeout=4000", f"--screenshot={png}"]
-    browser._run([*args, empty.web_url()], 120)
-    return png
+    with browser.LivePage(empty.web_url()) as page:
+        page.wait_for("typeof viewer !== 'undefined'")
+        page.evaluate(COUNT_FRAMES_JS)
+        page.wait_for("window.rdexFrames > 3")
+        return page.screenshot(png)

@@ -21,7 +21,7 @@ from robust_dexterity.synthesis.scenarios import delta_grid
 from robust_dexterity.systems.object_controller import ObjectStateFeedback
 
 from tests import browser
-from tests.sims.play.live import BrowserLook, PageCheck, control_names, empty_page_screenshot
+from tests.sims.play.live import CONTROL_NAMES_JS, PageCheck, empty_page_screenshot
 
 needs_browser = pytest.mark.skipif(
     browser.find_chromium() is None and not os.environ.get("CI"),
@@ -195,29 +195,38 @@ def test_recorded_replay_has_the_force_and_cone_overlays(meshcat, tmp_path):
                 assert shown == [pytest.approx(recorded, rel=1e-6), True], (k, frame)
 
 
-# ~50 s on an idle machine: two background syntheses (one infeasible) and a browser look.
+# ~50 s on an idle machine: two background syntheses (one infeasible) while a browser watches.
 def test_region_change_installs_only_certified_gains(meshcat, tmp_path):
     """C^Delta for the paper's region is synthesized in the background and installed; then an
-    infeasible region (alpha = 5 inside a disk r = 6) is refused and the gain stays."""
+    infeasible region (alpha = 5 inside a disk r = 6) is refused and the gain stays. A browser on
+    the live page (polled over DevTools, so it never blocks the loop) shows the refusal."""
     infeasible = DRegion(alpha=5.0, theta_deg=30.0, r=6.0)
-    look = BrowserLook(meshcat.web_url(), tmp_path / "hand.png")
-    phase = {"asked_infeasible": False}
+    watch = browser.find_chromium() is not None or bool(os.environ.get("CI"))
+    controls = (play.SLIDER_X, play.SLIDER_DELTA, play.SLIDER_SQUEEZE, play.SLIDER_ALPHA)
+    check = PageCheck(meshcat.web_url(), tmp_path / "hand.png", controls, meshes=1)
+    phase = {"asked_infeasible": False, "status_shown": None}
 
     def on_poll(t, result):
         if result.installed and not phase["asked_infeasible"]:
             meshcat.SetSliderValue(play.SLIDER_ALPHA, infeasible.alpha)
             meshcat.SetSliderValue(play.SLIDER_R, infeasible.r)
             phase["asked_infeasible"] = True
-        if t > 0.5 and browser.find_chromium() is not None:
-            look.start()
+        if watch and check.poll() and result.refused:
+            names = check.page.evaluate(CONTROL_NAMES_JS) or []
+            shown = [n for n in names if n.startswith(play.STATUS_PREFIX)]
+            if shown and "NOT certified" in shown[0]:
+                phase["status_shown"] = shown[0]
 
     def done(result):
-        return bool(result.refused) and (look.done or browser.find_chromium() is None)
+        return bool(result.refused) and (phase["status_shown"] is not None or not watch)
 
     params = play.PlayHandParams(
         controller="delta", duration=600.0, realtime_rate=1.0, debounce=0.0
     )
-    result = play.run_play_hand(params, meshcat, on_poll=on_poll, stop=done)
+    try:
+        result = play.run_play_hand(params, meshcat, on_poll=on_poll, stop=done)
+    finally:
+        check.close()
 
     (installed,) = result.installed
     assert installed["controller"] == "delta" and installed["gamma"] < 0
@@ -231,14 +240,10 @@ def test_region_change_installs_only_certified_gains(meshcat, tmp_path):
     # The simulation kept running while the worker synthesized.
     assert result.simulated_time > 1.0
 
-    if browser.find_chromium() is not None:
-        assert look.error is None, look.error
-        names = control_names(look.dom)
-        for slider in (play.SLIDER_X, play.SLIDER_DELTA, play.SLIDER_SQUEEZE, play.SLIDER_ALPHA):
-            assert slider in names, f"{slider!r} not in the browser's control panel: {names}"
-        assert any(n.startswith(play.STATUS_PREFIX) for n in names)
-        empty = empty_page_screenshot(tmp_path / "empty.png")
-        drawn = browser.changed_pixel_fraction(look.png, empty)
+    if watch:
+        assert "kept C^Delta" in phase["status_shown"], phase["status_shown"]
+        assert all(c in check.names for c in controls), check.names
+        drawn = browser.changed_pixel_fraction(check.png, empty_page_screenshot(tmp_path / "e.png"))
         assert drawn > 0.02, f"only {drawn:.2%} of the live page differs from an empty scene"
 
 
