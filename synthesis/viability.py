@@ -26,7 +26,6 @@ Design choices (see docs/viability.md for the derivations and the seed's errors)
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -283,10 +282,9 @@ class _BoundsEvaluator:
     mirrored limits, so ``lb(q, v) = -ub(-q, -v)`` holds exactly and no side is favoured.
 
     :meth:`reference` is the formulation (any batch shape, every method). One state of the
-    ``viability`` or ``robust`` method, the case of a control loop, takes the hot path of
-    :func:`_hot_path_function`: the same floating-point operations in the same order, so the
-    same bits, with the constants precomputed and the intermediates in preallocated per-thread
-    buffers (at 14 joints the cost is the number of numpy calls, not the arithmetic).
+    ``viability`` or ``robust`` method, the case of a control loop, takes the compiled hot path
+    of :mod:`synthesis.viability_kernel`: the same floating-point operations in the same order,
+    so the same bits (at 14 joints numpy's per-call dispatch, not the arithmetic, is the cost).
     """
 
     def __init__(self, limits: JointLimits, dt: float, w: np.ndarray, method: str):
@@ -305,21 +303,31 @@ class _BoundsEvaluator:
         self.w_s = np.concatenate([w, w])
         self.braking_s = self.a_max_s - self.w_s  # (2.5): the worst-case braking authority
         self.two_braking_s = 2.0 * self.braking_s
+        self._kernel = None
         if method != "naive":
-            self._hot_shapes = ((self.n,), ())
-            self._hot_functions = threading.local()  # one hot-path closure per thread
-        else:
-            self._hot_shapes = ()
+            from robust_dexterity.synthesis import viability_kernel  # Numba: compiled on first use
+
+            self._kernel = viability_kernel
+            self._side = viability_kernel.side_constants(
+                self.bound_s, self.v_max_s, self.a_max_s, self.w_s, self.braking_s, dt
+            )
+            self._scalar = viability_kernel.scalar_constants(dt, _TINY_GAP, KERNEL_TOLERANCE)
 
     def __call__(self, q, v) -> tuple[np.ndarray, np.ndarray]:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
-        if q.shape in self._hot_shapes and v.shape in self._hot_shapes:
-            try:
-                hot_path = self._hot_functions.bounds
-            except AttributeError:  # first call in this thread
-                hot_path = self._hot_functions.bounds = _hot_path_function(self)
-            return hot_path(q, v)
+        kernel, n = self._kernel, self.n
+        if kernel is not None and q.ndim <= 1 and v.ndim <= 1:
+            # A scalar broadcasts to every joint, as in the reference.
+            q = np.full(n, q) if q.ndim == 0 else q
+            v = np.full(n, v) if v.ndim == 0 else v
+        if kernel is not None and q.shape == (n,) and v.shape == (n,):
+            upper = np.empty(2 * n)
+            status = kernel.upper_bounds(q, v, self._side, self._scalar, upper)
+            if status == kernel.OK:
+                return -upper[n:], upper[:n]
+            if status == kernel.NOT_FINITE:
+                raise ValueError(f"state must be finite, got q = {q}, v = {v}")
         return self.reference(q, v)
 
     def reference(self, q, v) -> tuple[np.ndarray, np.ndarray]:
@@ -387,172 +395,6 @@ class _BoundsEvaluator:
             lb = np.where(viable, lb, brake)
             ub = np.where(viable, ub, brake)
         return lb, ub
-
-
-def _hot_path_function(e: _BoundsEvaluator) -> Callable:
-    """The hot path of ``e``: :meth:`_BoundsEvaluator.reference` for one state of ``e.n``
-    joints, as a closure over its constants and over work buffers of its own (one per thread).
-
-    Each call is the reference line quoted in its comment, with the same operands in the same
-    order, so the result is the same bits; independent lines with the same operation share one
-    call over adjacent rows. The constants are full arrays (a Python float operand costs a
-    conversion per call) computed by the reference's expressions. Three rewrites are exact
-    identities: the mirrored side's ``(-v) c`` as ``v (-c)`` (rounding is sign-symmetric),
-    ``x - w`` as ``x + (-w)`` (IEEE defines it so), and the final decision, "every joint viable
-    and no crossing": ``v <= fl(min(v_max, s) + tol)`` iff ``v <= fl(v_max + tol)`` and
-    ``v <= fl(s + tol)`` (rounding is monotone). When that decision fails, the shared
-    ``_inside`` and ``_resolve`` finish the call. tests/test_viability_fast_path.py checks the
-    bits against the reference.
-    """
-    n, dt = e.n, e.dt
-    size = 2 * n
-    a = dt * dt
-
-    def full(*values):
-        rows = np.array([np.full(size, value) for value in values])
-        return rows[0] if len(values) == 1 else rows
-
-    # Constants (reference expressions in _effective_upper, reference() and _inside()).
-    base = np.array([1.0, 1.0, -1.0 / dt, dt, 2.0 * dt])  # v_s (twice), stop, dt v, v (2 dt)
-    v_coefficients = np.stack([base, -base], axis=1)[:, :, np.newaxis]  # both sides
-    bound_and_v_max = np.stack([e.bound_s, e.v_max_s])
-    braking_dt2_and_tol = np.stack([e.braking_s * a, full(KERNEL_TOLERANCE)])
-    half_and_step_end = full(-0.5, 2.0 / dt**2)
-    two_braking_2 = np.stack([e.two_braking_s, e.two_braking_s])
-    zero, tiny, dt_row = full(0.0), full(_TINY_GAP), full(dt)
-    four_a, half_over_a = full(4.0 * a), full(0.5 / a)
-    minus_w_and_tol = np.stack([-e.w_s, full(KERNEL_TOLERANCE)])
-    a_max, minus_a_max = e.a_max_s, -e.a_max_s
-    minus_tol = full(-KERNEL_TOLERANCE)
-
-    # Work rows, in memory order (one row per intermediate, 2n values: both sides). A group of
-    # adjacent rows is a block for one numpy call: contiguous blocks cost what one row costs,
-    # strided or broadcast operands nearly twice as much.
-    work = np.empty((36, size))
-    rows = tuple(work)
-    (
-        q_s, v_s, v_s_again, stop, dt_v, v_2dt,  # [q_s, v_s]; v times 5; [v_s, v_s_again]
-        gap, v_room,  # [v_2dt, gap]
-        b, gap_tol,
-        vv, end_gap, widened_gap,  # [vv, end_gap], [end_gap, widened_gap]
-        half_vv, at_step_end,
-        two_braking_end_gap, kernel_product, discriminant_pos,  # [kernel_product, disc+]
-        effective, kernel_speed, sqrt_discriminant,  # [effective, kernel_speed]
-        command, kernel_speed_tol, v_max_tol,  # [kernel_speed_tol, v_max_tol]
-        floored_gap, bb, velocity, peak_inside, c, four_a_c, discriminant,
-        root_scaled, root, viability, position_velocity, clipped,
-    ) = rows  # fmt: skip
-    index = {id(r): i for i, r in enumerate(rows)}
-
-    def block(*members):
-        first = index[id(members[0])]
-        if [index[id(r)] for r in members] != list(range(first, first + len(members))):
-            raise RuntimeError("hot-path block rows are not adjacent")
-        return work[first : first + len(members)]
-
-    q_up, q_down = q_s[:n], q_s[n:]
-    v_max_tol[:] = e.v_max_s + KERNEL_TOLERANCE  # a constant row
-    v_block = block(v_s, v_s_again, stop, dt_v, v_2dt).reshape(5, 2, n)
-    v_s_twice = block(v_s, v_s_again)
-    speed_limits = block(kernel_speed_tol, v_max_tol)
-    q_s_and_v_s = block(q_s, v_s)
-    gap_and_v_room = block(gap, v_room)
-    v_2dt_and_gap = block(v_2dt, gap)
-    b_and_gap_tol = block(b, gap_tol)
-    vv_and_end_gap = block(vv, end_gap)
-    half_vv_and_at_step_end = block(half_vv, at_step_end)
-    end_gap_and_widened_gap = block(end_gap, widened_gap)
-    braking_products = block(two_braking_end_gap, kernel_product)
-    roots_in = block(kernel_product, discriminant_pos)
-    roots_out = block(kernel_speed, sqrt_discriminant)
-    effective_and_kernel_speed = block(effective, kernel_speed)
-    command_and_kernel_speed_tol = block(command, kernel_speed_tol)
-    if not np.shares_memory(v_block, work):  # a copy would leave the rows unwritten
-        raise RuntimeError("hot-path block is a copy")
-    finite = np.empty((2, size), dtype=bool)
-    moving_up, step_end_below_stop, must_turn = np.empty((3, size), dtype=bool)
-    flags = np.empty(7 * n, dtype=bool)  # all True: every joint viable, no crossing
-    flag_speeds = flags[: 2 * size].reshape(2, size)
-    flag_gap, flag_order = flags[2 * size : 3 * size], flags[3 * size :]
-    all_flags, all_finite = 7 * n, 4 * n
-
-    add, subtract, multiply, divide = np.add, np.subtract, np.multiply, np.divide
-    maximum, minimum, sqrt, negative = np.maximum, np.minimum, np.sqrt, np.negative
-    less, less_equal, greater, greater_equal = np.less, np.less_equal, np.greater, np.greater_equal
-    logical_and, isfinite, copyto, count_nonzero = (
-        np.logical_and,
-        np.isfinite,
-        np.copyto,
-        np.count_nonzero,
-    )
-
-    def bounds(q, v):
-        # stacked = [q, -q, v, -v]; stop = v * (-1/dt); dt * v; v * (2 dt): v times
-        # [1, 1, -1/dt, dt, 2 dt] and, for the mirrored side, their negatives (negation is
-        # exact; v_s twice, for the last test).
-        copyto(q_up, q)
-        negative(q, q_down)
-        multiply(v, v_coefficients, v_block)
-        isfinite(q_s_and_v_s, finite)
-        if count_nonzero(finite) != all_finite:
-            raise ValueError(f"state must be finite, got q = {q}, v = {v}")
-        # gap = bound_s - q_s; v_max_s - v_s
-        subtract(bound_and_v_max, q_s_and_v_s, gap_and_v_room)
-        # end_gap = gap - dt * v
-        subtract(gap, dt_v, end_gap)
-        # b = v * (2 dt) + braking * a; gap + KERNEL_TOLERANCE
-        add(v_2dt_and_gap, braking_dt2_and_tol, b_and_gap_tol)
-        # vv = v * v; v > 0.0
-        multiply(v_s, v_s, vv)
-        greater(v_s, zero, moving_up)
-        # max(gap, _TINY_GAP); widened_gap = max(gap + KERNEL_TOLERANCE, 0.0)
-        maximum(gap, tiny, out=floored_gap)
-        maximum(gap_tol, zero, out=widened_gap)
-        # vv * -0.5; at_step_end = end_gap * (2 / dt**2)
-        multiply(vv_and_end_gap, half_and_step_end, half_vv_and_at_step_end)
-        # 2 braking * end_gap; two_braking_s * widened_gap
-        multiply(end_gap_and_widened_gap, two_braking_2, braking_products)
-        # b * b; (v_max_s - v_s) / dt; peak_inside = vv * -0.5 / max(gap, _TINY_GAP)
-        multiply(b, b, bb)
-        divide(v_room, dt_row, velocity)
-        divide(half_vv, floored_gap, peak_inside)
-        # c = vv - 2 braking * end_gap
-        subtract(vv, two_braking_end_gap, c)
-        # must_turn = (v > 0) & (at_step_end < stop)
-        less(at_step_end, stop, step_end_below_stop)
-        logical_and(moving_up, step_end_below_stop, must_turn)
-        # position = where(must_turn, peak_inside, at_step_end), in place of at_step_end
-        copyto(at_step_end, peak_inside, where=must_turn)
-        # discriminant = b * b - (4 a) * c; max(discriminant, 0)
-        multiply(four_a, c, four_a_c)
-        subtract(bb, four_a_c, discriminant)
-        maximum(discriminant, zero, out=discriminant_pos)
-        # sqrt(two_braking_s * widened_gap); sqrt(max(discriminant, 0))
-        sqrt(roots_in, roots_out)
-        # root = (sqrt(...) - b) * (0.5 / a); viability = max(stop, root)
-        subtract(sqrt_discriminant, b, root_scaled)
-        multiply(root_scaled, half_over_a, root)
-        maximum(stop, root, out=viability)
-        # effective = min(min(position, velocity), viability)
-        minimum(at_step_end, velocity, out=position_velocity)
-        minimum(position_velocity, viability, out=effective)
-        # effective - w_s (as + (-w_s): the same in IEEE); sqrt(...) + KERNEL_TOLERANCE
-        add(effective_and_kernel_speed, minus_w_and_tol, command_and_kernel_speed_tol)
-        # upper = max(min(effective - w_s, a_max_s), -a_max_s): a fresh array, it is returned
-        minimum(command, a_max, out=clipped)
-        upper = maximum(clipped, minus_a_max)
-        lb = negative(upper[n:])
-        ub = upper[:n]
-        # _inside and _resolve have nothing to do when on both sides
-        # v <= fl(sqrt(2 B widened_gap) + tol), v <= fl(v_max + tol), gap >= -tol; and lb <= ub.
-        less_equal(v_s_twice, speed_limits, flag_speeds)
-        greater_equal(gap, minus_tol, flag_gap)
-        less_equal(lb, ub, flag_order)
-        if count_nonzero(flags) == all_flags:
-            return lb, ub
-        return e._resolve(q, v, lb, ub, e._inside(gap, v_s))
-
-    return bounds
 
 
 _EVALUATORS: dict[tuple, tuple[JointLimits, _BoundsEvaluator]] = {}
