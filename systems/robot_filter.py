@@ -221,13 +221,19 @@ def check_w_max(joints: RobotJoints, dt: float, w_max) -> np.ndarray:
 class ComputedTorque(LeafSystem):
     """Computed torque for the filtered joints: every ``servo_period`` it samples ``M(q)`` (the
     filtered columns) and ``bias = C(q, v) v - tau_g(q) + D v`` (every force element, joint
-    damping included); between samples it outputs ``tau = M (a + w) + bias`` with the *current*
-    filtered acceleration ``a`` and disturbance ``w`` (direct feedthrough, so a new command acts
-    at once), mapped to the plant's actuators. Every other velocity gets zero acceleration.
+    damping included); between samples it outputs ``tau = M a + bias`` with the *current*
+    filtered acceleration ``a`` (direct feedthrough, so a new command acts at once), mapped to
+    the plant's actuators. Every other velocity gets zero acceleration.
+
+    The acceleration disturbance ``w`` of the filter's model is not the motors' doing (it stands
+    for model errors and external pushes), so it leaves as the generalized force ``M w`` for the
+    plant's ``applied_generalized_force`` input, not through the actuators, whose effort limits
+    would clamp it.
 
     Inputs: ``state`` (the plant's), ``acceleration`` (filtered joints), ``disturbance``
-    (optional, filtered joints; an acceleration, applied as the torque ``M w``).
-    Output: ``actuation`` (the plant's actuation vector).
+    (optional, filtered joints, rad/s^2).
+    Outputs: ``actuation`` (the plant's actuation vector), ``disturbance_force`` (nv; zero while
+    ``disturbance`` is not connected).
     """
 
     def __init__(self, plant: MultibodyPlant, velocity_indices: np.ndarray, servo_period: float):
@@ -257,6 +263,7 @@ class ComputedTorque(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(servo_period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclareVectorOutputPort("actuation", plant.num_actuators(), self._calc_actuation)
+        self.DeclareVectorOutputPort("disturbance_force", nv, self._calc_disturbance_force)
 
     def _update(self, context, discrete_state) -> None:
         plant, ctx = self._plant, self._context
@@ -270,10 +277,16 @@ class ComputedTorque(LeafSystem):
         sample = context.get_discrete_state(self._sample).value()
         k = self._nv * self._n
         a = self._acceleration_port.Eval(context)
-        if self._disturbance_port.HasValue(context):
-            a = a + self._disturbance_port.Eval(context)
         tau = sample[:k].reshape(self._nv, self._n) @ a + sample[k:]
         output.SetFromVector(self._B_pinv @ tau)
+
+    def _calc_disturbance_force(self, context, output) -> None:
+        if not self._disturbance_port.HasValue(context):
+            output.SetFromVector(self._zero)
+            return
+        sample = context.get_discrete_state(self._sample).value()
+        mass_columns = sample[: self._nv * self._n].reshape(self._nv, self._n)
+        output.SetFromVector(mass_columns @ self._disturbance_port.Eval(context))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,7 +304,7 @@ class RobotFilterHandles:
     ee_pose_desired: InputPort | None  # cartesian task: an abstract RigidTransform
     frame: Frame | None
     computed_torque: ComputedTorque | None
-    disturbance: InputPort | None  # of the computed torque (optional input; studies use it)
+    disturbance: InputPort | None  # rad/s^2 on the filtered joints (``inject_disturbance``)
     derived: object | None  # the torque-aware bounds, when acceleration_limits="derive"
 
 
@@ -316,6 +329,7 @@ def add_robust_viability_filter(
     postural_weight: float = 1e-3,
     q_posture=None,
     derive_options: Mapping | None = None,
+    inject_disturbance: bool = False,
 ) -> RobotFilterHandles:
     """Adds the robust viability filter for ``model_instance`` of ``plant`` to ``builder``.
 
@@ -327,12 +341,20 @@ def add_robust_viability_filter(
     ``derive_options={"method": "interval"}`` certifies them, docs/robot_filter.md). ``task``: ``"joint"`` (the desired acceleration is clamped into the
     bounds) or ``"cartesian"`` (``frame``: the end-effector frame's name; all plant velocities
     must belong to the filtered joints). ``actuation="computed_torque"`` also connects
-    :class:`ComputedTorque` (every ``servo_period``) to the plant's actuation input.
+    :class:`ComputedTorque` (every ``servo_period``) to the plant's actuation input;
+    ``inject_disturbance`` (with it) connects its ``disturbance_force`` to the plant's
+    ``applied_generalized_force`` input and returns its ``disturbance`` input (a test
+    disturbance, rad/s^2 per filtered joint).
     """
     if task not in TASKS:
         raise ValueError(f"task = {task!r}; valid: {', '.join(TASKS)}")
     if actuation not in ACTUATION:
         raise ValueError(f"actuation = {actuation!r}; valid: None, 'computed_torque'")
+    if inject_disturbance and actuation != "computed_torque":
+        raise ValueError(
+            "inject_disturbance=True needs actuation='computed_torque' (the disturbance is "
+            "applied as M w through the computed-torque stage)"
+        )
     derived = None
     if isinstance(acceleration_limits, str):
         if acceleration_limits != "derive":
@@ -425,7 +447,12 @@ def add_robust_viability_filter(
         builder.Connect(state_port, torque.GetInputPort("state"))
         builder.Connect(filt.GetOutputPort("acceleration"), torque.GetInputPort("acceleration"))
         builder.Connect(torque.GetOutputPort("actuation"), plant.get_actuation_input_port())
-        disturbance = torque.GetInputPort("disturbance")
+        if inject_disturbance:
+            builder.Connect(
+                torque.GetOutputPort("disturbance_force"),
+                plant.get_applied_generalized_force_input_port(),
+            )
+            disturbance = torque.GetInputPort("disturbance")
     return RobotFilterHandles(
         task=task,
         joints=rj,

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from functools import cache, partial
 
 import numpy as np
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
@@ -58,6 +58,7 @@ from robust_dexterity.sims.viability.robot import (
     build_robot_diagram,
     simulate,
 )
+from robust_dexterity.synthesis.modelling_gap import HoldGapEstimate, hold_gap_estimate
 from robust_dexterity.synthesis.viability import (
     METHODS,
     JointLimits,
@@ -459,7 +460,8 @@ def run_campaign(
             client=client,
             progress="multibody" if progress else None,
         )
-    result["multibody_table"] = summarize_multibody(result["multibody"])
+    estimates = {t.robot: hold_gap(t.robot, multibody_check(t.robot)) for t in tasks}
+    result["multibody_table"] = summarize_multibody(result["multibody"], estimates)
     return result
 
 
@@ -496,6 +498,7 @@ def _multibody_diagram(name: str, check: MultibodyCheck, q0, target, kind: str, 
         position_limits=robot.position_limits,
         actuation="computed_torque",
         servo_period=check.servo_period,
+        inject_disturbance=True,
     )
     if f.joints.names != tuple(names):
         raise RuntimeError(f"{name}: filter joints {f.joints.names} differ from {names}")
@@ -551,7 +554,8 @@ def run_multibody_episode(task: MultibodyEpisode) -> dict:
     joint sent ``target_beyond`` past its upper or lower limit (at random), disturbance kinds in
     turn. Reports, per joint, the covering ratio (injected w_max + measured per-step gap) / the
     filter's w_max (<= 1: the run is inside the guarantee's premise) and the largest
-    |computed torque| / effort limit (> 1: the actuator could not deliver a + w)."""
+    |computed torque| / effort limit (> 1: the actuator could not deliver a; the disturbance
+    acts as an external force, not through the actuators)."""
     check = multibody_check(task.robot) if task.check is None else task.check
     names, limits, _ = arm_filter(task.robot, check.dt)
     rng = np.random.default_rng(
@@ -605,6 +609,33 @@ def run_multibody_episode(task: MultibodyEpisode) -> dict:
     }
 
 
+@cache
+def hold_gap(
+    robot: str, check: MultibodyCheck, samples: int = 500, starts: int = 2
+) -> HoldGapEstimate:
+    """The held-torque gap estimate (``synthesis.modelling_gap``, first order in the servo
+    period, sampled) over the filter's box, commands ``|u + w| <= a_max + injected w``: what
+    the check's runs should measure at most, known before any run."""
+    names, limits, w_max = arm_filter(robot, check.dt)
+    plant = MultibodyPlant(0.0)
+    robots.add_robot(plant, robot, effort_limits=check.effort_limits)
+    joints = [plant.GetJointByName(n) for n in names]
+    return hold_gap_estimate(
+        plant,
+        [j.velocity_start() for j in joints],
+        [j.position_start() for j in joints],
+        limits.q_min,
+        limits.q_max,
+        limits.v_max,
+        limits.a_max,
+        check.injected_fraction * w_max,
+        check.servo_period,
+        samples=samples,
+        starts=starts,
+        names=names,
+    )
+
+
 def multibody_check(robot: str) -> MultibodyCheck:
     if robot not in MULTIBODY_CHECKS:
         raise ValueError(
@@ -613,14 +644,36 @@ def multibody_check(robot: str) -> MultibodyCheck:
     return MULTIBODY_CHECKS[robot]
 
 
-def summarize_multibody(rows: list[dict]) -> list[dict]:
+def summarize_multibody(
+    rows: list[dict], estimates: dict[str, HoldGapEstimate] | None = None
+) -> list[dict]:
     """Per robot: runs, runs with violations, runs whose gap is not covered (a joint's covering
     ratio > 1), runs that asked an actuator for more than its URDF effort, and the worst
-    covering ratio per joint over the runs."""
+    covering ratio per joint over the runs. With ``estimates`` (robot -> :func:`hold_gap`):
+    the measured gap against the estimate per joint, and the covering ratio the estimate
+    predicts before any run."""
     table = []
     for robot in dict.fromkeys(r["robot"] for r in rows):
         mine = [r for r in rows if r["robot"] == robot]
         joints = list(mine[0]["covering_ratio"])
+        measured = {j: max(r["gap"][j] for r in mine) for j in joints}
+        predicted = {}
+        if estimates and robot in estimates:
+            e = estimates[robot]
+            _, _, w_max = arm_filter(robot, mine[0]["dt"])
+            injected = mine[0]["injected_fraction"] * w_max
+            cover = (injected + e.gap) / w_max
+            ratio = np.array([measured[j] for j in joints]) / e.gap
+            predicted = {
+                "estimated_gap_per_joint": dict(zip(joints, e.gap.tolist(), strict=True)),
+                "estimate_samples": e.samples,
+                "servo_period": e.servo_period,
+                "max_measured_over_estimated": float(ratio.max()),
+                "measured_over_estimated_joint": joints[int(np.argmax(ratio))],
+                "joints_above_estimate": [j for j, x in zip(joints, ratio, strict=True) if x > 1],
+                "predicted_covering_ratio": float(cover.max()),
+                "predicted_covering_joint": joints[int(np.argmax(cover))],
+            }
         worst = {j: max(r["covering_ratio"][j] for r in mine) for j in joints}
         effort = {j: max(r["effort_ratio"][j] for r in mine) for j in joints}
         beyond = {j: sum(j in r["saturated_joints"] for r in mine) for j in joints}
@@ -645,6 +698,8 @@ def summarize_multibody(rows: list[dict]) -> list[dict]:
                 "covering_ratio_per_joint": worst,
                 "effort_ratio_per_joint": effort,
                 "max_effort_ratio": max(effort.values()),
+                "measured_gap_per_joint": measured,
+                **predicted,
             }
         )
     return table
@@ -684,6 +739,16 @@ def format_table(result: dict) -> str:
             )
             for episode, joint in r["uncovered"]:
                 lines.append(f"  GAP NOT COVERED: {r['robot']} run {episode}, {joint}")
+            if "estimated_gap_per_joint" in r:
+                lines.append(
+                    f"  hold-gap estimate ({r['estimate_samples']} states, first order in the "
+                    f"{r['servo_period'] * 1e3:g} ms servo period): measured / estimated gap "
+                    f"<= {r['max_measured_over_estimated']:.3f} "
+                    f"({r['measured_over_estimated_joint']}); predicted cover "
+                    f"{r['predicted_covering_ratio']:.3f} ({r['predicted_covering_joint']})"
+                )
+                for joint in r["joints_above_estimate"]:
+                    lines.append(f"  GAP ABOVE ITS ESTIMATE: {r['robot']}, {joint}")
             if r["beyond_effort_runs_per_joint"]:
                 clamp = "clamped by" if r["effort_limits"] else "unlimited actuators, beyond"
                 joints = ", ".join(

@@ -272,6 +272,7 @@ def build_robot_diagram(params: RobotStudyParams, plant_kind: str = "ideal", mes
             actuation="computed_torque",
             servo_period=params.servo_period,
             q_posture=robot.q0,
+            inject_disturbance=True,
         )
         state_port = plant.get_state_output_port()
         disturbance_input = handles.disturbance

@@ -219,3 +219,49 @@ def test_mimic_joint_is_refused():
         add_robust_viability_filter(
             DiagramBuilder(), plant, instance, dt=0.01, acceleration_limits=1.0
         )
+
+
+def test_injected_disturbance_is_an_external_force_not_clamped_by_the_efforts():
+    """With ``inject_disturbance`` the plant's acceleration at the torque sample is ``a + w``
+    even where ``M w`` is far beyond the UR5's efforts (the motors deliver only ``M a + bias``),
+    and the actuation does not depend on ``w``. A discrete plant: it clamps the actuation at the
+    efforts."""
+    builder, plant, h = _robot_plant("ur5", time_step=1e-3)
+    handles = add_robust_viability_filter(
+        builder,
+        plant,
+        h.model_instance,
+        dt=0.01,
+        w_max=1.0,
+        acceleration_limits=5.0,
+        actuation="computed_torque",
+        inject_disturbance=True,
+    )
+    builder.ExportInput(handles.desired_acceleration, "desired")
+    builder.ExportInput(handles.disturbance, "w")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    w = np.array([400.0, -300.0, 200.0, 100.0, -100.0, 80.0])  # M w: hundreds of N m
+    diagram.GetInputPort("desired").FixValue(context, np.zeros(6))
+    diagram.GetInputPort("w").FixValue(context, w)
+    simulator = Simulator(diagram, context)
+    simulator.Initialize()  # samples M(q) and the bias
+    plant_context = plant.GetMyContextFromRoot(context)
+    torque = handles.computed_torque
+    torque_context = torque.GetMyContextFromRoot(context)
+    force = torque.GetOutputPort("disturbance_force").Eval(torque_context)
+    effort = robots.urdf_limits("ur5").effort
+    assert np.any(np.abs(force) > 2.0 * effort)  # the motors could not have delivered it
+    a = handles.acceleration.Eval(handles.filter.GetMyContextFromRoot(context)).copy()
+    v0 = plant.GetVelocities(plant_context).copy()
+    simulator.AdvanceTo(1e-3)  # one step of the plant, inside one servo period
+    vdot = (plant.GetVelocities(plant_context) - v0) / 1e-3
+    # One implicit step: a + w up to the step's first-order error.
+    np.testing.assert_allclose(vdot, a + w, rtol=2e-2, atol=0.5)
+    actuation = torque.GetOutputPort("actuation").Eval(torque_context)
+    diagram.GetInputPort("w").FixValue(context, np.zeros(6))
+    np.testing.assert_array_equal(torque.GetOutputPort("actuation").Eval(torque_context), actuation)
+    with pytest.raises(ValueError, match="inject_disturbance=True needs actuation"):
+        add_robust_viability_filter(
+            DiagramBuilder(), plant, h.model_instance, dt=0.01, inject_disturbance=True
+        )

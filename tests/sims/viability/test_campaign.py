@@ -4,6 +4,7 @@ non-robust baselines' violations, rows identical on serial, pool and Dask."""
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 from robust_dexterity.sims.viability.campaign import (
     KINDS,
@@ -11,7 +12,9 @@ from robust_dexterity.sims.viability.campaign import (
     CampaignChunk,
     CampaignParams,
     MultibodyEpisode,
+    arm_filter,
     format_table,
+    hold_gap,
     multibody_check,
     plan_chunks,
     run_campaign,
@@ -165,3 +168,21 @@ def test_multibody_check_with_the_gap_covered_has_no_violation():
     assert "GAP NOT COVERED" not in format_table(result)
     # The pool's rows are the serial ones (the multibody runs are deterministic).
     assert run_multibody_episode(MultibodyEpisode("ur5", 1, 0)) == result["multibody"][1]
+
+
+def test_the_hold_gap_estimate_predicts_the_measured_gap():
+    """The first-order held-torque estimate, computed before any run, bounds the gap a short
+    UR5 run of the multibody check measures on every joint, and the summary says so."""
+    check = dataclasses.replace(multibody_check("ur5"), duration=0.4)
+    estimate = hold_gap("ur5", multibody_check("ur5"), samples=100, starts=1)
+    rows = [run_multibody_episode(MultibodyEpisode("ur5", k, 0, check)) for k in (0, 1)]
+    names = list(rows[0]["gap"])
+    measured = np.array([max(r["gap"][j] for r in rows) for j in names])
+    assert np.all(measured <= estimate.gap), (measured, estimate.gap)
+    assert measured.max() > 0.05 * estimate.gap.max()  # the runs do exercise the gap
+    (line,) = summarize_multibody(rows, {"ur5": estimate})
+    assert line["joints_above_estimate"] == []
+    assert line["max_measured_over_estimated"] == pytest.approx((measured / estimate.gap).max())
+    _, _, w_max = arm_filter("ur5", check.dt)
+    predicted = (check.injected_fraction * w_max + estimate.gap) / w_max
+    assert line["predicted_covering_ratio"] == pytest.approx(predicted.max())
