@@ -1,5 +1,5 @@
-"""The hot path of ``acceleration_bounds`` (one state of n joints: preallocated per-thread
-buffers, batched ufuncs) returns bit for bit what the reference formulation returns.
+"""The hot path of ``acceleration_bounds`` (one state of n joints: the compiled loop of
+``synthesis.viability_kernel``) returns bit for bit what the reference formulation returns.
 
 The reference, ``_reference_acceleration_bounds``, is the plain stacked formulation of Alg. 3 + 4
 (``_effective_upper``, the kernel test, the conflict resolution); the hot path performs the same
@@ -158,8 +158,8 @@ def test_scalar_and_one_joint_inputs_take_the_same_values():
 
 
 def test_results_are_fresh_arrays():
-    """The hot path works in preallocated buffers: what it returns must not be overwritten by
-    the next call."""
+    """What the hot path returns must not be overwritten by the next call (it once worked in
+    preallocated buffers; a regression to shared buffers would fail here)."""
     limits = JointLimits.from_limits(baxter_arm_limits())
     w = admissible_w(limits, 0.05, 1.0)
     q0 = 0.5 * (limits.q_min + limits.q_max)
