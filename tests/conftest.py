@@ -1,8 +1,14 @@
 """Shared pytest configuration: headless plotting and no model downloads."""
 
 import os
+import signal
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# A suite started in the background by a non-interactive shell inherits SIGINT ignored, and so
+# would every command the Ctrl-C tests start (they would then never see their Ctrl-C): give the
+# suite Python's own handler, so the commands start as they do from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 # Meshcat stays available; any other network access by Drake (model downloads) is refused.
 os.environ.setdefault("DRAKE_ALLOW_NETWORK", "meshcat")
 
