@@ -204,8 +204,16 @@ def decay_matrix(X: np.ndarray, P: np.ndarray, region: DRegion) -> np.ndarray:
 
 
 def disk_matrix(X: np.ndarray, P: np.ndarray, region: DRegion) -> np.ndarray:
-    rP = np.broadcast_to(-region.r * P, X.shape)
-    return np.block([[rP, X], [_t(X), rP]])
+    """``[[-r P, X], [X^T, -r P]]``, assembled into one array (``np.block`` on a stack of 10^5
+    matrices cost as much as their eigenvalues)."""
+    shape = np.broadcast_shapes(X.shape, np.shape(P))
+    n = shape[-1]
+    out = np.empty((*shape[:-2], 2 * n, 2 * n), dtype=np.result_type(X, P))
+    out[..., :n, :n] = -region.r * P
+    out[..., n:, n:] = -region.r * P
+    out[..., :n, n:] = X
+    out[..., n:, :n] = _t(X)
+    return out
 
 
 def sector_matrix(X: np.ndarray, region: DRegion) -> np.ndarray:
@@ -245,41 +253,6 @@ def lmi_max_eigenvalues(
     return out
 
 
-def positive_definite(M: np.ndarray) -> np.ndarray:
-    """(c,) bools: is each of the stacked Hermitian matrices M[:, :, k] (q, q, c) positive definite.
-
-    A batched LDL^T factorization (no pivoting, no square roots), vectorized over the last axis so
-    every step is one numpy operation on c scenarios; a pivot <= 0 means "not positive definite"
-    (exact in exact arithmetic, and a pivot is only compared against 0, so a rounding error can
-    only matter for matrices within rounding of singular). Unlike ``np.linalg.cholesky`` on a
-    stack, a failing matrix does not abort the others. About q^3 / 6 multiply-adds per matrix.
-    """
-    q, c = M.shape[0], M.shape[-1]
-    ok = np.ones(c, dtype=bool)
-    L = np.zeros_like(M)  # strictly lower part holds L, the diagonal holds the pivots d
-    d = np.empty((q, c))
-    for k in range(q):
-        if k:
-            ld = L[k, :k] * d[:k]  # (k, c): L[k, j] d[j]
-            dk = M[k, k].real - (ld * L[k, :k].conj()).sum(axis=0).real
-        else:
-            dk = M[k, k].real.copy()
-        ok &= dk > 0
-        dk = np.where(ok, dk, 1.0)  # failed matrices continue on harmless numbers
-        d[k] = dk
-        if k + 1 < q:
-            col = M[k + 1 :, k]
-            if k:
-                col = col - np.einsum("ijc,jc->ic", L[k + 1 :, :k], ld.conj())
-            L[k + 1 :, k] = col / dk
-    return ok
-
-
-def _soa(X: np.ndarray) -> np.ndarray:
-    """(c, n, n) -> (n, n, c) contiguous: one long vector per matrix entry."""
-    return np.ascontiguousarray(np.moveaxis(X, 0, -1))
-
-
 def lmi_violations(
     A: np.ndarray,
     B: np.ndarray,
@@ -295,60 +268,50 @@ def lmi_violations(
     and otherwise an upper bound (-floor): enough to rank violated scenarios and to certify.
 
     Screen first, eigenvalues only where needed: lambda_max(M_k) < s = level - floor iff
-    s I - M_k is positive definite, a batched LDL^T (``positive_definite``) rather than
-    eigenvalues. For the disk matrix (2n x 2n), with R = r P + s I > 0, Schur's complement reduces
+    s I - M_k is positive definite, a Cholesky factorization per scenario in compiled code
+    (``synthesis.lmi_kernel``) rather than eigenvalues. For the disk matrix (2n x 2n), with R = r P + s I > 0, Schur's complement reduces
     that to the n x n matrix R - X^T R^-1 X (R common to all scenarios). Only
     scenarios failing a screen get their exact eigenvalues (``eigvalsh``).
     """
+    from robust_dexterity.synthesis.lmi_kernel import screen_failures  # Numba, compiled once
+
     N, n = A.shape[0], A.shape[1]
-    out = np.empty((N, 3))
     s = level - floor
     eye = np.eye(n)
     R = region.r * P + s * eye
-    schur = np.linalg.eigvalsh(R)[0] > 0
-    if schur:
-        # s I - M_disk > 0 iff R - X^T R^-1 X > 0; with R = L L^T that is R - Z^T Z, Z = L^-1 X.
-        l_inv = np.linalg.inv(np.linalg.cholesky(R))
+    schur = bool(np.linalg.eigvalsh(R)[0] > 0)
+    # s I - M_disk > 0 iff R - X^T R^-1 X > 0; with R = L L^T that is R - Z^T Z, Z = L^-1 X.
+    l_inv = np.linalg.inv(np.linalg.cholesky(R)) if schur else eye
     sn, cs = math.sin(region.theta), math.cos(region.theta)
-    decay_shift = (s * eye - 2.0 * region.alpha * P)[:, :, None]
-    for start in range(0, N, chunk):
-        stop = min(start + chunk, N)
-        c = stop - start
-        # Everything below works on (n, n, c) arrays: one numpy operation covers c scenarios.
-        Xs = np.einsum("ikc,kj->ijc", _soa(A[start:stop]), P) - np.einsum(
-            "ikc,kj->ijc", _soa(B[start:stop]), Y
-        )
-        Xt = Xs.transpose(1, 0, 2)
-        sym = Xs + Xt
-        block = np.full((c, 3), -floor)
-        fail = np.flatnonzero(~positive_definite(decay_shift - sym))
-        if fail.size:
-            X = np.moveaxis(Xs[:, :, fail], -1, 0)
-            block[fail, 0] = np.linalg.eigvalsh(decay_matrix(X, P, region))[:, -1] - level
-        sector = np.empty((n, n, c), dtype=complex)  # s I - sector_hermitian(X)
-        sector.real = s * eye[:, :, None] - sn * sym
-        sector.imag = cs * (Xs - Xt)
-        fail = np.flatnonzero(~positive_definite(sector))
-        if fail.size:
-            X = np.moveaxis(Xs[:, :, fail], -1, 0)
-            block[fail, 2] = np.linalg.eigvalsh(sector_hermitian(X, region))[:, -1] - level
-        if schur:
-            Z = np.empty((n, n, c))
-            for i in range(n):
-                Z[i] = np.tensordot(l_inv[i, : i + 1], Xs[: i + 1], axes=(0, 0))
-            gram = np.empty((n, n, c))
-            for i in range(n):
-                for j in range(i, n):
-                    gram[i, j] = R[i, j] - np.einsum("kc,kc->c", Z[:, i], Z[:, j])
-                    gram[j, i] = gram[i, j]
-            fail = np.flatnonzero(~positive_definite(gram))
-        else:
-            fail = np.arange(c)
-        if fail.size:
-            X = np.moveaxis(Xs[:, :, fail], -1, 0)
-            M = disk_matrix(X, P, region)
-            block[fail, 1] = np.maximum(np.linalg.eigvalsh(M)[:, -1] - level, -floor)
-        out[start:stop] = block
+    fail = np.empty((N, 3), dtype=bool)
+    screen_failures(
+        np.ascontiguousarray(A, dtype=float),
+        np.ascontiguousarray(B, dtype=float),
+        np.ascontiguousarray(P, dtype=float),
+        np.ascontiguousarray(Y, dtype=float),
+        np.ascontiguousarray(s * eye - 2.0 * region.alpha * P),
+        s,
+        sn,
+        cs,
+        np.ascontiguousarray(R),
+        np.ascontiguousarray(l_inv),
+        schur,
+        fail,
+    )
+    out = np.full((N, 3), -floor)
+    matrices = (
+        lambda X: decay_matrix(X, P, region),
+        lambda X: disk_matrix(X, P, region),
+        lambda X: sector_hermitian(X, region),
+    )
+    for column, matrix in enumerate(matrices):
+        failed = np.flatnonzero(fail[:, column])
+        for start in range(0, failed.size, chunk):
+            idx = failed[start : start + chunk]
+            X = A[idx] @ P - B[idx] @ Y
+            top = np.linalg.eigvalsh(matrix(X))[:, -1] - level
+            # The disk's eigenvalues are exact where >= -floor; below, -floor is the bound.
+            out[idx, column] = np.maximum(top, -floor) if column == 1 else top
     return out
 
 

@@ -23,12 +23,12 @@ from robust_dexterity.synthesis.dregion import (
     lmi_violations,
     make_solver,
     pole_region_margins,
-    positive_definite,
     sector_hermitian,
     sector_matrix,
     solve_region_program,
     verify_solution,
 )
+from robust_dexterity.synthesis.lmi_kernel import _cholesky_ok, _hermitian_cholesky_ok
 
 REGION = DRegion()
 
@@ -209,7 +209,7 @@ def test_bad_batch_shapes():
 
 
 @pytest.mark.parametrize("dtype", [float, complex])
-def test_batched_ldl_screen_agrees_with_eigenvalues(dtype):
+def test_cholesky_screen_agrees_with_eigenvalues(dtype):
     # 20000 random Hermitian 6 x 6 matrices, shifted so that about half are positive definite,
     # plus near-singular ones on both sides of 0.
     rng = np.random.default_rng(3)
@@ -223,7 +223,10 @@ def test_batched_ldl_screen_agrees_with_eigenvalues(dtype):
     shift[:200] = lam_min[:200] + 1e-6 * np.abs(lam_min[:200]) * np.sign(rng.normal(size=200))
     M = H - shift[:, None, None] * np.eye(n)
     expected = np.linalg.eigvalsh(M)[:, 0] > 0
-    got = positive_definite(np.moveaxis(M, 0, -1))
+    if dtype is complex:
+        got = [_hermitian_cholesky_ok(m.real.copy(), m.imag.copy(), n) for m in M]
+    else:
+        got = [_cholesky_ok(m.copy(), n) for m in M]
     assert 0.3 < expected.mean() < 0.7
     np.testing.assert_array_equal(got, expected)
 
