@@ -8,11 +8,14 @@ is its own.
 
 * direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run);
 * constraint generation alone (solve + certificate) at N = 10^4, 10^5, 111714 and 10^6 (scaling:
-  time and peak memory), support verification up to 111714, sampling timed separately.
+  time and peak memory), support verification up to 111714, sampling timed separately;
+* ``--hand N ...``: the hand's C^Xi_feas program end to end at the default synthesis settings
+  (lean Xi sampler, balancing, constraint generation, certificate; no support verification),
+  the figure issue 14's targets are about.
 
 Targets (issue 14, 2 cores): direct / constraint generation >= 50x at N = 1000; N = 111714 end to
 end <= 3 s; its support verification <= 5 s; N = 10^6 end to end <= 20 s with peak memory <= 1 GB.
-Run: ``python -m robust_dexterity.sims.bench.scenario [--sizes ...] [--json]``,
+Run: ``python -m robust_dexterity.sims.bench.scenario [--sizes ...] [--hand N ...] [--json]``,
 ``pytest -m bench`` (small sizes) or ``make bench`` (the summary table of every benchmark).
 """
 
@@ -30,6 +33,8 @@ from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
 from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_region_program
 from robust_dexterity.synthesis.scenarios import sample_scenarios
+
+HAND_SIZES = (111_714, 1_000_000)
 
 COMPARE_SIZES = (111, 1000)
 CG_SIZES = (10_000, 100_000, 111_714, 1_000_000)
@@ -52,11 +57,49 @@ def _sample_hand(n: int) -> dict:
     return out
 
 
+def _hand_end_to_end(n: int) -> dict:
+    """C^Xi_feas on n hand scenarios as ``rdex synth`` poses it, without the support search."""
+    from robust_dexterity.synthesis.controllers import (
+        SynthesisConfig,
+        balancing_scaling,
+        required_samples,
+    )
+
+    config = SynthesisConfig()
+    t0 = time.perf_counter()
+    batch = sample_scenarios("xi", n, seed=config.seed, design_model=config.design_model, lean=True)
+    t1 = time.perf_counter()
+    scaling = balancing_scaling(batch.A)
+    A = batch.A * scaling[None, None, :] / scaling[None, :, None]
+    B = batch.B / scaling[None, :, None]
+    del batch
+    spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
+    res = solve_constraint_generation(
+        A, B, spec, solver=config.solver, seed=config.seed, find_support=False
+    )
+    t2 = time.perf_counter()
+    return {
+        "stage": "hand",
+        "N": n,
+        "sampling_s": t1 - t0,
+        "solve_s": t2 - t1,
+        "time_s": t2 - t0,
+        "solver_s": res.solve_time,
+        "rounds": res.rounds,
+        "full_passes": res.full_passes,
+        "gamma": res.solution.gamma,
+        "certificate": res.certificate,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
 def _stage(kind: str, n: int, support: bool) -> dict:
     """One measurement in this (fresh) process."""
 
     if kind == "sample":
         return _sample_hand(n)
+    if kind == "hand":
+        return _hand_end_to_end(n)
     spec = ProgramSpec(region=DRegion())
     A, B, sampling = _batch(n)
     out = {"stage": kind, "N": n, "sampling_s": sampling}
@@ -93,6 +136,7 @@ def run(
     *,
     support_up_to: int = 111714,
     hand_sizes=(),
+    hand_end_to_end=(),
     echo=print,
 ) -> dict:
     rows = []
@@ -136,7 +180,22 @@ def run(
             f"hand sampler, N={n}: {res['time_s']:.1f} s, acceptance {res['acceptance_rate']:.3f}, "
             f"peak RSS {res['peak_rss_mb']:.0f} MB"
         )
-    return {"compare": rows, "constraint_generation": full, "hand_sampler": sampler}
+    hand = []
+    for n in hand_end_to_end:
+        res = run_stage("hand", n)
+        hand.append(res)
+        echo(
+            f"hand C^Xi_feas end to end, N={n}: {res['time_s']:.1f} s (sampling "
+            f"{res['sampling_s']:.1f} s, solve + certificate {res['solve_s']:.1f} s of which "
+            f"solver {res['solver_s']:.1f} s, {res['full_passes']} full passes), certificate "
+            f"{res['certificate']:.1e}, peak RSS {res['peak_rss_mb']:.0f} MB"
+        )
+    return {
+        "compare": rows,
+        "constraint_generation": full,
+        "hand_sampler": sampler,
+        "hand_end_to_end": hand,
+    }
 
 
 def main(argv=None) -> int:
@@ -147,6 +206,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--hand-sizes", type=int, nargs="*", default=[], help="hand sampler sizes (none by default)"
     )
+    parser.add_argument(
+        "--hand", type=int, nargs="*", default=[], help="hand end-to-end sizes (none by default)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     echo = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
@@ -155,6 +217,7 @@ def main(argv=None) -> int:
         args.sizes,
         support_up_to=args.support_up_to,
         hand_sizes=args.hand_sizes,
+        hand_end_to_end=args.hand,
         echo=echo,
     )
     if args.json:

@@ -58,6 +58,17 @@ def rows(scenario: dict, hand_sim: dict) -> list[tuple[str, str, str, str]]:
                     "<= 5 s at N = 111714" if n == 111_714 else "",
                 )
             )
+    hand_target = {111_714: "<= 3 s", 1_000_000: "<= 20 s, <= 1 GB"}
+    for res in scenario.get("hand_end_to_end", []):
+        out.append(
+            (
+                f"N = {res['N']}: hand scenarios end to end (sample + solve + certificate)",
+                f"{res['time_s']:.1f} s ({res['sampling_s']:.1f} s sampling), "
+                f"{res['peak_rss_mb']:.0f} MB, certificate {res['certificate']:.1e}",
+                f"solver {res['solver_s']:.1f} s, {res['full_passes']} full passes",
+                hand_target.get(res["N"], ""),
+            )
+        )
     for res in scenario["hand_sampler"]:
         out.append(
             (
@@ -105,10 +116,16 @@ def print_table(table: list[tuple[str, str, str, str]], echo=print) -> None:
 
 def run(quick: bool = False, echo=print) -> dict:
     if quick:
-        scenario = bench_scenario.run((111,), (10_000,), support_up_to=10_000, echo=echo)
+        scenario = bench_scenario.run(
+            (111,), (10_000,), support_up_to=10_000, hand_end_to_end=(10_000,), echo=echo
+        )
     else:
         scenario = bench_scenario.run(
-            (111, 1000), bench_scenario.CG_SIZES, support_up_to=111_714, echo=echo
+            (111, 1000),
+            bench_scenario.CG_SIZES,
+            support_up_to=111_714,
+            hand_end_to_end=bench_scenario.HAND_SIZES,
+            echo=echo,
         )
     hand_sim = bench_hand_sim.run(quick=quick)
     return {"scenario": scenario, "hand_sim": hand_sim, "table": rows(scenario, hand_sim)}
