@@ -72,9 +72,12 @@ class _Screen:
         self.full_passes = 0
         self.evaluations = 0
 
-    def exact(self, idx: np.ndarray | None, sol: LMISolution) -> np.ndarray:
+    def exact(
+        self, idx: np.ndarray | None, sol: LMISolution, exact_limit: int | None = None
+    ) -> np.ndarray:
         """Violations lambda_max(M_k) - (gamma - margin) of scenarios idx (all if None): exact down to
-        -1e-3 |gamma|, an upper bound below (see ``dregion.lmi_violations``)."""
+        -1e-3 |gamma|, an upper bound below (see ``dregion.lmi_violations``); with
+        ``exact_limit``, ``+inf`` for failed screens beyond it (violation not evaluated)."""
         A = self.A if idx is None else self.A[idx]
         B = self.B if idx is None else self.B[idx]
         self.evaluations += A.shape[0]
@@ -82,7 +85,15 @@ class _Screen:
         # Exact down to -floor (so near-active and violated scenarios are exact), a bound below.
         floor = 1e-3 * abs(sol.gamma) + 1e-9
         return lmi_violations(
-            A, B, sol.P, sol.Y, level, self.spec.region, floor=floor, chunk=self.chunk
+            A,
+            B,
+            sol.P,
+            sol.Y,
+            level,
+            self.spec.region,
+            floor=floor,
+            chunk=self.chunk,
+            exact_limit=exact_limit,
         )
 
     def record(self, idx: np.ndarray | None, sol: LMISolution, v: np.ndarray) -> None:
@@ -151,6 +162,11 @@ def _removal_bound(
     return sol.gamma + t * (relaxed.gamma - sol.gamma)
 
 
+# A full pass ranks at most this many screen failures per LMI by their eigenvalues (the rest are
+# evaluated in a later round if they still fail); the certificate pass evaluates every one.
+EXACT_PER_PASS = 20_000
+
+
 def _pick(viol: np.ndarray, idx: np.ndarray, tol: float, k: int) -> np.ndarray:
     """Up to k violated scenarios: the worst of each region LMI first, then the worst overall."""
     worst = viol.max(axis=1)
@@ -201,11 +217,11 @@ def _generate(
             if 2 * pool_mask.sum() < pool_mask.size:
                 # A subsample (the presolve): a pass over the pool only.
                 idx = np.flatnonzero(pool_mask)
-                viol = screen.exact(idx, sol)
+                viol = screen.exact(idx, sol, EXACT_PER_PASS)
                 screen.record(idx, sol, viol)
                 v = screen.v_ref  # the pool's rows are the values just computed
             else:
-                v = screen.exact(None, sol)
+                v = screen.exact(None, sol, EXACT_PER_PASS)
                 screen.record(None, sol, v)
                 idx = np.flatnonzero(pool_mask)
                 viol = v[idx]
@@ -216,17 +232,27 @@ def _generate(
                 floor = -drop_inactive * abs(sol.gamma)
                 working = [j for j in working if v[j].max() >= floor]
         else:
-            viol = screen.exact(suspect, sol) if suspect.size else np.empty((0, 3))
+            viol = screen.exact(suspect, sol, EXACT_PER_PASS) if suspect.size else np.empty((0, 3))
             if suspect.size:
                 screen.record(suspect, sol, viol)
             idx = suspect
-        worst = float(viol.max()) if viol.size else -math.inf
+        unknown = np.isinf(viol)
+        known = np.where(unknown, -math.inf, viol)
+        if unknown.any() and known.max() <= tol:
+            # Every evaluated scenario is satisfied: the unevaluated ones decide, exactly.
+            rows = np.flatnonzero(unknown.any(axis=1))
+            viol[rows] = screen.exact(idx[rows], sol)
+            screen.record(idx[rows], sol, viol[rows])
+            unknown = np.zeros_like(unknown)
+            known = viol
+        worst = float(known.max()) if known.size else -math.inf
         entry = {
             "round": rnd,
             "working_set": int(w.size),
             "gamma": sol.gamma,
             "checked": int(idx.size),
             "max_violation": worst,
+            "not_evaluated": int(unknown.any(axis=1).sum()),
             "solver_time": sol.solve_time,
         }
         if history is not None:
@@ -235,7 +261,7 @@ def _generate(
             progress(entry)
         if worst <= tol:
             return sol, working, solve_time, rnd
-        new = _pick(viol, idx, tol, add_per_round)
+        new = _pick(known, idx, tol, add_per_round)
         new = [j for j in new.tolist() if j not in set(working)]
         if not new:
             raise RuntimeError(

@@ -263,9 +263,15 @@ def lmi_violations(
     *,
     floor: float,
     chunk: int = DEFAULT_CHUNK,
+    exact_limit: int | None = None,
 ) -> np.ndarray:
     """(N, 3) violations lambda_max(M_k) - level, exact wherever they are >= -floor (floor > 0),
     and otherwise an upper bound (-floor): enough to rank violated scenarios and to certify.
+
+    ``exact_limit``: at most that many scenarios per LMI get eigenvalues; when more fail the
+    screen (the early rounds of constraint generation, where a fifth of 10^6 scenarios can be
+    violated), those with the largest Rayleigh-quotient lower bound of lambda_max get them and
+    the others are ``+inf`` ("failed the screen, not evaluated"). None: every one (certificates).
 
     Screen first, eigenvalues only where needed: lambda_max(M_k) < s = level - floor iff
     s I - M_k is positive definite, a Cholesky factorization per scenario in compiled code
@@ -306,6 +312,16 @@ def lmi_violations(
     )
     for column, matrix in enumerate(matrices):
         failed = np.flatnonzero(fail[:, column])
+        if exact_limit is not None and failed.size > exact_limit:
+            proxy = np.concatenate(
+                [
+                    _rayleigh_lower_bound(A[i] @ P - B[i] @ Y, P, region, column)
+                    for i in np.array_split(failed, -(-failed.size // chunk))
+                ]
+            )
+            keep = np.sort(failed[np.argpartition(-proxy, exact_limit)[:exact_limit]])
+            out[np.setdiff1d(failed, keep, assume_unique=True), column] = np.inf
+            failed = keep
         for start in range(0, failed.size, chunk):
             idx = failed[start : start + chunk]
             X = A[idx] @ P - B[idx] @ Y
@@ -313,6 +329,19 @@ def lmi_violations(
             # The disk's eigenvalues are exact where >= -floor; below, -floor is the bound.
             out[idx, column] = np.maximum(top, -floor) if column == 1 else top
     return out
+
+
+def _rayleigh_lower_bound(X: np.ndarray, P: np.ndarray, region: DRegion, column: int):
+    """A lower bound of lambda_max of each LMI matrix (decay, disk, sector: ``column``) from
+    Rayleigh quotients of unit vectors, O(n^2) per scenario: the ranking of the scenarios that
+    failed the screen when not all of them get eigenvalues."""
+    if column == 0:  # decay: the largest diagonal entry of X + X^T + 2 alpha P
+        return (2.0 * np.diagonal(X, axis1=1, axis2=2) + 2.0 * region.alpha * np.diag(P)).max(1)
+    if column == 1:  # disk: v = (e_i + e_j') / sqrt(2) gives X_ij - r (P_ii + P_jj) / 2
+        d = np.diag(P)
+        return (X - 0.5 * region.r * (d[:, None] + d[None, :])).max(axis=(1, 2))
+    # sector: the diagonal of sin(theta) (X + X^T)
+    return (2.0 * math.sin(region.theta) * np.diagonal(X, axis1=1, axis2=2)).max(1)
 
 
 def lmi_coefficients(
