@@ -105,10 +105,23 @@ class ControllerGains:
     metadata: dict = field(default_factory=dict)
     state_scaling: np.ndarray = field(default_factory=lambda: np.ones(N_STATE))
 
-    def balanced(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The batch in the coordinates P, Y and gamma refer to: T^-1 A T and T^-1 B."""
+    def balanced(
+        self, A: np.ndarray, B: np.ndarray, *, in_place: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The batch in the coordinates P, Y and gamma refer to: T^-1 A T and T^-1 B.
+        ``in_place`` overwrites A and B (at 10^6 scenarios a copy is 432 MB)."""
         t = self.state_scaling
-        return A * t[None, None, :] / t[None, :, None], B / t[None, :, None]
+        if not in_place:
+            return A * t[None, None, :] / t[None, :, None], B / t[None, :, None]
+        A *= t[None, None, :]
+        A /= t[None, :, None]
+        B /= t[None, :, None]
+        return A, B
+
+    def unbalanced(self, A_hat: np.ndarray, B_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The inverse of :meth:`balanced`: T A_hat T^-1 and T B_hat (a new array)."""
+        t = self.state_scaling
+        return A_hat * t[None, :, None] / t[None, None, :], B_hat * t[None, :, None]
 
     @property
     def spec_hash(self) -> str:
@@ -208,7 +221,8 @@ def synthesize(
     spec = ProgramSpec(config.region, config.mu, need["margin"])
     scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
     shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
-    A_hat, B_hat = shell.balanced(batch.A, batch.B)
+    # In place: the batch is this function's own, and 10^6 scenarios are 432 MB per copy.
+    A_hat, B_hat = shell.balanced(batch.A, batch.B, in_place=True)
     # C^Delta's grid carries no probabilistic guarantee: its support scenarios (one SDP per
     # removal, and near-duplicate grid points) are not needed, so they are not computed.
     find_support = name != "delta"
@@ -259,10 +273,12 @@ def synthesize(
     }
     sol = result.solution
     gain = sol.gain / scaling[None, :]  # u = -L_hat x_hat = -(L_hat T^-1) x
-    # Same poles in both coordinates; checked here on the model's own batch as well.
-    poles = closed_loop_poles(batch.A, batch.B, gain)
-    if (pole_region_margins(poles, config.region) <= 0).any():
-        raise RuntimeError(f"{name}: the unscaled closed loop leaves the D-region (numerics?)")
+    # Same poles in both coordinates; checked on the model's own coordinates as well, the batch
+    # unscaled again chunk by chunk (it was balanced in place).
+    for start in range(0, n, 65536):
+        A, B = shell.unbalanced(A_hat[start : start + 65536], B_hat[start : start + 65536])
+        if (pole_region_margins(closed_loop_poles(A, B, gain), config.region) <= 0).any():
+            raise RuntimeError(f"{name}: the unscaled closed loop leaves the D-region (numerics?)")
     return ControllerGains(name, gain, sol.P, sol.Y, sol.gamma, metadata, scaling)
 
 
@@ -283,7 +299,7 @@ def synthesize_max_decay(
     batch = scenarios_for("feas", config, n)
     scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
     shell = ControllerGains("feas", np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
-    A_hat, B_hat = shell.balanced(batch.A, batch.B)
+    A_hat, B_hat = shell.balanced(batch.A, batch.B, in_place=True)
     region = config.region
     lo, hi = region.alpha, region.r * math.cos(region.theta) * 0.999
     best, history = None, []

@@ -59,7 +59,9 @@ def _sample_hand(n: int) -> dict:
 
 def _hand_end_to_end(n: int) -> dict:
     """C^Xi_feas on n hand scenarios as ``rdex synth`` poses it, without the support search."""
+    import numpy as np
     from robust_dexterity.synthesis.controllers import (
+        ControllerGains,
         SynthesisConfig,
         balancing_scaling,
         required_samples,
@@ -70,9 +72,8 @@ def _hand_end_to_end(n: int) -> dict:
     batch = sample_scenarios("xi", n, seed=config.seed, design_model=config.design_model, lean=True)
     t1 = time.perf_counter()
     scaling = balancing_scaling(batch.A)
-    A = batch.A * scaling[None, None, :] / scaling[None, :, None]
-    B = batch.B / scaling[None, :, None]
-    del batch
+    shell = ControllerGains("feas", np.zeros((3, 6)), None, None, 0.0, {}, scaling)
+    A, B = shell.balanced(batch.A, batch.B, in_place=True)  # as synthesize does
     spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
     res = solve_constraint_generation(
         A, B, spec, solver=config.solver, seed=config.seed, find_support=False
