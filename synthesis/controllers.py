@@ -193,12 +193,20 @@ def balancing_scaling(A: np.ndarray) -> np.ndarray:
     return np.asarray(T[0], dtype=float)
 
 
-def scenarios_for(name: str, config: SynthesisConfig, n: int, *, progress: bool = False):
+def scenarios_for(
+    name: str, config: SynthesisConfig, n: int, *, progress: bool = False, workers: int = 1
+):
 
     if name == "delta":
         return delta_grid(n, design_model=config.design_model)
     return sample_scenarios(
-        "xi", n, seed=config.seed, progress=progress, design_model=config.design_model, lean=True
+        "xi",
+        n,
+        seed=config.seed,
+        progress=progress,
+        design_model=config.design_model,
+        lean=True,
+        workers=workers,
     )
 
 
@@ -209,14 +217,16 @@ def synthesize(
     fingerprint: str | None = None,
     progress: Callable[[dict], None] | None = None,
     sampling_progress: bool = False,
+    workers: int = 1,
 ) -> ControllerGains:
-    """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata."""
+    """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata.
+    ``workers``: processes for sampling Xi (the same scenarios, so the same gains, for any)."""
     check_controller_name(name)
     fingerprint = model_fingerprint(config.design_model) if fingerprint is None else fingerprint
     need = required_samples(name, config)
     n = need["N"] if (name == "delta" or config.samples is None) else config.samples
     t0 = time.perf_counter()
-    batch = scenarios_for(name, config, n, progress=sampling_progress)
+    batch = scenarios_for(name, config, n, progress=sampling_progress, workers=workers)
     sampling_time = time.perf_counter() - t0
     spec = ProgramSpec(config.region, config.mu, need["margin"])
     scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)

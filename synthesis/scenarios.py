@@ -190,6 +190,58 @@ def _propose(seed: int, chunk: int, geometry, normal_force_range=NORMAL_FORCE_RA
     return x_o, delta, f_n, in_joint_box(q)
 
 
+def _accepted_chunk(seed, chunk, geometry, f_n_range, design_model, lean, names, limit=None):
+    """Chunk ``chunk``'s accepted scenarios (the first ``limit`` of them if given): (fields by
+    name, accepted count, proposals used). A module function, so a worker process can run it."""
+    x_o, delta, f_n, keep = _propose(seed, chunk, geometry, f_n_range)
+    take = np.flatnonzero(keep)
+    used = CHUNK
+    if limit is not None and take.size > limit:
+        take = take[:limit]
+        used = int(take[-1]) + 1 if take.size else 0
+    if not take.size:
+        return {}, 0, used
+    part = _batch("xi", x_o[take], delta[take], f_n[take], 0.0, seed, geometry, design_model, lean)
+    return {name: getattr(part, name) for name in names}, int(take.size), used
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C reaches the whole process group; only the caller reacts."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _xi_chunks(seed, geometry, f_n_range, design_model, lean, names, workers):
+    """Every chunk's (fields, accepted, proposals) in chunk order, computed ``workers`` at a time
+    in processes when ``workers > 1`` (the same numbers: each chunk is computed alone, from its
+    own seed)."""
+    args = (seed,)
+    rest = (geometry, f_n_range, design_model, lean, names)
+    if workers <= 1:
+        chunk = 0
+        while True:
+            yield _accepted_chunk(*args, chunk, *rest)
+            chunk += 1
+    import concurrent.futures
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # a fork could copy a held lock of Drake's
+    pool = concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_ignore_sigint
+    )
+    try:
+        window = [pool.submit(_accepted_chunk, *args, k, *rest) for k in range(2 * workers)]
+        chunk = len(window)
+        while True:
+            result = window.pop(0).result()
+            window.append(pool.submit(_accepted_chunk, *args, chunk, *rest))
+            chunk += 1
+            yield result
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
 def sample_scenarios(
     kind: str,
     n: int,
@@ -201,11 +253,14 @@ def sample_scenarios(
     normal_force_range: tuple[float, float] | None = None,
     design_model: str = DEFAULT_DESIGN_MODEL,
     lean: bool = False,
+    workers: int = 1,
 ) -> ScenarioBatch:
     """n i.i.d. scenarios of Delta ("delta": delta uniform at the design equilibrium, squeeze
     ``normal_force``) or of Xi ("xi": see the module docstring, squeeze uniform on
     ``normal_force_range``); reproducible by ``seed`` and nested in n. Squeezes default to the
-    design model's (``DEFAULT_SQUEEZE``, ``DEFAULT_SQUEEZE_RANGE``). ``lean`` keeps only A, B."""
+    design model's (``DEFAULT_SQUEEZE``, ``DEFAULT_SQUEEZE_RANGE``). ``lean`` keeps only A, B.
+    ``workers`` > 1: Xi's chunks are computed in that many processes (the same scenarios, bit for
+    bit; worth it from about 10^5 scenarios, a process takes about a second to start)."""
     check_design_model(design_model)
     if normal_force is None:
         normal_force = DEFAULT_SQUEEZE[design_model]
@@ -229,32 +284,36 @@ def sample_scenarios(
         )
 
     names = ("A", "B") if lean else ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise ValueError(f"workers={workers!r} must be a positive integer")
     shapes = {"A": (6, 6), "B": (6, 3), "V": (6,), "q": (4,), "x_o": (3,), "tau": (4,)}
-    # Preallocated outputs, filled chunk by chunk: no concatenation copy (peak memory = result).
     out = {name: np.empty((n, *shapes.get(name, ()))) for name in names}
-    proposed, accepted, chunk = 0, 0, 0
+    proposed, accepted = 0, 0
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
-    while accepted < n:
-        x_o, delta, f_n, keep = _propose(seed, chunk, geometry, f_n_range)
-        take = np.flatnonzero(keep)[: n - accepted]
-        # Proposals count up to the last one used, so the rate does not depend on n either.
-        proposed += CHUNK if accepted + keep.sum() <= n else int(take[-1]) + 1
-        if take.size:
-            part = _batch(
-                "xi", x_o[take], delta[take], f_n[take], 0.0, seed, geometry, design_model, lean
-            )
-            for name in names:
-                out[name][accepted : accepted + take.size] = getattr(part, name)
-        accepted += take.size
-        chunk += 1
-        if chunk > 10_000 and accepted == 0:
-            raise RuntimeError("Xi sampler accepted nothing in 10^4 chunks: check the geometry")
-        if bar is not None:
-            bar.update(take.size)
+    rest = (geometry, f_n_range, design_model, lean, names)
+    chunks = _xi_chunks(seed, *rest, int(workers))
+    try:
+        for chunk, (fields, count, used) in enumerate(chunks):
+            if accepted + count > n:
+                # The last chunk: only the scenarios still needed, computed as a batch of that
+                # size here (a batch's size must not change the numbers).
+                fields, count, used = _accepted_chunk(seed, chunk, *rest, limit=n - accepted)
+            for name in names if count else ():
+                out[name][accepted : accepted + count] = fields[name]
+            proposed += used
+            accepted += count
+            if bar is not None:
+                bar.update(count)
+            if accepted >= n:
+                break
+            if chunk >= 10_000 and accepted == 0:
+                raise RuntimeError("Xi sampler accepted nothing in 10^4 chunks: check the geometry")
+    finally:
+        chunks.close()
     if bar is not None:
         bar.close()
     fields = {name: out.get(name) for name in shapes.keys() | {"delta", "normal_force"}}

@@ -57,8 +57,9 @@ def _sample_hand(n: int) -> dict:
     return out
 
 
-def _hand_end_to_end(n: int) -> dict:
-    """C^Xi_feas on n hand scenarios as ``rdex synth`` poses it, without the support search."""
+def _hand_end_to_end(n: int, workers: int = 2) -> dict:
+    """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it, without the support
+    search (two sampling processes: the machines this targets have two cores)."""
     import numpy as np
     from robust_dexterity.synthesis.controllers import (
         ControllerGains,
@@ -69,7 +70,9 @@ def _hand_end_to_end(n: int) -> dict:
 
     config = SynthesisConfig()
     t0 = time.perf_counter()
-    batch = sample_scenarios("xi", n, seed=config.seed, design_model=config.design_model, lean=True)
+    batch = sample_scenarios(
+        "xi", n, seed=config.seed, design_model=config.design_model, lean=True, workers=workers
+    )
     t1 = time.perf_counter()
     scaling = balancing_scaling(batch.A)
     shell = ControllerGains("feas", np.zeros((3, 6)), None, None, 0.0, {}, scaling)
@@ -82,6 +85,7 @@ def _hand_end_to_end(n: int) -> dict:
     return {
         "stage": "hand",
         "N": n,
+        "sampling_workers": workers,
         "sampling_s": t1 - t0,
         "solve_s": t2 - t1,
         "time_s": t2 - t0,

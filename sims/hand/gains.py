@@ -221,12 +221,13 @@ def load_or_synthesize(
     force: bool = False,
     progress: Callable[[dict], None] | None = None,
     log: Callable[[str], None] | None = _say,
+    workers: int = 1,
 ) -> ControllerGains:
     """The gains of one controller: from :func:`gains_path` when its spec hash matches the current
     configuration and hand model and :func:`check_gains` accepts it, otherwise synthesized and
     saved there. ``log`` (stderr by default, None: silent) is told which of the three happened;
     ``metadata["cache"]`` says it too (``status``: reused | synthesized | regenerated, ``file``,
-    ``reason``), and is not written to the file."""
+    ``reason``), and is not written to the file. ``workers``: processes for sampling Xi."""
     config = SynthesisConfig() if config is None else config
     check_controller_name(controller_name)
     fingerprint = model_fingerprint(config.design_model)
@@ -247,7 +248,9 @@ def load_or_synthesize(
             if log is not None:
                 log(f"gains {controller_name}: reused {path}")
             return gains
-    gains = synthesize(controller_name, config, fingerprint=fingerprint, progress=progress)
+    gains = synthesize(
+        controller_name, config, fingerprint=fingerprint, progress=progress, workers=workers
+    )
     save_gains(gains, out_dir, config)
     status = "synthesized" if reason is None else "regenerated"
     gains.metadata["cache"] = {"status": status, "file": str(path), "reason": reason}

@@ -201,8 +201,10 @@ class SynthParams:
     design_model: str = DEFAULT_DESIGN_MODEL  # implemented: law (3) as the loop runs it | paper
     # With validate > 0: write A (N,6,6), B (N,6,3), L_c (3,6) per controller, alpha, r, theta_deg.
     export_validation: str | None = None  # FILE.npz
+    workers: int = 1  # processes for sampling Xi (the same scenarios for any number)
 
     def __post_init__(self) -> None:
+        check_count("workers", self.workers)
         if self.design_model not in DESIGN_MODELS:
             raise ValueError(
                 f"design_model = {self.design_model!r}; valid: {', '.join(DESIGN_MODELS)}"

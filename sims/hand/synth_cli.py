@@ -75,6 +75,13 @@ def register(parser) -> None:
         help="with --validate: write A (N,6,6), B (N,6,3), L_c (3,6) per controller, alpha, r, "
         "theta_deg (closed loop A - B L_c)",
     )
+    add_flag(
+        parser,
+        "--workers",
+        "workers",
+        type=int,
+        help="processes for sampling Xi (1); the same scenarios and gains for any number",
+    )
     parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -206,7 +213,9 @@ def run(args) -> int:
         update, close = _progress_bar(name, not args.no_progress)
         t0 = time.perf_counter()
         try:
-            g = load_or_synthesize(name, out, config, force=args.force, progress=update)
+            g = load_or_synthesize(
+                name, out, config, force=args.force, progress=update, workers=params.workers
+            )
         except (ValueError, RuntimeError) as err:
             if len(names) == 1:
                 raise

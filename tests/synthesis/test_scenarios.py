@@ -154,3 +154,18 @@ def test_implemented_model_scenarios():
     assert lean.x_o is None and lean.V is None
     with pytest.raises(ValueError, match="design_model"):
         sample_scenarios("xi", 3, design_model="torque")
+
+
+@pytest.mark.parametrize("lean", [True, False])
+def test_worker_processes_give_the_same_scenarios_bit_for_bit(lean):
+    """Chunks computed in two processes, merged in chunk order, and the last chunk truncated as in
+    one process: every field and the acceptance rate are identical (20 000 scenarios, about 22 chunks:
+    the last one partial)."""
+    one = sample_scenarios("xi", 20_000, seed=4, lean=lean)
+    two = sample_scenarios("xi", 20_000, seed=4, lean=lean, workers=2)
+    fields = ("A", "B") if lean else ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
+    for name in fields:
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert one.acceptance_rate == two.acceptance_rate
+    with pytest.raises(ValueError, match="workers=0 must be a positive integer"):
+        sample_scenarios("xi", 10, workers=0)
