@@ -320,6 +320,9 @@ def solve_constraint_generation(
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
         raise ValueError(f"add_per_round must be >= 1, got {add_per_round}")
+    reason = spec.infeasible_by_construction()
+    if reason is not None:
+        raise RegionInfeasibleError(reason)
     working = sorted(rng.choice(N, size=n0, replace=False).tolist())
     screen = _Screen(A, B, spec, chunk)
     history: list[dict] = []

@@ -26,6 +26,7 @@ from robust_dexterity.synthesis.dregion import (
     REGION_LMIS,
     DRegion,
     ProgramSpec,
+    RegionInfeasibleError,
     closed_loop_poles,
     lmi_max_eigenvalues,
     n_decision,
@@ -225,10 +226,13 @@ def synthesize(
     fingerprint = model_fingerprint(config.design_model) if fingerprint is None else fingerprint
     need = required_samples(name, config)
     n = need["N"] if (name == "delta" or config.samples is None) else config.samples
+    spec = ProgramSpec(config.region, config.mu, need["margin"])
+    reason = spec.infeasible_by_construction()
+    if reason is not None:  # before sampling: no scenario can change it
+        raise RegionInfeasibleError(f"{name}: {reason}")
     t0 = time.perf_counter()
     batch = scenarios_for(name, config, n, progress=sampling_progress, workers=workers)
     sampling_time = time.perf_counter() - t0
-    spec = ProgramSpec(config.region, config.mu, need["margin"])
     scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
     shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
     # In place: the batch is this function's own, and 10^6 scenarios are 432 MB per copy.

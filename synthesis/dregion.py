@@ -99,6 +99,21 @@ class ProgramSpec:
         check_positive("ProgramSpec.mu", self.mu)
         check_positive("ProgramSpec.margin", self.margin, allow_zero=True)
 
+    def infeasible_by_construction(self) -> str | None:
+        """Why no scenario, model or solver can satisfy this program, or None. The disk LMI (18)
+        has lambda_max >= -r lambda_min(P) >= -r mu for every 0 <= P <= mu I (the unit vector
+        [u; 0], u P's eigenvector of its smallest eigenvalue), and (28) asks lambda_max + margin
+        <= gamma < 0: impossible when margin >= r mu (docs/synthesis.md)."""
+        bound = self.region.r * self.mu
+        if self.margin < bound:
+            return None
+        return (
+            f"D-region infeasible by construction: margin = {self.margin:.6g} >= r mu = "
+            f"{bound:.6g}, and every P <= mu I gives the disk LMI (18) a largest eigenvalue >= "
+            f"-r mu, so lambda_max + margin <= gamma < 0 has no solution whatever the scenarios "
+            "(docs/synthesis.md)"
+        )
+
 
 @dataclass
 class LMISolution:

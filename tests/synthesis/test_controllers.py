@@ -5,10 +5,13 @@ from robust_dexterity.synthesis.controllers import (
     SynthesisConfig,
     required_samples,
     spec_hash,
+    synthesize,
     validate_gains,
 )
 from robust_dexterity.synthesis.dregion import (
     DRegion,
+    ProgramSpec,
+    RegionInfeasibleError,
     pole_region_margins,
     region_outline,
 )
@@ -75,3 +78,13 @@ def test_max_decay_design_pushes_alpha_and_keeps_the_certificate():
     batch = sample_scenarios("xi", 8, seed=0)
     poles = np.linalg.eigvals(batch.A - batch.B @ gains.gain)
     assert poles.real.max() < -meta["alpha_max"]  # the pushed decay rate holds on its scenarios
+
+
+def test_opt_at_the_papers_constants_is_refused_before_any_sampling():
+    """Theorem 2's margin 7.999 >= r mu = 7: (28) is infeasible whatever the scenarios, so the
+    synthesis says so before sampling (it sampled 115 231 scenarios and ran the program before),
+    and only then: a margin under r mu is not refused by this argument."""
+    with pytest.raises(RegionInfeasibleError, match=r"opt: .*by construction: margin = 7\.99"):
+        synthesize("opt", SynthesisConfig())
+    assert ProgramSpec(DRegion(r=7.0), 1.0, 6.999).infeasible_by_construction() is None
+    assert ProgramSpec(DRegion(r=7.0), 2.0, 7.999).infeasible_by_construction() is None
