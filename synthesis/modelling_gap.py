@@ -60,8 +60,8 @@ def gap_rate_matrices(dyn: _PlantDynamics, q, v, epsilon: float = 1e-6):
     for j in range(n):
         e = np.zeros(n)
         e[j] = epsilon
-        _, h_plus = dyn.at(q + epsilon * v, v + e)
-        _, h_minus = dyn.at(q - epsilon * v, v - e)
+        h_plus = dyn.bias(q + epsilon * v, v + e)
+        h_minus = dyn.bias(q - epsilon * v, v - e)
         G[:, j] = (M_up[:, j] - M_down[:, j] + h_plus - h_minus) / (2.0 * epsilon) - c
     return np.linalg.solve(M, G), np.linalg.solve(M, c)
 

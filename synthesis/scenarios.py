@@ -212,30 +212,24 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _xi_chunks(seed, geometry, f_n_range, design_model, lean, names, workers):
-    """Every chunk's (fields, accepted, proposals) in chunk order, computed ``workers`` at a time
-    in processes when ``workers > 1`` (the same numbers: each chunk is computed alone, from its
-    own seed)."""
-    args = (seed,)
-    rest = (geometry, f_n_range, design_model, lean, names)
-    if workers <= 1:
-        chunk = 0
-        while True:
-            yield _accepted_chunk(*args, chunk, *rest)
-            chunk += 1
+def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers):
+    """Every chunk's (fields, accepted, proposals) in chunk order, ``workers`` chunks at a time
+    in processes (the same numbers as in one process: each chunk is computed alone, from its own
+    seed)."""
     import concurrent.futures
     import multiprocessing
 
+    rest = (geometry, f_n_range, design_model, lean, names)
     context = multiprocessing.get_context("spawn")  # a fork could copy a held lock of Drake's
     pool = concurrent.futures.ProcessPoolExecutor(
         workers, mp_context=context, initializer=_ignore_sigint
     )
     try:
-        window = [pool.submit(_accepted_chunk, *args, k, *rest) for k in range(2 * workers)]
+        window = [pool.submit(_accepted_chunk, seed, k, *rest) for k in range(2 * workers)]
         chunk = len(window)
         while True:
             result = window.pop(0).result()
-            window.append(pool.submit(_accepted_chunk, *args, chunk, *rest))
+            window.append(pool.submit(_accepted_chunk, seed, chunk, *rest))
             chunk += 1
             yield result
     finally:
@@ -295,25 +289,30 @@ def sample_scenarios(
 
         bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
     rest = (geometry, f_n_range, design_model, lean, names)
-    chunks = _xi_chunks(seed, *rest, int(workers))
+    pooled = _pooled_chunks(seed, *rest, int(workers)) if workers > 1 else None
+    chunk = 0
     try:
-        for chunk, (fields, count, used) in enumerate(chunks):
-            if accepted + count > n:
-                # The last chunk: only the scenarios still needed, computed as a batch of that
-                # size here (a batch's size must not change the numbers).
+        while accepted < n:
+            if pooled is None:
                 fields, count, used = _accepted_chunk(seed, chunk, *rest, limit=n - accepted)
+            else:
+                fields, count, used = next(pooled)
+                if accepted + count > n:
+                    # The last chunk: only the scenarios still needed, as one process computes
+                    # them (a batch's size must not change the numbers).
+                    fields, count, used = _accepted_chunk(seed, chunk, *rest, limit=n - accepted)
             for name in names if count else ():
                 out[name][accepted : accepted + count] = fields[name]
             proposed += used
             accepted += count
+            chunk += 1
             if bar is not None:
                 bar.update(count)
-            if accepted >= n:
-                break
-            if chunk >= 10_000 and accepted == 0:
+            if chunk > 10_000 and accepted == 0:
                 raise RuntimeError("Xi sampler accepted nothing in 10^4 chunks: check the geometry")
     finally:
-        chunks.close()
+        if pooled is not None:
+            pooled.close()
     if bar is not None:
         bar.close()
     fields = {name: out.get(name) for name in shapes.keys() | {"delta", "normal_force"}}

@@ -75,6 +75,13 @@ class _PlantDynamics:
         self.zero = np.zeros(plant.num_velocities())
 
     def at(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, h)`` at ``(q, v)``."""
+        h = self.bias(q, v)  # sets the state
+        M = self.plant.CalcMassMatrix(self.context)[np.ix_(self.vi, self.vi)]
+        return M, h
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``h`` alone at ``(q, v)`` (no mass matrix)."""
         plant, ctx = self.plant, self.context
         qq = self.q0.copy()
         qq[self.qi] = q
@@ -82,10 +89,8 @@ class _PlantDynamics:
         vv[self.vi] = v
         plant.SetPositions(ctx, qq)
         plant.SetVelocities(ctx, vv)
-        M = plant.CalcMassMatrix(ctx)[np.ix_(self.vi, self.vi)]
         plant.CalcForceElementsContribution(ctx, self.forces)
-        h = plant.CalcInverseDynamics(ctx, self.zero, self.forces)[self.vi]
-        return M, h
+        return plant.CalcInverseDynamics(ctx, self.zero, self.forces)[self.vi]
 
 
 def sample_states(q_min, q_max, v_max, count: int, rng: np.random.Generator):

@@ -460,7 +460,8 @@ def run_campaign(
             client=client,
             progress="multibody" if progress else None,
         )
-    estimates = {t.robot: hold_gap(t.robot, multibody_check(t.robot)) for t in tasks}
+    checked = dict.fromkeys(t.robot for t in tasks)
+    estimates = {name: hold_gap(name, multibody_check(name)) for name in checked}
     result["multibody_table"] = summarize_multibody(result["multibody"], estimates)
     return result
 
