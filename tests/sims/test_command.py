@@ -105,6 +105,7 @@ def test_bad_set_text_names_the_set(tmp_path, capsys):
 FLAG_CASES = {
     "synth_beta": (["synth", "--beta", "1"], ["--beta 1", "(0, 1)"]),
     "synth_validate": (["synth", "--validate", "-1"], ["--validate -1", ">= 0"]),
+    "synth_workers": (["synth", "--workers", "0"], ["--workers 0", ">= 1"]),
     "montecarlo_seed": (["hand", "montecarlo", "--seed", "-1"], ["--seed -1", ">= 0"]),
     "double_pendulum_0": (["kernel", "double-pendulum", "--sims", "0"], ["--sims 0", ">= 1"]),
     "double_pendulum_neg": (["kernel", "double-pendulum", "--sims", "-1"], ["--sims -1"]),

@@ -80,6 +80,8 @@ def test_bad_input_names_the_value():
         hold_gap_estimate(*args, 0.0)
     with pytest.raises(ValueError, match="samples = 0"):
         hold_gap_estimate(*args, 1e-3, samples=0)
+    with pytest.raises(ValueError, match="starts = -1"):
+        hold_gap_estimate(*args, 1e-3, starts=-1)
     bad = (plant, vi, qi, limits.q_max, limits.q_min, limits.v_max, np.full(6, 5.0), 1.0)
     with pytest.raises(ValueError, match=r"joint 'shoulder_pan_joint'.*q_min < q_max"):
         hold_gap_estimate(*bad, 1e-3, names=robots.robot_spec("ur5").joints)
