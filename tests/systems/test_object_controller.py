@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pydrake.systems.analysis import Simulator
 from robust_dexterity.models.hand import Q_EQ, XO_EQ, HandGeometry
@@ -142,6 +142,7 @@ def test_estimated_grasp_map_squeeze_is_internal(s1, s2, u):
     f=st.lists(st.floats(-0.3, 0.3), min_size=4, max_size=4),
     shift=st.floats(-0.004, 0.004),
 )
+@example(f=[0.0, 0.0, 0.17103826395451255, 0.10546875], shift=0.0)  # a cone constraint 2.4e-5 off
 def test_cone_qp_closed_form_matches_mathematical_program(f, shift):
     from pydrake.solvers import MathematicalProgram, Solve
 
@@ -158,10 +159,16 @@ def test_cone_qp_closed_form_matches_mathematical_program(f, shift):
         prog.AddLinearConstraint(t - mu_c * n <= 0)
         prog.AddLinearConstraint(-t - mu_c * n <= 0)
         prog.AddLinearConstraint(n >= params.min_normal_force)
-    prog.AddQuadraticCost((x - params.normal_force / null[1]) ** 2)
+    target = params.normal_force / null[1]
+    prog.AddQuadraticCost((x - target) ** 2)
     result = Solve(prog)
     assert result.is_success()
-    assert lam == pytest.approx(result.GetSolution(x), abs=1e-5)
+    solved = result.GetSolution(x)
+    # The closed form is the exact optimum: feasible (below) and at least as good as the solver's
+    # point, which an interior-point method keeps up to ~1e-5 away from a nearly active
+    # constraint (seen: slack 2.4e-5, the solver 1.5e-5 off with cost 2e-10 above the exact 0).
+    assert (lam - target) ** 2 <= (solved - target) ** 2 + 1e-8
+    assert lam == pytest.approx(solved, abs=1e-4)
     commanded = f + lam * null
     for i in range(2):
         assert abs(commanded[2 * i]) <= mu_c * commanded[2 * i + 1] + 1e-9
