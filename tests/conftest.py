@@ -13,9 +13,16 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 os.environ.setdefault("DRAKE_ALLOW_NETWORK", "meshcat")
 
 import pytest
+from hypothesis import settings
 from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
 from robust_dexterity.synthesis.controllers import ControllerGains
 from robust_dexterity.synthesis.dregion import ProgramSpec, solve_region_program
+
+# Under CI the property tests draw the same examples every run (a failure there is reproducible
+# and not a roll of the dice); locally they keep exploring new ones.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="module")
