@@ -54,7 +54,9 @@ class ConstraintGenerationResult:
     solve_time: float  # time inside the SDP solver before the support search
     total_time: float  # including the support search (support_time)
     history: list[dict] = field(default_factory=list)
-    support_exact_solves: int = 0  # removals the convex-combination bound could not settle
+    # (scenario, region LMI) pairs of the final SDP, LMIs in REGION_LMIS order.
+    working_lmis: np.ndarray = field(default_factory=lambda: np.empty((0, 2), dtype=np.int64))
+    support_exact_solves: int = 0  # SDPs beyond the first that removals needed
     support_time: float = 0.0
 
 
@@ -71,6 +73,8 @@ class _Screen:
         self.refs: list[tuple[np.ndarray, np.ndarray, float]] = []
         self.full_passes = 0
         self.evaluations = 0
+        # (solution, (N, 3) violations) of the last pass that evaluated all N exactly, or None.
+        self.complete: tuple[LMISolution, np.ndarray] | None = None
 
     def exact(
         self, idx: np.ndarray | None, sol: LMISolution, exact_limit: int | None = None
@@ -162,32 +166,44 @@ def _removal_bound(
     return sol.gamma + t * (relaxed.gamma - sol.gamma)
 
 
+# Near-active (scenario, LMI) pairs added to each removal's first SDP in the support search.
+NEAR_ACTIVE_LMIS = 8
+
 # A full pass ranks at most this many screen failures per LMI by their eigenvalues (the rest are
 # evaluated in a later round if they still fail); the certificate pass evaluates every one.
 EXACT_PER_PASS = 20_000
 
 
 def _pick(viol: np.ndarray, idx: np.ndarray, tol: float, k: int) -> np.ndarray:
-    """Up to k violated scenarios: the worst of each region LMI first, then the worst overall."""
+    """(scenario, LMI) pairs to add: the violated LMIs of up to k violated scenarios, the worst of
+    each region LMI first, then the worst overall."""
     worst = viol.max(axis=1)
     chosen: list[int] = []
     for col in range(viol.shape[1]):
         j = int(np.argmax(viol[:, col]))
-        if viol[j, col] > tol and idx[j] not in chosen:
-            chosen.append(int(idx[j]))
+        if viol[j, col] > tol and j not in chosen:
+            chosen.append(j)
     order = np.argsort(-worst)
     for j in order:
         if len(chosen) >= k or worst[j] <= tol:
             break
-        if idx[j] not in chosen:
-            chosen.append(int(idx[j]))
-    return np.array(chosen[: max(k, viol.shape[1])], dtype=np.int64)
+        if j not in chosen:
+            chosen.append(int(j))
+    rows = np.array(chosen[: max(k, viol.shape[1])], dtype=np.int64)
+    hit_rows, hit_cols = np.nonzero(viol[rows] > tol)
+    return np.column_stack([idx[rows[hit_rows]], hit_cols]).astype(np.int64)
+
+
+def _sdp(working: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scenarios holding an LMI of the working set, and their rows of it."""
+    w = np.flatnonzero(working.any(axis=1))
+    return w, working[w]
 
 
 def _generate(
     screen: _Screen,
     pool_mask: np.ndarray,
-    working: list[int],
+    working: np.ndarray,
     *,
     solver: str,
     tol: float,
@@ -199,15 +215,21 @@ def _generate(
     progress: Callable[[dict], None] | None,
     drop_inactive: float | None = None,
     stop: Callable[[LMISolution], bool] | None = None,
-) -> tuple[LMISolution, list[int], float, int]:
+) -> tuple[LMISolution, np.ndarray, float, int]:
     """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
     the time in the solver and the number of rounds. Does not do the final certificate pass.
-    ``stop(sol)`` True ends it early at the working-set solution (it answered the caller's question)."""
+    ``working`` (N, 3) bool marks the (scenario, region LMI) pairs in the SDP: a scenario enters
+    with its violated LMIs only, since it is rarely active in more than one (the solver's time
+    grows with the LMIs, not the scenarios). ``stop(sol)`` True ends it early at the working-set
+    solution (it answered the caller's question)."""
     A, B, spec = screen.A, screen.B, screen.spec
     solve_time = 0.0
+    working = working.copy()
     for rnd in range(1, max_rounds + 1):
-        w = np.array(sorted(working), dtype=np.int64)
-        sol = solve_region_program(A[w], B[w], spec, solver=solver, require_region=require_region)
+        w, mask = _sdp(working)
+        sol = solve_region_program(
+            A[w], B[w], spec, solver=solver, require_region=require_region, lmi_mask=mask
+        )
         solve_time += sol.solve_time
         if stop is not None and stop(sol):
             return sol, working, solve_time, rnd
@@ -230,7 +252,7 @@ def _generate(
                 # the smaller set is still the current point (only active constraints carry
                 # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
                 floor = -drop_inactive * abs(sol.gamma)
-                working = [j for j in working if v[j].max() >= floor]
+                working &= v >= floor
         else:
             viol = screen.exact(suspect, sol, EXACT_PER_PASS) if suspect.size else np.empty((0, 3))
             if suspect.size:
@@ -245,10 +267,15 @@ def _generate(
             screen.record(idx[rows], sol, viol[rows])
             unknown = np.zeros_like(unknown)
             known = viol
+        if idx.size == pool_mask.size:
+            # Every scenario evaluated exactly at sol: if this ends generation, it is the
+            # certificate pass already.
+            screen.complete = (sol, viol)
         worst = float(known.max()) if known.size else -math.inf
         entry = {
             "round": rnd,
             "working_set": int(w.size),
+            "working_lmis": int(mask.sum()),
             "gamma": sol.gamma,
             "checked": int(idx.size),
             "max_violation": worst,
@@ -262,14 +289,14 @@ def _generate(
         if worst <= tol:
             return sol, working, solve_time, rnd
         new = _pick(known, idx, tol, add_per_round)
-        new = [j for j in new.tolist() if j not in set(working)]
-        if not new:
+        new = new[~working[new[:, 0], new[:, 1]]]
+        if new.size == 0:
             raise RuntimeError(
                 f"constraint generation stalled in round {rnd}: the worst scenario violates by "
                 f"{worst:.3g} > tol {tol:.1g} but is already in the working set (solver {solver} "
                 "inaccurate?)"
             )
-        working = working + new
+        working[new[:, 0], new[:, 1]] = True
     raise RuntimeError(f"constraint generation did not converge in {max_rounds} rounds")
 
 
@@ -323,7 +350,8 @@ def solve_constraint_generation(
     reason = spec.infeasible_by_construction()
     if reason is not None:
         raise RegionInfeasibleError(reason)
-    working = sorted(rng.choice(N, size=n0, replace=False).tolist())
+    working = np.zeros((N, len(REGION_LMIS)), dtype=bool)
+    working[rng.choice(N, size=n0, replace=False)] = True  # the first scenarios with all LMIs
     screen = _Screen(A, B, spec, chunk)
     history: list[dict] = []
     everyone = np.ones(N, dtype=bool)
@@ -339,7 +367,7 @@ def solve_constraint_generation(
     if presolve is not None and N > 4 * presolve:
         sub = np.zeros(N, dtype=bool)
         sub[rng.choice(N, size=presolve, replace=False)] = True
-        sub[working] = True
+        sub[working.any(axis=1)] = True
         _, working, more_time, more_rounds = _generate(
             screen, sub, working, require_region=False, history=history, progress=progress, **common
         )
@@ -359,13 +387,16 @@ def solve_constraint_generation(
         )
         solve_time += more_time
         rounds += more_rounds
-        v = screen.exact(None, sol)
-        screen.record(None, sol, v)
+        if screen.complete is not None and screen.complete[0] is sol:
+            v = screen.complete[1]  # the last round's pass was complete and exact
+        else:
+            v = screen.exact(None, sol)
+            screen.record(None, sol, v)
         if v.max() <= tol_abs:
             break
     if sol.gamma >= 0:
         # Re-solve on the working set with the diagnosis switched on, which names the region.
-        w = np.array(working)
+        w = np.flatnonzero(working.any(axis=1))
         solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
         raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
     v_final = v
@@ -377,59 +408,59 @@ def solve_constraint_generation(
     exact_solves = 0
     t_support = time.perf_counter()
     if find_support:
-        w = np.array(working)
+        w = np.flatnonzero(working.any(axis=1))
         active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
         threshold = sol.gamma - support_rtol * abs(sol.gamma)
+        # The pairs nearest to active at z* outside the working set: the likely new blockers once a
+        # support scenario is removed. With them in the first SDP, the segment bound below usually
+        # settles the question at once.
+        outside = np.where(working, -np.inf, v_final).ravel()
+        if outside.size > NEAR_ACTIVE_LMIS:
+            near = np.argpartition(-outside, NEAR_ACTIVE_LMIS)[:NEAR_ACTIVE_LMIS]
+        else:
+            near = np.arange(outside.size)
+        near = near[np.isfinite(outside[near])]
         for i in active.tolist():
-            reduced = [j for j in working if j != i]
-            relaxed = solve_region_program(
-                A[reduced], B[reduced], spec, solver=solver, require_region=False
+            reduced = working.copy()
+            reduced.ravel()[near] = True
+            reduced[i] = False
+            pool = everyone.copy()
+            pool[i] = False
+            saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
+            proof: list[float] = []
+
+            def settled(relaxed: LMISolution, i=i, proof=proof) -> bool:
+                # Stop as soon as "is the optimum without i below threshold" is answered: a
+                # relaxation at or above it says no; a feasible point on the segment below it yes.
+                if relaxed.gamma >= threshold:
+                    return True
+                b = _removal_bound(screen, sol, v_final, relaxed, i, tol_abs)
+                if b is not None and b < threshold:
+                    proof.append(b)
+                    return True
+                return False
+
+            without, _, more_time, more_rounds = _generate(
+                screen,
+                pool,
+                reduced,
+                require_region=False,
+                history=None,
+                progress=None,
+                stop=settled,
+                **common,
             )
-            solve_time += relaxed.solve_time
-            if relaxed.gamma >= threshold:
-                continue  # even the relaxation keeps the optimum: not of support
-            bound = _removal_bound(screen, sol, v_final, relaxed, i, tol_abs)
-            if bound is None or bound >= threshold:
-                # The cheap certificate is inconclusive: solve the program without i exactly.
-                exact_solves += 1
-                saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
-                pool = everyone.copy()
-                pool[i] = False
-                # Start from the scenarios nearest to active at z*: the likely new blockers.
-                near = np.argsort(-v_final.max(axis=1))[:16]
-                reduced = sorted(set(reduced) | {int(j) for j in near if j != i})
-                proof: list[float] = []
-
-                def settled(relaxed_w: LMISolution, i=i, proof=proof) -> bool:
-                    # Stop as soon as the question "is the optimum without i below threshold" is
-                    # answered: a relaxation at or above it says no; a segment bound below it yes.
-                    if relaxed_w.gamma >= threshold:
-                        return True
-                    b = _removal_bound(screen, sol, v_final, relaxed_w, i, tol_abs)
-                    if b is not None and b < threshold:
-                        proof.append(b)
-                        return True
-                    return False
-
-                without, _, more_time, _ = _generate(
-                    screen,
-                    pool,
-                    reduced,
-                    require_region=False,
-                    history=None,
-                    progress=None,
-                    stop=settled,
-                    **common,
-                )
-                screen.v_ref, screen.ref_id, screen.refs = saved
-                solve_time += more_time
-                bound = proof[0] if proof else without.gamma
+            screen.v_ref, screen.ref_id, screen.refs = saved
+            solve_time += more_time
+            exact_solves += more_rounds - 1
+            bound = proof[0] if proof else without.gamma
             if bound < threshold:
                 support.append(i)
                 support_gammas.append(bound)
     return ConstraintGenerationResult(
         solution=sol,
-        working_set=np.array(sorted(working), dtype=np.int64),
+        working_set=np.flatnonzero(working.any(axis=1)),
+        working_lmis=np.argwhere(working),
         support=np.array(support, dtype=np.int64),
         support_gammas=np.array(support_gammas),
         certificate=certificate,

@@ -294,9 +294,9 @@ def lmi_violations(
     that to the n x n matrix R - X^T R^-1 X (R common to all scenarios). Only
     scenarios failing a screen get their exact eigenvalues (``eigvalsh``).
     """
-    from robust_dexterity.synthesis.lmi_kernel import screen_failures  # Numba, compiled once
+    from robust_dexterity.synthesis.lmi_kernel import screen  # Numba, compiled once
 
-    N, n = A.shape[0], A.shape[1]
+    n = A.shape[1]
     s = level - floor
     eye = np.eye(n)
     R = region.r * P + s * eye
@@ -304,8 +304,7 @@ def lmi_violations(
     # s I - M_disk > 0 iff R - X^T R^-1 X > 0; with R = L L^T that is R - Z^T Z, Z = L^-1 X.
     l_inv = np.linalg.inv(np.linalg.cholesky(R)) if schur else eye
     sn, cs = math.sin(region.theta), math.cos(region.theta)
-    fail = np.empty((N, 3), dtype=bool)
-    screen_failures(
+    fail, proxy = screen(
         np.ascontiguousarray(A, dtype=float),
         np.ascontiguousarray(B, dtype=float),
         np.ascontiguousarray(P, dtype=float),
@@ -317,9 +316,9 @@ def lmi_violations(
         np.ascontiguousarray(R),
         np.ascontiguousarray(l_inv),
         schur,
-        fail,
+        float(region.r),
     )
-    out = np.full((N, 3), -floor)
+    out = np.full(fail.shape, -floor)
     matrices = (
         lambda X: decay_matrix(X, P, region),
         lambda X: disk_matrix(X, P, region),
@@ -328,13 +327,9 @@ def lmi_violations(
     for column, matrix in enumerate(matrices):
         failed = np.flatnonzero(fail[:, column])
         if exact_limit is not None and failed.size > exact_limit:
-            proxy = np.concatenate(
-                [
-                    _rayleigh_lower_bound(A[i] @ P - B[i] @ Y, P, region, column)
-                    for i in np.array_split(failed, -(-failed.size // chunk))
-                ]
-            )
-            keep = np.sort(failed[np.argpartition(-proxy, exact_limit)[:exact_limit]])
+            # The screen's Rayleigh lower bounds rank the failures; the best get eigenvalues.
+            ranked = proxy[failed, column]
+            keep = np.sort(failed[np.argpartition(-ranked, exact_limit)[:exact_limit]])
             out[np.setdiff1d(failed, keep, assume_unique=True), column] = np.inf
             failed = keep
         for start in range(0, failed.size, chunk):
@@ -344,19 +339,6 @@ def lmi_violations(
             # The disk's eigenvalues are exact where >= -floor; below, -floor is the bound.
             out[idx, column] = np.maximum(top, -floor) if column == 1 else top
     return out
-
-
-def _rayleigh_lower_bound(X: np.ndarray, P: np.ndarray, region: DRegion, column: int):
-    """A lower bound of lambda_max of each LMI matrix (decay, disk, sector: ``column``) from
-    Rayleigh quotients of unit vectors, O(n^2) per scenario: the ranking of the scenarios that
-    failed the screen when not all of them get eigenvalues."""
-    if column == 0:  # decay: the largest diagonal entry of X + X^T + 2 alpha P
-        return (2.0 * np.diagonal(X, axis1=1, axis2=2) + 2.0 * region.alpha * np.diag(P)).max(1)
-    if column == 1:  # disk: v = (e_i + e_j') / sqrt(2) gives X_ij - r (P_ii + P_jj) / 2
-        d = np.diag(P)
-        return (X - 0.5 * region.r * (d[:, None] + d[None, :])).max(axis=(1, 2))
-    # sector: the diagonal of sin(theta) (X + X^T)
-    return (2.0 * math.sin(region.theta) * np.diagonal(X, axis1=1, axis2=2)).max(1)
 
 
 def lmi_coefficients(
@@ -420,8 +402,13 @@ def solve_region_program(
     solver: str = "clarabel",
     regions: Sequence[str] = REGION_LMIS,
     require_region: bool = True,
+    lmi_mask: np.ndarray | None = None,
 ) -> LMISolution:
     """min gamma s.t. the region LMIs on every scenario of the batch, (20) and the mu-bounds of (27).
+
+    ``lmi_mask`` (N, len(regions)) bool, optional: only the LMIs it marks enter the program
+    (constraint generation keeps the near-active ones; a scenario is rarely active in more than one
+    of its three LMIs, and the solver's time grows with the number of LMIs).
 
     Raises RuntimeError naming the solver and its status when the solver fails, and
     ``RegionInfeasibleError`` naming the failing region when the optimum has gamma >= 0 (so (21)
@@ -431,6 +418,13 @@ def solve_region_program(
     spec = ProgramSpec() if spec is None else spec
     A, B = check_batch(A, B)
     N, n, m = A.shape[0], A.shape[1], B.shape[2]
+    if lmi_mask is None:
+        lmi_mask = np.ones((N, len(regions)), dtype=bool)
+    lmi_mask = np.asarray(lmi_mask, dtype=bool)
+    if lmi_mask.shape != (N, len(regions)):
+        raise ValueError(
+            f"lmi_mask has shape {lmi_mask.shape}; it must be (N, regions) = {(N, len(regions))}"
+        )
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
     Y = prog.NewContinuousVariables(m, n, "Y")
@@ -443,9 +437,10 @@ def solve_region_program(
     # Scenario LMIs, built from numeric coefficients a chunk of scenarios at a time.
     for start in range(0, N, 256):
         coeffs = lmi_coefficients(A[start : start + 256], B[start : start + 256], spec, regions)
-        for F in coeffs.values():
-            for Fi in F:
-                prog.AddLinearMatrixInequalityConstraint(list(Fi), z)
+        for k, F in enumerate(coeffs.values()):
+            for Fi, kept in zip(F, lmi_mask[start : start + 256, k], strict=True):
+                if kept:
+                    prog.AddLinearMatrixInequalityConstraint(list(Fi), z)
     eye_n = np.eye(n)
     # (20): gamma I + P >= 0.
     prog.AddLinearMatrixInequalityConstraint(

@@ -36,6 +36,28 @@ def test_equals_the_direct_solve(batch, n):
     verify_solution(A, B, cg.solution, ProgramSpec())
 
 
+def test_the_working_lmis_alone_give_the_optimum(batch, cg60):
+    # The SDP holds (scenario, region LMI) pairs, not whole scenarios: a scenario enters with its
+    # violated LMIs only. Those pairs alone reproduce the optimum of all 60 scenarios' LMIs, and
+    # they are fewer than three per working-set scenario (the point of keeping pairs).
+    A, B = batch[0][:60], batch[1][:60]
+    pairs = cg60.working_lmis
+    assert pairs.shape[1] == 2 and np.isin(pairs[:, 0], cg60.working_set).all()
+    assert len(pairs) < 3 * cg60.working_set.size
+    mask = np.zeros((60, 3), dtype=bool)
+    mask[pairs[:, 0], pairs[:, 1]] = True
+    alone = solve_region_program(A, B, ProgramSpec(), lmi_mask=mask)
+    everything = solve_region_program(A, B, ProgramSpec())
+    assert alone.gamma == pytest.approx(everything.gamma, rel=1e-6)
+    assert cg60.solution.gamma == pytest.approx(everything.gamma, rel=1e-6)
+
+
+def test_lmi_mask_of_the_wrong_shape_is_refused(batch):
+    A, B = batch[0][:4], batch[1][:4]
+    with pytest.raises(ValueError, match=r"lmi_mask has shape \(4, 2\).*\(4, 3\)"):
+        solve_region_program(A, B, ProgramSpec(), lmi_mask=np.ones((4, 2), dtype=bool))
+
+
 def test_certificate_is_the_largest_lmi_eigenvalue_over_all_scenarios(batch, cg60):
     A, B = batch[0][:60], batch[1][:60]
     sol = cg60.solution
