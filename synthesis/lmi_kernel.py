@@ -19,9 +19,14 @@ eigenvalue, never correctness, and a passed one is checked again by the certific
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
+
+# Below this many scenarios one thread screens them all (a thread's start costs more).
+SCENARIOS_PER_THREAD = 50_000
 
 
 @njit(inline="always")
@@ -67,9 +72,15 @@ def _hermitian_cholesky_ok(Hr, Hi, n) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def screen_failures(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, fail):
+def screen_failures(
+    A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, r, fail, proxy
+):
     """``fail[k, j]`` (N, 3 bools): scenario k's LMI j (decay, disk, sector) is not proven to have
-    ``lambda_max < s`` and needs its eigenvalues."""
+    ``lambda_max < s`` and needs its eigenvalues. Where it fails, ``proxy[k, j]`` is a lower bound
+    of that ``lambda_max`` from Rayleigh quotients of unit vectors (the ranking when not every
+    failure gets eigenvalues): decay, the largest diagonal entry of ``X + X^T + 2 alpha P``; disk,
+    ``max X_ij - r (P_ii + P_jj) / 2`` from ``v = (e_i + e_j') / sqrt(2)``; sector, the largest
+    diagonal entry of ``sin(theta) (X + X^T)``."""
     N, n, m = A.shape[0], A.shape[1], B.shape[2]
     X = np.empty((n, n))
     S = np.empty((n, n))
@@ -88,6 +99,11 @@ def screen_failures(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, 
             for j in range(i + 1):
                 S[i, j] = decay_shift[i, j] - (X[i, j] + X[j, i])
         fail[c, 0] = not _cholesky_ok(S, n)
+        if fail[c, 0]:
+            best = -math.inf
+            for i in range(n):
+                best = max(best, 2.0 * X[i, i] + (s - decay_shift[i, i]))
+            proxy[c, 0] = best
         # sector: s I - sin (X + X^T) + i cos (X - X^T), lower part
         for i in range(n):
             for j in range(i + 1):
@@ -95,6 +111,11 @@ def screen_failures(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, 
                 Hi[i, j] = cos_theta * (X[i, j] - X[j, i])
             S[i, i] += s
         fail[c, 2] = not _hermitian_cholesky_ok(S, Hi, n)
+        if fail[c, 2]:
+            best = -math.inf
+            for i in range(n):
+                best = max(best, 2.0 * sin_theta * X[i, i])
+            proxy[c, 2] = best
         # disk: R - Z^T Z with Z = L^-1 X (l_inv lower triangular)
         if schur:
             for i in range(n):
@@ -112,3 +133,37 @@ def screen_failures(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, 
             fail[c, 1] = not _cholesky_ok(S, n)
         else:
             fail[c, 1] = True
+        if fail[c, 1]:
+            best = -math.inf
+            for i in range(n):
+                for j in range(n):
+                    best = max(best, X[i, j] - 0.5 * r * (P[i, i] + P[j, j]))
+            proxy[c, 1] = best
+
+
+def screen(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, r, threads=None):
+    """:func:`screen_failures` over all scenarios, split into contiguous blocks screened in
+    parallel threads (the kernel releases the GIL). ``threads`` None: one per available core,
+    for batches of at least ``SCENARIOS_PER_THREAD`` each. Returns ``(fail, proxy)``; ``proxy``
+    is defined where ``fail`` is True. The result does not depend on the threads."""
+    N = A.shape[0]
+    fail = np.empty((N, 3), dtype=bool)
+    proxy = np.empty((N, 3))
+    if threads is None:
+        threads = min(len(os.sched_getaffinity(0)), N // SCENARIOS_PER_THREAD)
+    threads = max(1, min(int(threads), N))
+    bounds = np.linspace(0, N, threads + 1).astype(np.int64)
+
+    def block(k):
+        lo, hi = bounds[k], bounds[k + 1]
+        screen_failures(
+            A[lo:hi], B[lo:hi], P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, r,
+            fail[lo:hi], proxy[lo:hi],
+        )  # fmt: skip
+
+    if threads == 1:
+        block(0)
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(block, range(threads)))
+    return fail, proxy

@@ -28,7 +28,7 @@ from robust_dexterity.synthesis.dregion import (
     solve_region_program,
     verify_solution,
 )
-from robust_dexterity.synthesis.lmi_kernel import _cholesky_ok, _hermitian_cholesky_ok
+from robust_dexterity.synthesis.lmi_kernel import _cholesky_ok, _hermitian_cholesky_ok, screen
 
 REGION = DRegion()
 
@@ -244,3 +244,48 @@ def test_screened_violations_are_exact_near_active_and_upper_bounds_below():
         np.testing.assert_allclose(got[near], exact[near], rtol=0, atol=1e-12)
         assert (got[~near] >= exact[~near] - 1e-12).all()
         assert (got[~near] <= -floor + 1e-12).all()
+
+
+def _screen_inputs(A, B, P, Y, level, floor):
+    s = level - floor
+    R = REGION.r * P + s * np.eye(P.shape[0])
+    l_inv = np.linalg.inv(np.linalg.cholesky(R))
+    shift = s * np.eye(P.shape[0]) - 2.0 * REGION.alpha * P
+    trig = (math.sin(REGION.theta), math.cos(REGION.theta))
+    return (A, B, P, Y, shift, s, *trig, R, l_inv, True, REGION.r)
+
+
+def test_screen_in_threads_equals_one_thread_and_ranks_by_lower_bounds():
+    # The threaded screen gives the same decisions and ranking values as one thread, and where an
+    # LMI fails, its ranking value is a lower bound of lambda_max (Rayleigh quotients).
+    A, B = spring_damper_batch(3000, seed=5, spread=0.35)
+    sol = solve_region_program(A[:20], B[:20], ProgramSpec())
+    P, Y, level = 0.97 * sol.P, 0.97 * sol.Y, 0.97 * sol.gamma
+    args = _screen_inputs(A, B, P, Y, level, 1e-3 * abs(level))
+    fail, proxy = screen(*args, threads=1)
+    fail3, proxy3 = screen(*args, threads=3)
+    np.testing.assert_array_equal(fail3, fail)
+    np.testing.assert_array_equal(proxy3[fail], proxy[fail])
+    exact = lmi_max_eigenvalues(A, B, P, Y, REGION)
+    assert 100 < fail.sum() < fail.size
+    assert (proxy[fail] <= exact[fail] + 1e-12).all()
+
+
+def test_capped_ranking_evaluates_the_largest_bounds_and_marks_the_rest_unknown():
+    A, B = spring_damper_batch(3000, seed=5, spread=0.35)
+    sol = solve_region_program(A[:20], B[:20], ProgramSpec())
+    P, Y, level = 0.97 * sol.P, 0.97 * sol.Y, 0.97 * sol.gamma
+    floor = 1e-3 * abs(level)
+    full = lmi_violations(A, B, P, Y, level, REGION, floor=floor)
+    capped = lmi_violations(A, B, P, Y, level, REGION, floor=floor, exact_limit=50)
+    fail, proxy = screen(*_screen_inputs(A, B, P, Y, level, floor))
+    assert (fail.sum(axis=0) > 50).any()  # the cap is exercised
+    for k in range(3):
+        unknown = np.isinf(capped[:, k])
+        if fail[:, k].sum() <= 50:
+            assert not unknown.any()
+            continue
+        assert (~unknown & fail[:, k]).sum() == 50
+        # the evaluated ones are exact, and their bounds are the 50 largest of the failures
+        np.testing.assert_array_equal(capped[~unknown, k], full[~unknown, k])
+        assert proxy[~unknown & fail[:, k], k].min() >= proxy[unknown, k].max()
