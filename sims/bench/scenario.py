@@ -10,8 +10,8 @@ is its own.
 * constraint generation alone (solve + certificate) at N = 10^4, 10^5, 111714 and 10^6 (scaling:
   time and peak memory), support verification up to 111714, sampling timed separately;
 * ``--hand N ...``: the hand's C^Xi_feas program end to end at the default synthesis settings
-  (lean Xi sampler, balancing, constraint generation, certificate; no support verification),
-  the figure issue 14's targets are about.
+  (lean Xi sampler, balancing, constraint generation, certificate), the figure issue 14's
+  targets are about; up to ``--support-up-to`` its support verification is timed apart.
 
 Targets (issue 14, 2 cores): direct / constraint generation >= 50x at N = 1000; N = 111714 end to
 end <= 3 s; its support verification <= 5 s; N = 10^6 end to end <= 20 s with peak memory <= 1 GB.
@@ -57,9 +57,10 @@ def _sample_hand(n: int) -> dict:
     return out
 
 
-def _hand_end_to_end(n: int, workers: int = 2) -> dict:
-    """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it, without the support
-    search (two sampling processes: the machines this targets have two cores)."""
+def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
+    """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it (two sampling
+    processes: the machines this targets have two cores). ``support``: the support search too,
+    timed apart (``support_time_s``); the end-to-end time excludes it."""
     import numpy as np
     from robust_dexterity.synthesis.controllers import (
         ControllerGains,
@@ -79,9 +80,9 @@ def _hand_end_to_end(n: int, workers: int = 2) -> dict:
     A, B = shell.balanced(batch.A, batch.B, in_place=True)  # as synthesize does
     spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
     res = solve_constraint_generation(
-        A, B, spec, solver=config.solver, seed=config.seed, find_support=False
+        A, B, spec, solver=config.solver, seed=config.seed, find_support=support
     )
-    t2 = time.perf_counter()
+    t2 = time.perf_counter() - res.support_time
     return {
         "stage": "hand",
         "N": n,
@@ -89,6 +90,9 @@ def _hand_end_to_end(n: int, workers: int = 2) -> dict:
         "sampling_s": t1 - t0,
         "solve_s": t2 - t1,
         "time_s": t2 - t0,
+        "support_time_s": res.support_time if support else None,
+        "support": int(res.support.size) if support else None,
+        "support_extra_sdps": res.support_exact_solves if support else None,
         "solver_s": res.solve_time,
         "rounds": res.rounds,
         "full_passes": res.full_passes,
@@ -104,7 +108,7 @@ def _stage(kind: str, n: int, support: bool) -> dict:
     if kind == "sample":
         return _sample_hand(n)
     if kind == "hand":
-        return _hand_end_to_end(n)
+        return _hand_end_to_end(n, support=support)
     spec = ProgramSpec(region=DRegion())
     A, B, sampling = _batch(n)
     out = {"stage": kind, "N": n, "sampling_s": sampling}
@@ -187,13 +191,19 @@ def run(
         )
     hand = []
     for n in hand_end_to_end:
-        res = run_stage("hand", n)
+        res = run_stage("hand", n, support=n <= support_up_to)
         hand.append(res)
+        extra = (
+            f"; support verification {res['support_time_s']:.1f} s ({res['support']} support "
+            f"scenarios, {res['support_extra_sdps']} SDPs beyond one per removal)"
+            if res["support_time_s"] is not None
+            else ""
+        )
         echo(
             f"hand C^Xi_feas end to end, N={n}: {res['time_s']:.1f} s (sampling "
             f"{res['sampling_s']:.1f} s, solve + certificate {res['solve_s']:.1f} s of which "
             f"solver {res['solver_s']:.1f} s, {res['full_passes']} full passes), certificate "
-            f"{res['certificate']:.1e}, peak RSS {res['peak_rss_mb']:.0f} MB"
+            f"{res['certificate']:.1e}, peak RSS {res['peak_rss_mb']:.0f} MB{extra}"
         )
     return {
         "compare": rows,
@@ -207,7 +217,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--compare", type=int, nargs="*", default=list(COMPARE_SIZES))
     parser.add_argument("--sizes", type=int, nargs="*", default=list(CG_SIZES))
-    parser.add_argument("--support-up-to", type=int, default=111714)
+    parser.add_argument(
+        "--support-up-to",
+        type=int,
+        default=111714,
+        help="verify the support scenarios up to this N (benchmark systems and hand)",
+    )
     parser.add_argument(
         "--hand-sizes", type=int, nargs="*", default=[], help="hand sampler sizes (none by default)"
     )

@@ -69,6 +69,15 @@ def rows(scenario: dict, hand_sim: dict) -> list[tuple[str, str, str, str]]:
                 hand_target.get(res["N"], ""),
             )
         )
+        if res.get("support_time_s") is not None:
+            out.append(
+                (
+                    f"N = {res['N']}: hand support verification",
+                    f"{res['support_time_s']:.1f} s ({res['support']} support scenarios)",
+                    f"{res['support_time_s'] / res['solve_s']:.1f}x the solve",
+                    "<= 5 s at N = 111714" if res["N"] == 111_714 else "",
+                )
+            )
     for res in scenario["hand_sampler"]:
         out.append(
             (

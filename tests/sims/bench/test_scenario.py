@@ -16,4 +16,5 @@ def test_bench_scenario_small_sizes():
     assert any("16607" in line for line in lines)
     (hand,) = result["hand_end_to_end"]  # the hand's own program, sampled, solved, certified
     assert hand["N"] == 5000 and hand["gamma"] < 0 and hand["certificate"] <= 1e-7
+    assert hand["support"] >= 1 and hand["support_time_s"] > 0  # verified, timed apart
     print("\n".join(lines))
