@@ -319,159 +319,101 @@ def control_law(
     return tau, x_hat, f_command, lam
 
 
+# No rolling origin / no feed-forward for the compiled tick: empty arrays, read-only and writable
+# as the discrete state's origin and an evaluated port are, so each call compiles to one version.
+_NO_ORIGIN = np.empty(0)
+_NO_ORIGIN.setflags(write=False)
+_NO_FEEDFORWARD = np.empty(0)
+
+
 class _FastLaw:
-    """``control_law`` for the per-tick path of :class:`ObjectStateFeedback`: the same arithmetic
-    on Python floats, with everything that does not change per tick (geometry, gain blocks,
-    squeeze limits, the prefilter of a constant reference) computed once. ``control_law`` stays
-    the reference; tests compare whole closed-loop trajectories of the two. Falls back to it for
-    the rarely used options (object sensor, in-plane gravity feedforward)."""
+    """``control_law`` for the per-tick path of :class:`ObjectStateFeedback`: one call of the
+    compiled tick of :mod:`systems.object_controller_kernel`, with everything that does not
+    change per tick (geometry, gain, squeeze limits) packed once. ``control_law`` stays the
+    reference; tests compare whole closed-loop trajectories of the two. Falls back to it for the
+    rarely used options (object sensor, in-plane gravity feedforward) and to raise the cone QP's
+    error when it is infeasible."""
 
     def __init__(self, params: ObjectControllerParams):
+        # Imported here, so Numba loads only with a controller: the import loads the compiled
+        # tick from Numba's on-disk cache (compiles it the first time), before any tick runs.
+        from robust_dexterity.systems import object_controller_kernel
+
         self.params = params
         g = params.geometry
         self.reference_only = params.use_object_sensor or (
             params.gravity_feedforward and g.gravity_in_plane != 0.0
         )
-        self.sign = [-1.0 if m else 1.0 for m in FINGER_MIRRORED]
-        self.links = [tuple(float(x) for x in g.links[i]) for i in range(2)]
-        self.bases = [tuple(float(x) for x in g.bases[i]) for i in range(2)]
-        self.tilt = float(g.mount_tilt)
-        self.rho = float(g.fingertip_radius)
-        self.half = float(g.r0 + g.fingertip_radius)
-        self.r0 = float(g.r0)
-        self.normals = [tuple(float(x) for x in OUTWARD_NORMALS[k]) for k in range(2)]
-        self.dirs = np.asarray(CONTACT_DIRECTIONS, dtype=float).tolist()  # (contact, xy, comp)
-        self.gain_rows = params.gain.tolist()
-        self.x_o_eq = params.x_o_eq.tolist()
+        self._tick = object_controller_kernel.tick
+        self._ok = object_controller_kernel.OK
+        self._constants = object_controller_kernel.pack_constants(
+            signs=[-1.0 if m else 1.0 for m in FINGER_MIRRORED],
+            links=g.links,
+            bases=g.bases,
+            mount_tilt=g.mount_tilt,
+            fingertip_radius=g.fingertip_radius,
+            r0=g.r0,
+            normals=OUTWARD_NORMALS,
+            directions=CONTACT_DIRECTIONS,
+            x_o_eq=params.x_o_eq,
+            gain=params.gain,
+            normal_force=params.normal_force,
+            mu_c=params.cone_margin * params.friction,
+            min_normal_force=params.min_normal_force,
+            prefilter=params.prefilter,
+            cone_qp=params.internal_force == "cone_qp",
+        )
 
-    def _estimate(self, q, v, origin):
-        """estimate_object_state(..., with_jacobian=False) on floats; also theta's (c, s)."""
-        sign, rho, half = self.sign, self.rho, self.half
-        cx, cy, rx, ry = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
-        for i in range(2):
-            qa = q[2 * i] + self.tilt  # the mounting tilt of the zero-angle direction
-            qab = qa + q[2 * i + 1]
-            l1, l2 = self.links[i]
-            ca, sa, cab, sab = math.cos(qa), math.sin(qa), math.cos(qab), math.sin(qab)
-            cx[i] = self.bases[i][0] + sign[i] * (l1 * ca + l2 * cab)
-            cy[i] = self.bases[i][1] + (l1 * sa + l2 * sab)
-            # centre rates: _centre_jacobian(q) @ v
-            dbx, dby = l2 * -sign[i] * sab, l2 * cab
-            jax, jay = l1 * -sign[i] * sa + dbx, l1 * ca + dby
-            va, vb = v[2 * i], v[2 * i + 1]
-            rx[i] = jax * va + dbx * vb
-            ry[i] = jay * va + dby * vb
-        dx, dy = cx[0] - cx[1], cy[0] - cy[1]
-        alpha = math.atan2(dy, dx)
-        ddx, ddy = rx[0] - rx[1], ry[0] - ry[1]
-        alpha_dot = (dx * ddy - dy * ddx) / (dx * dx + dy * dy)
-        mx, my = 0.5 * (cx[0] + cx[1]), 0.5 * (cy[0] + cy[1])
-        mvx, mvy = 0.5 * (rx[0] + rx[1]), 0.5 * (ry[0] + ry[1])
-        if origin is None:
-            return [mx, my, alpha, mvx, mvy, alpha_dot]
-        q0, theta0 = origin
-        dphi1 = sign[0] * (q[0] + q[1] - q0[0] - q0[1])
-        dphi2 = sign[1] * (q[2] + q[3] - q0[2] - q0[3])
-        phi1_dot, phi2_dot = sign[0] * (v[0] + v[1]), sign[1] * (v[2] + v[3])
-        theta = alpha
-        for _ in range(8):
-            spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta0)
-            k = 2.0 * half / (4.0 * half**2 + spread**2)
-            step = (theta + math.atan2(spread, 2.0 * half) - alpha) / (1.0 - 2.0 * rho * k)
-            theta -= step
-            if abs(step) < 1e-13:
-                break
-        spread = rho * (dphi1 + dphi2) - 2.0 * rho * (theta - theta0)
-        k = 2.0 * half / (4.0 * half**2 + spread**2)
-        theta_dot = (alpha_dot - k * rho * (phi1_dot + phi2_dot)) / (1.0 - 2.0 * rho * k)
-        shift, shift_dot = rho * (dphi1 - dphi2), rho * (phi1_dot - phi2_dot)
-        c, s = math.cos(theta), math.sin(theta)
-        return [
-            mx - 0.5 * shift * -s,
-            my - 0.5 * shift * c,
-            theta,
-            mvx - 0.5 * shift_dot * -s + 0.5 * shift * theta_dot * c,
-            mvy - 0.5 * shift_dot * c + 0.5 * shift * theta_dot * s,
-            theta_dot,
-        ]
-
-    def _hand_jacobian(self, q, theta: float) -> list[list[float]]:
-        """hand_jacobian(q, theta) = D(theta)^T J_p(q, theta), as rows of floats."""
-        c, s = math.cos(theta), math.sin(theta)
-        rho, sign, dirs = self.rho, self.sign, self.dirs
-        j_h = [[0.0] * 4 for _ in range(4)]
-        for i in range(2):
-            qa = q[2 * i] + self.tilt  # the mounting tilt of the zero-angle direction
-            qab = qa + q[2 * i + 1]
-            l1, l2 = self.links[i]
-            ca, sa = math.cos(qa), math.sin(qa)
-            bx, by = self.bases[i]
-            centre_x = bx + sign[i] * (l1 * ca + l2 * math.cos(qab))
-            centre_y = by + (l1 * sa + l2 * math.sin(qab))
-            nx, ny = self.normals[i]
-            px = centre_x - rho * (c * nx - s * ny)
-            py = centre_y - rho * (s * nx + c * ny)
-            r1x, r1y = l1 * sign[i] * ca, l1 * sa
-            r2x, r2y = px - (bx + r1x), py - (by + r1y)
-            # J_p's 2 x 2 block of finger i (rows x, y; columns the two joints).
-            jxa, jya = -sign[i] * (r1y + r2y), sign[i] * (r1x + r2x)
-            jxb, jyb = -sign[i] * r2y, sign[i] * r2x
-            for k in range(2):  # component k of contact i: world direction R(theta) C_i[:, k]
-                ux = c * dirs[i][0][k] - s * dirs[i][1][k]
-                uy = s * dirs[i][0][k] + c * dirs[i][1][k]
-                j_h[2 * i + k][2 * i] = ux * jxa + uy * jya
-                j_h[2 * i + k][2 * i + 1] = ux * jxb + uy * jyb
-        return j_h
+    def write(self, hand, reference, origin, feedforward, tau, x_hat, f_command, lam) -> None:
+        """One tick into the arrays ``tau`` (4), ``x_hat`` (6), ``f_command`` (4), ``lam`` (1).
+        ``hand`` = [q, v] (8); ``origin`` = [q_0, theta_0] (5) or ``_NO_ORIGIN`` (fixed contacts);
+        ``feedforward`` (3) or ``_NO_FEEDFORWARD``; float arrays, as the ports and the state give
+        them."""
+        outputs = (tau, x_hat, f_command, lam)
+        if not self.reference_only:
+            status = self._tick(hand, reference, origin, feedforward, self._constants, *outputs)
+            if status == self._ok:
+                return
+        # control_law itself (it raises the infeasible cone QP's error).
+        result = control_law(
+            hand[:4],
+            hand[4:],
+            reference,
+            self.params,
+            None,
+            None if origin.size == 0 else (origin[:4], origin[4]),
+            None if feedforward.size == 0 else feedforward,
+        )
+        for out, value in zip(outputs, result, strict=True):
+            out[:] = value
 
     def __call__(self, q, v, reference, object_state=None, rolling_origin=None, feedforward=None):
-        params = self.params
+        """Same arguments and results as ``control_law`` (without ``params``)."""
         if self.reference_only:
-            return control_law(q, v, reference, params, object_state, rolling_origin, feedforward)
-        q = [float(x) for x in q]
-        v = [float(x) for x in v]
-        origin = None
+            return control_law(
+                q, v, reference, self.params, object_state, rolling_origin, feedforward
+            )
+        hand = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
+        origin = _NO_ORIGIN
         if rolling_origin is not None:
-            origin = ([float(x) for x in rolling_origin[0]], float(rolling_origin[1]))
-        x_hat = self._estimate(q, v, origin)
-        theta = x_hat[2]
-        j_h = self._hand_jacobian(q, theta)
-        if origin is None:
-            s1 = s2 = 0.0
+            origin = np.append(np.asarray(rolling_origin[0], dtype=float), rolling_origin[1])
+            origin.setflags(write=False)  # as the discrete state gives it: one compiled version
+        if feedforward is None:
+            feedforward = _NO_FEEDFORWARD
         else:
-            rho = self.rho
-            dphi1, dphi2 = _distal_angle_changes(q, origin[0])
-            dtheta = theta - origin[1]
-            s1, s2 = rho * (dphi1 - dtheta), -rho * (dphi2 - dtheta)
-        x_tilde = [x_hat[k] - self.x_o_eq[k] for k in range(3)] + x_hat[3:]
-        ref = [float(x) for x in reference] if params.prefilter else []
-        wrench = [0.0, 0.0, 0.0]
-        for r in range(3):
-            row = self.gain_rows[r]
-            u = -sum(row[k] * x_tilde[k] for k in range(6))
-            if ref:
-                u += sum(row[k] * (ref[k] - self.x_o_eq[k]) for k in range(3))
-                if len(ref) == 6:
-                    u += sum(row[3 + k] * ref[3 + k] for k in range(3))
-            wrench[r] = u
-        if feedforward is not None:
-            wrench = [w + float(f) for w, f in zip(wrench, feedforward, strict=True)]
-        c, s = math.cos(theta), math.sin(theta)
-        b0, b1, b2 = c * wrench[0] + s * wrench[1], -s * wrench[0] + c * wrench[1], wrench[2]
-        # G^+ body = G^T (G G^T)^-1 body for G = [[0, -1, 0, 1], [1, 0, -1, 0], [r0, s1, r0, -s2]]
-        # (estimated_grasp_map), whose G G^T = [[2, 0, a], [0, 2, 0], [a, 0, cc]] is solved in
-        # closed form.
-        r0 = self.r0
-        a, cc = -(s1 + s2), 2.0 * r0 * r0 + s1 * s1 + s2 * s2
-        det = 2.0 * cc - a * a
-        y0, y1, y2 = (cc * b0 - a * b2) / det, 0.5 * b1, (2.0 * b2 - a * b0) / det
-        f_motion = [y1 + r0 * y2, -y0 + s1 * y2, -y1 + r0 * y2, y0 - s2 * y2]
-        t = -(s1 - s2) / (2.0 * r0)
-        norm = math.sqrt(2.0 * (1.0 + t * t))
-        null = [t / norm, 1.0 / norm, t / norm, 1.0 / norm]
-        lam = internal_force(f_motion, params, null)
-        f_command = [f_motion[k] + lam * null[k] for k in range(4)]
-        tau = [sum(j_h[r][k] * f_command[r] for r in range(4)) for k in range(4)]
-        return np.array(tau), np.array(x_hat), np.array(f_command), lam
+            feedforward = np.array(feedforward, dtype=float)
+        tau, x_hat, f_command, lam = np.empty(4), np.empty(6), np.empty(4), np.empty(1)
+        self.write(
+            hand,
+            np.array(reference, dtype=float),
+            origin,
+            feedforward,
+            tau,
+            x_hat,
+            f_command,
+            lam,
+        )
+        return tau, x_hat, f_command, float(lam[0])
 
 
 class ObjectStateFeedback(LeafSystem):
@@ -532,31 +474,45 @@ class ObjectStateFeedback(LeafSystem):
     def _initialize(self, context, discrete_state):
         hand = self._hand_state.Eval(context)
         theta_0 = estimate_object_state(hand[:4], hand[4:], self.params.geometry)[2]
-        discrete_state.get_mutable_vector(self._origin).SetFromVector([*hand[:4], theta_0])
-        self._write(context, discrete_state, (hand[:4], theta_0))
+        discrete_state.set_value(self._origin, np.append(hand[:4], theta_0))
+        self._write(context, discrete_state, discrete_state.get_value(self._origin))
 
     def _update(self, context, discrete_state):
-        origin = context.get_discrete_state(self._origin).value()
-        self._write(context, discrete_state, (origin[:4], origin[4]))
+        # discrete_state starts as a copy of the context's: one call reads the origin.
+        self._write(context, discrete_state, discrete_state.get_value(self._origin))
 
     def _write(self, context, discrete_state, origin):
+        """The tick into ``discrete_state``; ``origin`` = [q_0, theta_0] (5), the rolling origin."""
         hand = self._hand_state.Eval(context)
+        reference = self._reference.Eval(context)
+        law = self._law
+        if law is not None and not law.reference_only:
+            # The per-tick path: the compiled law writes straight into the held outputs.
+            feedforward = _NO_FEEDFORWARD
+            if self._wrench_feedforward is not None:
+                feedforward = self._wrench_feedforward.Eval(context)
+            groups = self._groups
+            law.write(
+                hand,
+                reference,
+                origin if self.params.rolling_contacts else _NO_ORIGIN,
+                feedforward,
+                discrete_state.get_mutable_value(groups[0]),
+                discrete_state.get_mutable_value(groups[1]),
+                discrete_state.get_mutable_value(groups[2]),
+                discrete_state.get_mutable_value(groups[3]),
+            )
+            return
         object_state = None if self._object_state is None else self._object_state.Eval(context)
         feedforward = None
         if self._wrench_feedforward is not None:
             feedforward = self._wrench_feedforward.Eval(context)
-        origin = origin if self.params.rolling_contacts else None
-        reference = self._reference.Eval(context)
-        if self._law is None:
-            tau, x_hat, f_command, lam = control_law(
-                hand[:4], hand[4:], reference, self.params, object_state, origin, feedforward
-            )
-        else:
-            tau, x_hat, f_command, lam = self._law(
-                hand[:4], hand[4:], reference, object_state, origin, feedforward
-            )
+        rolling_origin = (origin[:4], origin[4]) if self.params.rolling_contacts else None
+        tau, x_hat, f_command, lam = control_law(
+            hand[:4], hand[4:], reference, self.params, object_state, rolling_origin, feedforward
+        )
         for group, value in zip(self._groups, (tau, x_hat, f_command, [lam]), strict=True):
-            discrete_state.get_mutable_vector(group).SetFromVector(value)
+            discrete_state.set_value(group, value)
 
 
 __all__ = [

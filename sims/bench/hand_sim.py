@@ -1,17 +1,21 @@
 """Benchmark of the closed-loop hand simulation (``rdex`` does not run this; ``python -m
-sims.bench_hand_sim [--quick]`` or ``pytest -m bench -s``). Numbers are printed, never asserted.
+robust_dexterity.sims.bench.hand_sim [--quick]`` or ``pytest -m bench -s``). Numbers are printed,
+never asserted.
 
 Measured in one run, on this machine:
 
-1. the closed loop of ``sims.hand_closed_loop`` (SAP plant at 1 ms, the Python controller at 1 kHz,
-   the contact monitor and the logs): real-time factor, target >= 1 (``TARGET_REAL_TIME_FACTOR``);
+1. the closed loop of ``sims.hand.closed_loop`` (SAP plant at 1 ms, the controller at 1 kHz, the
+   contact monitor and the logs): real-time factor, against ``TARGET_REAL_TIME_FACTOR``;
 2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
 3. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
    (no Python in the loop), whose real-time factor bounds what any controller can reach;
-4. one controller tick in microseconds: the controller's per-tick fast path against the reference
-   ``control_law`` (the ratio is the speed-up of the tick);
+4. one controller tick in microseconds: the compiled tick as ``ObjectStateFeedback`` calls it
+   (into preallocated outputs), the same through ``_FastLaw.__call__`` (which builds its arrays),
+   and the reference ``control_law`` (the ratio is the speed-up of the tick);
 5. the closed loop with the reference law in the controller (``reference_law=True``), the baseline
-   of the fast path in the same run.
+   of the fast path in the same run;
+6. one evaluation of the contact monitor's output (``FingertipContactMonitor``, Python reading
+   Drake's ``ContactResults``), done at every 1 ms log sample, on a grasp in contact.
 
 Target (issue 14): the closed loop at 1 kHz with the scenario controller at >= 5x real time.
 """
@@ -23,11 +27,15 @@ import time
 import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import BasicVector, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from robust_dexterity.models.hand import Q_EQ, XO_EQ, add_hand_and_object, set_hand_state
 from robust_dexterity.sims.common import bench_main
-from robust_dexterity.sims.hand.closed_loop import ClosedLoopConfig, run_closed_loop
+from robust_dexterity.sims.hand.closed_loop import (
+    ClosedLoopConfig,
+    build_closed_loop,
+    run_closed_loop,
+)
 from robust_dexterity.sims.hand.gains import controller_params, nominal_gain
 from robust_dexterity.synthesis.hand_dynamics import equilibrium_torques, inverse_kinematics
 from robust_dexterity.systems.object_controller import _FastLaw, control_law
@@ -61,6 +69,25 @@ def _plant_only_rtf(duration: float) -> float:
     return duration / (time.perf_counter() - start)
 
 
+def _contact_monitor_us(params, evaluations: int) -> float:
+    """One ``FingertipContactMonitor`` output evaluation (us) at t = 0.1 s of the closed loop."""
+    config = ClosedLoopConfig(ic=1, duration=0.1)
+    diagram, handles = build_closed_loop(config, params)
+    context = diagram.CreateDefaultContext()
+    plant_context = handles.plant.GetMyMutableContextFromRoot(context)
+    set_hand_state(handles.plant, plant_context, handles.hand, config.q0, config.x_o0)
+    simulator = Simulator(diagram, context)
+    simulator.Initialize()
+    simulator.AdvanceTo(config.duration)
+    monitor = diagram.GetSubsystemByName("contact_monitor")
+    monitor_context = monitor.GetMyContextFromRoot(context)
+    output = BasicVector(monitor.get_output_port().size())
+    start = time.perf_counter()
+    for _ in range(evaluations):
+        monitor._calc(monitor_context, output)  # the calculation itself, not the output's cache
+    return 1e6 * (time.perf_counter() - start) / evaluations
+
+
 def run(quick: bool = False) -> dict:
 
     duration = 2.0 if quick else 6.0
@@ -85,7 +112,17 @@ def run(quick: bool = False) -> dict:
     start = time.perf_counter()
     for _ in range(ticks):
         fast(Q_EQ, np.zeros(4), reference, None, origin)
+    call_us = 1e6 * (time.perf_counter() - start) / ticks
+    hand = np.concatenate([Q_EQ, np.zeros(4)])
+    origin_vector = np.append(Q_EQ, 0.0)
+    origin_vector.setflags(write=False)  # as ObjectStateFeedback reads it from its state
+    outputs = np.empty(4), np.empty(6), np.empty(4), np.empty(1)
+    feedforward = np.empty(0)
+    start = time.perf_counter()
+    for _ in range(ticks):
+        fast.write(hand, reference, origin_vector, feedforward, *outputs)
     fast_us = 1e6 * (time.perf_counter() - start) / ticks
+    monitor_us = _contact_monitor_us(params, ticks)
     rtf = result.metrics["real_time_factor"]
     rtf_reference = reference_loop.metrics["real_time_factor"]
     return {
@@ -109,10 +146,12 @@ def run(quick: bool = False) -> dict:
         },
         "controller_tick": {
             "microseconds": fast_us,
+            "fast_law_call_microseconds": call_us,
             "reference_law_microseconds": tick_us,
             "reference_over_fast": tick_us / fast_us,
             "share_of_1ms_period": fast_us / 1000.0,
         },
+        "contact_monitor": {"microseconds": monitor_us},
     }
 
 

@@ -274,6 +274,33 @@ def test_fast_tick_equals_the_reference_law(rolling, reference_size):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
 
 
+def test_fast_tick_raises_the_reference_error_when_the_cone_qp_is_infeasible():
+    # With little friction most rolled grasps leave no feasible squeeze: the compiled tick must
+    # then raise what control_law raises, and agree with it where the QP is feasible.
+    from robust_dexterity.systems.object_controller import _FastLaw, control_law
+
+    rng = np.random.default_rng(11)
+    params = ObjectControllerParams(gain=GAIN, friction=0.02)
+    fast = _FastLaw(params)
+    infeasible = 0
+    for _ in range(100):
+        q = Q_EQ + rng.normal(scale=0.05, size=4)
+        v = rng.normal(scale=0.3, size=4)
+        ref = np.concatenate([XO_EQ + rng.normal(scale=0.01, size=3), rng.normal(size=3)])
+        origin = (Q_EQ + rng.normal(scale=0.02, size=4), float(rng.normal(scale=0.05)))
+        try:
+            want = control_law(q, v, ref, params, None, origin)
+        except RuntimeError as err:
+            infeasible += 1
+            with pytest.raises(RuntimeError) as raised:
+                fast(q, v, ref, None, origin)
+            assert str(raised.value) == str(err)
+            continue
+        for a, b in zip(fast(q, v, ref, None, origin), want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+    assert 10 < infeasible < 90  # both branches are exercised
+
+
 def test_replaced_params_act_from_the_next_tick():
     """replace_params swaps gain and squeeze for the following ticks (the fast path included):
     the command then equals a controller built with the new parameters; the ports cannot change."""
