@@ -212,26 +212,62 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+# The calling process works ahead of a busy worker by at most this many chunks (held in memory),
+# and computes the workers' first chunks itself while they start (unless False).
+MAX_CHUNKS_AHEAD = 128
+COMPUTE_WHILE_WORKERS_START = True
+
+
 def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers):
-    """Every chunk's (fields, accepted, proposals) in chunk order, ``workers`` chunks at a time
-    in processes (the same numbers as in one process: each chunk is computed alone, from its own
-    seed)."""
+    """Every chunk's (fields, accepted, proposals) in chunk order, computed by the calling process
+    and ``workers - 1`` worker processes (the same numbers as in one process: each chunk is
+    computed alone, from its own seed). Chunks are handed out in order to whoever is free; the
+    calling process does not wait for a worker's chunk while it can compute a later one (up to
+    ``MAX_CHUNKS_AHEAD``), and computes the workers' chunks itself until they have started, so the
+    workers' start (a fresh interpreter importing numpy and this package) costs nothing."""
     import concurrent.futures
     import multiprocessing
+    import threading
 
     rest = (geometry, f_n_range, design_model, lean, names)
     context = multiprocessing.get_context("spawn")  # a fork could copy a held lock of Drake's
     pool = concurrent.futures.ProcessPoolExecutor(
-        workers, mp_context=context, initializer=_ignore_sigint
+        workers - 1, mp_context=context, initializer=_ignore_sigint
     )
+    queued = 2 * (workers - 1)  # chunks waiting at the workers
+    claimed = 0  # chunks 0 .. claimed - 1 are handed out
+    at_workers: dict[int, concurrent.futures.Future] = {}
+    done_here: dict[int, tuple] = {}
+    started = threading.Event()  # a worker has finished a chunk (even one computed here too)
+
+    def finished(future) -> None:
+        if not future.cancelled():
+            started.set()
+
     try:
-        window = [pool.submit(_accepted_chunk, seed, k, *rest) for k in range(2 * workers)]
-        chunk = len(window)
+        wanted = 0
         while True:
-            result = window.pop(0).result()
-            window.append(pool.submit(_accepted_chunk, seed, chunk, *rest))
-            chunk += 1
-            yield result
+            while len(at_workers) < queued:
+                at_workers[claimed] = pool.submit(_accepted_chunk, seed, claimed, *rest)
+                at_workers[claimed].add_done_callback(finished)
+                claimed += 1
+            if wanted in done_here:
+                yield done_here.pop(wanted)
+            elif wanted in at_workers and not started.is_set() and COMPUTE_WHILE_WORKERS_START:
+                # The workers are still starting: compute it here (their copy is cancelled, or
+                # dropped if it is already queued at a worker).
+                at_workers.pop(wanted).cancel()
+                done_here[wanted] = _accepted_chunk(seed, wanted, *rest)
+                continue
+            elif wanted in at_workers and (
+                at_workers[wanted].done() or len(done_here) >= MAX_CHUNKS_AHEAD
+            ):
+                yield at_workers.pop(wanted).result()
+            else:
+                done_here[claimed] = _accepted_chunk(seed, claimed, *rest)
+                claimed += 1
+                continue
+            wanted += 1
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
@@ -253,8 +289,8 @@ def sample_scenarios(
     ``normal_force``) or of Xi ("xi": see the module docstring, squeeze uniform on
     ``normal_force_range``); reproducible by ``seed`` and nested in n. Squeezes default to the
     design model's (``DEFAULT_SQUEEZE``, ``DEFAULT_SQUEEZE_RANGE``). ``lean`` keeps only A, B.
-    ``workers`` > 1: Xi's chunks are computed in that many processes (the same scenarios, bit for
-    bit; worth it from about 10^5 scenarios, a process takes about a second to start)."""
+    ``workers`` > 1: Xi's chunks are computed in that many processes, this one included (the same
+    scenarios, bit for bit)."""
     check_design_model(design_model)
     if normal_force is None:
         normal_force = DEFAULT_SQUEEZE[design_model]

@@ -156,11 +156,19 @@ def test_implemented_model_scenarios():
         sample_scenarios("xi", 3, design_model="torque")
 
 
-@pytest.mark.parametrize("lean", [True, False])
-def test_worker_processes_give_the_same_scenarios_bit_for_bit(lean):
-    """Chunks computed in two processes, merged in chunk order, and the last chunk truncated as in
-    one process: every field and the acceptance rate are identical (20 000 scenarios, about 22 chunks:
-    the last one partial)."""
+@pytest.mark.parametrize(("lean", "ahead"), [(True, 1), (False, None)])
+def test_worker_processes_give_the_same_scenarios_bit_for_bit(lean, ahead, monkeypatch):
+    """Chunks computed in this process and a worker process, merged in chunk order, and the last
+    chunk truncated as in one process: every field and the acceptance rate are identical (20 000
+    scenarios, about 22 chunks: the last one partial). With ``ahead`` 1 this process waits for
+    the worker and may compute only one chunk beyond the worker's, so the worker's chunks are
+    certainly among them (by default this process computes them itself while the worker
+    starts, which for 22 chunks may be all of them)."""
+    import robust_dexterity.synthesis.scenarios as scenarios
+
+    if ahead is not None:
+        monkeypatch.setattr(scenarios, "MAX_CHUNKS_AHEAD", ahead)
+        monkeypatch.setattr(scenarios, "COMPUTE_WHILE_WORKERS_START", False)
     one = sample_scenarios("xi", 20_000, seed=4, lean=lean)
     two = sample_scenarios("xi", 20_000, seed=4, lean=lean, workers=2)
     fields = ("A", "B") if lean else ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
