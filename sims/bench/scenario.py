@@ -6,7 +6,8 @@ model's Xi program has a common gain only for few scenarios (N = 112, C^Xi_feas:
 docs/synthesis.md). The hand's sampler, which the controllers use, is timed separately. Each stage runs in a fresh process so its peak resident memory
 is its own.
 
-* direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run);
+* direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run;
+  each method is warmed on 5 scenarios first, so one-time loading is not counted);
 * constraint generation alone (solve + certificate) at N = 10^4, 10^5, 111714 and 10^6 (scaling:
   time and peak memory), support verification up to 111714, sampling timed separately;
 * ``--hand N ...``: the hand's C^Xi_feas program end to end at the default synthesis settings
@@ -112,6 +113,12 @@ def _stage(kind: str, n: int, support: bool) -> dict:
     spec = ProgramSpec(region=DRegion())
     A, B, sampling = _batch(n)
     out = {"stage": kind, "N": n, "sampling_s": sampling}
+    # Both methods first run on 5 scenarios, so one-time costs (Clarabel's first call, the
+    # compiled screen's load from Numba's cache, about 0.4 s) are not counted as solving.
+    if kind == "direct":
+        solve_region_program(A[:5], B[:5], spec)
+    else:
+        solve_constraint_generation(A[:5], B[:5], spec, find_support=False)
     t0 = time.perf_counter()
     if kind == "direct":
         sol = solve_region_program(A, B, spec)
