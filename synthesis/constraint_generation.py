@@ -66,8 +66,10 @@ class _Screen:
     def __init__(self, A: np.ndarray, B: np.ndarray, spec: ProgramSpec, chunk: int):
         self.A, self.B, self.spec, self.chunk = A, B, spec, chunk
         N = A.shape[0]
-        self.norm_a = np.linalg.norm(A.reshape(N, -1), axis=1)  # Frobenius >= spectral
-        self.norm_b = np.linalg.norm(B.reshape(N, -1), axis=1)
+        # Frobenius >= spectral norms, without an (N, n, n) temporary.
+        a, b = A.reshape(N, -1), B.reshape(N, -1)
+        self.norm_a = np.sqrt(np.einsum("ij,ij->i", a, a))
+        self.norm_b = np.sqrt(np.einsum("ij,ij->i", b, b))
         self.v_ref = np.full((N, 3), np.inf)
         self.ref_id = np.full(N, -1, dtype=np.int64)
         self.refs: list[tuple[np.ndarray, np.ndarray, float]] = []
@@ -183,7 +185,10 @@ def _pick(viol: np.ndarray, idx: np.ndarray, tol: float, k: int) -> np.ndarray:
         j = int(np.argmax(viol[:, col]))
         if viol[j, col] > tol and j not in chosen:
             chosen.append(j)
-    order = np.argsort(-worst)
+    # Only the k + (LMIs) worst can be picked: order those, not all N.
+    top = min(worst.size, k + viol.shape[1])
+    order = np.argpartition(-worst, top - 1)[:top] if top < worst.size else np.arange(worst.size)
+    order = order[np.argsort(-worst[order], kind="stable")]
     for j in order:
         if len(chosen) >= k or worst[j] <= tol:
             break
