@@ -143,14 +143,16 @@ def screen_failures(
 
 def screen(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, r, threads=None):
     """:func:`screen_failures` over all scenarios, split into contiguous blocks screened in
-    parallel threads (the kernel releases the GIL). ``threads`` None: one per available core,
-    for batches of at least ``SCENARIOS_PER_THREAD`` each. Returns ``(fail, proxy)``; ``proxy``
+    parallel threads (the kernel releases the GIL). ``threads`` None: up to one per available
+    core, with at least ``SCENARIOS_PER_THREAD`` scenarios each. Returns ``(fail, proxy)``; ``proxy``
     is defined where ``fail`` is True. The result does not depend on the threads."""
     N = A.shape[0]
     fail = np.empty((N, 3), dtype=bool)
     proxy = np.empty((N, 3))
     if threads is None:
-        threads = min(len(os.sched_getaffinity(0)), N // SCENARIOS_PER_THREAD)
+        affinity = getattr(os, "sched_getaffinity", None)  # Linux; elsewhere every core
+        cores = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+        threads = min(cores, N // SCENARIOS_PER_THREAD)
     threads = max(1, min(int(threads), N))
     bounds = np.linspace(0, N, threads + 1).astype(np.int64)
 
