@@ -21,6 +21,7 @@ from robust_dexterity.systems.object_controller import (
     estimated_grasp_map,
     internal_force,
 )
+from robust_dexterity.systems.object_controller_kernel import OK, QP_INFEASIBLE
 
 GEOMETRY = HandGeometry()
 GAIN = np.array(
@@ -250,6 +251,22 @@ def test_ports_and_rate():
     assert shifted.GetUniquePeriodicDiscreteUpdateAttribute().offset_sec() == pytest.approx(5e-4)
 
 
+def _compiled_tick(fast, q, v, reference, origin=None, feedforward=None):
+    """The compiled kernel itself (no fallback to control_law): (status, its four outputs)."""
+    from robust_dexterity.systems import object_controller as oc
+    from robust_dexterity.systems import object_controller_kernel as kernel
+
+    packed = oc._NO_ORIGIN
+    if origin is not None:
+        packed = np.append(np.asarray(origin[0], dtype=float), origin[1])
+        packed.setflags(write=False)  # as the discrete state gives it
+    extra = oc._NO_FEEDFORWARD if feedforward is None else np.array(feedforward, dtype=float)
+    outputs = (np.empty(4), np.empty(6), np.empty(4), np.empty(1))
+    hand = np.concatenate([q, v])
+    status = kernel.tick(hand, np.array(reference, float), packed, extra, fast._constants, *outputs)
+    return status, outputs
+
+
 @pytest.mark.parametrize("rolling", [True, False])
 @pytest.mark.parametrize("reference_size", [3, 6])
 def test_fast_tick_equals_the_reference_law(rolling, reference_size):
@@ -272,6 +289,11 @@ def test_fast_tick_equals_the_reference_law(rolling, reference_size):
         got = fast(q, v, ref, None, origin, feedforward)
         for a, b in zip(got, want, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+        # ... and the compiled kernel computed it (no fallback to control_law).
+        status, outputs = _compiled_tick(fast, q, v, ref, origin, feedforward)
+        assert status == OK
+        for a, b in zip(outputs, want, strict=True):
+            np.testing.assert_allclose(np.ravel(a), np.ravel(b), rtol=1e-12, atol=1e-13)
 
 
 def test_fast_tick_raises_the_reference_error_when_the_cone_qp_is_infeasible():
@@ -288,14 +310,17 @@ def test_fast_tick_raises_the_reference_error_when_the_cone_qp_is_infeasible():
         v = rng.normal(scale=0.3, size=4)
         ref = np.concatenate([XO_EQ + rng.normal(scale=0.01, size=3), rng.normal(size=3)])
         origin = (Q_EQ + rng.normal(scale=0.02, size=4), float(rng.normal(scale=0.05)))
+        status = _compiled_tick(fast, q, v, ref, origin)[0]
         try:
             want = control_law(q, v, ref, params, None, origin)
         except RuntimeError as err:
             infeasible += 1
+            assert status == QP_INFEASIBLE  # the kernel itself saw it
             with pytest.raises(RuntimeError) as raised:
                 fast(q, v, ref, None, origin)
             assert str(raised.value) == str(err)
             continue
+        assert status == OK
         for a, b in zip(fast(q, v, ref, None, origin), want, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
     assert 10 < infeasible < 90  # both branches are exercised
