@@ -56,7 +56,7 @@ class ConstraintGenerationResult:
     history: list[dict] = field(default_factory=list)
     # (scenario, region LMI) pairs of the final SDP, LMIs in REGION_LMIS order.
     working_lmis: np.ndarray = field(default_factory=lambda: np.empty((0, 2), dtype=np.int64))
-    support_exact_solves: int = 0  # SDPs beyond the first that removals needed
+    support_extra_sdps: int = 0  # SDPs beyond the first one per removal
     support_time: float = 0.0
 
 
@@ -410,7 +410,7 @@ def solve_constraint_generation(
 
     support, support_gammas = [], []
     main_solve_time, main_passes = solve_time, screen.full_passes
-    exact_solves = 0
+    extra_sdps = 0
     t_support = time.perf_counter()
     if find_support:
         w = np.flatnonzero(working.any(axis=1))
@@ -457,7 +457,7 @@ def solve_constraint_generation(
             )
             screen.v_ref, screen.ref_id, screen.refs = saved
             solve_time += more_time
-            exact_solves += more_rounds - 1
+            extra_sdps += more_rounds - 1
             bound = proof[0] if proof else without.gamma
             if bound < threshold:
                 support.append(i)
@@ -477,6 +477,6 @@ def solve_constraint_generation(
         solve_time=main_solve_time,
         total_time=time.perf_counter() - t_start,
         history=history,
-        support_exact_solves=exact_solves,
+        support_extra_sdps=extra_sdps,
         support_time=time.perf_counter() - t_support,
     )

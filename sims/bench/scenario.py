@@ -93,7 +93,7 @@ def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
         "time_s": t2 - t0,
         "support_time_s": res.support_time if support else None,
         "support": int(res.support.size) if support else None,
-        "support_extra_sdps": res.support_exact_solves if support else None,
+        "support_extra_sdps": res.support_extra_sdps if support else None,
         "solver_s": res.solve_time,
         "rounds": res.rounds,
         "full_passes": res.full_passes,
