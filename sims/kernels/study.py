@@ -58,21 +58,20 @@ BRUTE_FORCE_POINTS = 9  # per state dimension: 9^4 = 6561 grid states (0.15 rad,
 
 def _plot_boxes(params, exact, result, path: Path, title: str) -> Path:
     plt = pyplot()
+    from matplotlib.collections import PatchCollection
     from matplotlib.patches import Rectangle
 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    for box in result.boxes:
-        ax.add_patch(
-            Rectangle(
-                (box.q_min, box.v_min),
-                box.q_max - box.q_min,
-                box.v_max - box.v_min,
-                facecolor="tab:blue",
-                edgecolor="white",
-                linewidth=0.3,
-                alpha=0.75,
-            )
+    # One collection, not one artist per box: thousands of boxes at the finest threshold.
+    rectangles = [
+        Rectangle((box.q_min, box.v_min), box.q_max - box.q_min, box.v_max - box.v_min)
+        for box in result.boxes
+    ]
+    ax.add_collection(
+        PatchCollection(
+            rectangles, facecolor="tab:blue", edgecolor="white", linewidth=0.3, alpha=0.75
         )
+    )
     ax.plot(exact.q, exact.v_upper, "k", lw=1.6, label="exact kernel boundary")
     ax.set_xlim(params.q_min, params.q_max)
     ax.set_ylim(params.v_min, params.v_max * 1.05)
