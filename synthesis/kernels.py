@@ -25,7 +25,7 @@ import functools
 import heapq
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from mpmath import iv
@@ -678,6 +678,8 @@ class CertifiedInvariantSet:
     authority_edges: list[np.ndarray] | None = None
     down_cells: list[np.ndarray] | None = None
     up_cells: list[np.ndarray] | None = None
+    # The chapter-2 limits braking with each (down, up) authority met so far (few: one per cell).
+    _braking: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.accel_down is None:
@@ -710,6 +712,19 @@ class CertifiedInvariantSet:
             down[..., i] = self.down_cells[i][cell]
             up[..., i] = self.up_cells[i][cell]
         return down, up
+
+    def braking_limits(self, down, up) -> tuple[JointLimits, JointLimits]:
+        """Chapter 2's limits braking with ``down`` towards ``q_max``, and the mirrored ones
+        braking with ``up`` towards ``q_min`` (authorities of shape ``(n,)``); validated once per
+        authority, since a control tick asks for them every time."""
+        key = (np.asarray(down, dtype=float).tobytes(), np.asarray(up, dtype=float).tobytes())
+        if key not in self._braking:
+            lim = self.limits
+            self._braking[key] = (
+                JointLimits(lim.q_min, lim.q_max, lim.v_max, down),
+                JointLimits(lim.q_min, lim.q_max, lim.v_max, up).mirrored(),
+            )
+        return self._braking[key]
 
     def velocity_range(self, q) -> tuple[np.ndarray, np.ndarray]:
         """The set's ``[v_low(q), v_high(q)]`` per joint (``q`` of shape ``(..., n)``): chapter 2's
@@ -766,10 +781,9 @@ def torque_aware_bounds(certified: CertifiedInvariantSet, q, v) -> tuple[np.ndar
 
 def _bounds_with_authority(c: CertifiedInvariantSet, q, v, down, up):
     lim = c.limits
-    towards_max = JointLimits(lim.q_min, lim.q_max, lim.v_max, down)
-    towards_min = JointLimits(lim.q_min, lim.q_max, lim.v_max, up)
+    towards_max, towards_min = c.braking_limits(down, up)
     upper = upper_bound_terms(q, v, towards_max, c.dt, c.w_max)
-    lower = upper_bound_terms(-q, -v, towards_min.mirrored(), c.dt, c.w_max)
+    lower = upper_bound_terms(-q, -v, towards_min, c.dt, c.w_max)
     ub = np.minimum(np.minimum(upper.position, upper.velocity), np.minimum(upper.viability, up))
     lb = np.maximum(
         np.maximum(-lower.position, -lower.velocity), np.maximum(-lower.viability, -down)
