@@ -25,6 +25,7 @@ All parameters come from :class:`DemoConfig`, which nests each study's params (e
 from __future__ import annotations
 
 import dataclasses
+import gc
 import sys
 import time
 import traceback
@@ -218,6 +219,9 @@ def run_demo(
         section.text = (section.text + f"\n\nstage time: {outcome.seconds:.1f} s").strip()
         sections.append(section)
         outcomes.append(outcome)
+        # A stage's diagrams, plants and figures hold reference cycles: free them before the
+        # next stage builds its own, so the stages' peaks do not stack up.
+        gc.collect()
     total = time.perf_counter() - start
     summary = Section(
         "Stages",
