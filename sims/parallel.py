@@ -11,10 +11,11 @@ an own client closed) and raises :class:`TasksInterrupted` with the finished res
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+
+from robust_dexterity.synthesis.cores import available_cores
 
 DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
 
@@ -29,10 +30,7 @@ class TasksInterrupted(KeyboardInterrupt):
 
 def default_workers() -> int:
     """One worker per core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+    return available_cores()
 
 
 def check_workers(workers) -> int:

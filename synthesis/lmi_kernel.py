@@ -19,11 +19,11 @@ eigenvalue, never correctness, and a passed one is checked again by the certific
 from __future__ import annotations
 
 import math
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
+from robust_dexterity.synthesis.cores import available_cores
 
 # Below this many scenarios one thread screens them all (a thread's start costs more).
 SCENARIOS_PER_THREAD = 50_000
@@ -150,9 +150,7 @@ def screen(A, B, P, Y, decay_shift, s, sin_theta, cos_theta, R, l_inv, schur, r,
     fail = np.empty((N, 3), dtype=bool)
     proxy = np.empty((N, 3))
     if threads is None:
-        affinity = getattr(os, "sched_getaffinity", None)  # Linux; elsewhere every core
-        cores = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
-        threads = min(cores, N // SCENARIOS_PER_THREAD)
+        threads = min(available_cores(), N // SCENARIOS_PER_THREAD)
     threads = max(1, min(int(threads), N))
     bounds = np.linspace(0, N, threads + 1).astype(np.int64)
 
