@@ -40,7 +40,6 @@ from robust_dexterity.synthesis.dregion import (
 @dataclass
 class ConstraintGenerationResult:
     solution: LMISolution
-    working_set: np.ndarray  # scenario indices in the final SDP
     support: np.ndarray  # verified support scenarios (removal lowers the optimum)
     support_gammas: np.ndarray  # the optimum without each support scenario
     certificate: float  # max over all N scenarios and LMIs of lambda_max(M) - (gamma - margin)
@@ -58,6 +57,11 @@ class ConstraintGenerationResult:
     working_lmis: np.ndarray = field(default_factory=lambda: np.empty((0, 2), dtype=np.int64))
     support_extra_sdps: int = 0  # SDPs beyond the first one per removal
     support_time: float = 0.0
+
+    @property
+    def working_set(self) -> np.ndarray:
+        """The scenarios holding an LMI of the final SDP (sorted)."""
+        return np.unique(self.working_lmis[:, 0])
 
 
 class _Screen:
@@ -464,7 +468,6 @@ def solve_constraint_generation(
                 support_gammas.append(bound)
     return ConstraintGenerationResult(
         solution=sol,
-        working_set=np.flatnonzero(working.any(axis=1)),
         working_lmis=np.argwhere(working),
         support=np.array(support, dtype=np.int64),
         support_gammas=np.array(support_gammas),
