@@ -146,6 +146,15 @@ def run_stage(kind: str, n: int, support: bool = False) -> dict:
         return pool.submit(_stage, kind, n, support).result()
 
 
+def _support_note(res: dict) -> str:
+    """The support verification of a stage's result, for its echoed line ("" if not run)."""
+    if res["support_time_s"] is None:
+        return ""
+    extra = res.get("support_extra_sdps")
+    sdps = "" if extra is None else f", {extra} SDPs beyond one per removal"
+    return f"; support verification {res['support_time_s']:.1f} s ({res['support']} support scenarios{sdps})"
+
+
 def run(
     compare_sizes=COMPARE_SIZES,
     cg_sizes=CG_SIZES,
@@ -177,11 +186,7 @@ def run(
     for n in cg_sizes:
         res = run_stage("cg", n, support=n <= support_up_to)
         full.append(res)
-        extra = (
-            f", support verification {res['support_time_s']:.1f} s ({res['support']} scenarios)"
-            if res["support_time_s"] is not None
-            else ""
-        )
+        extra = _support_note(res)
         echo(
             f"N={n}: constraint generation "
             f"{res['time_s']:.1f} s in {res['rounds']} rounds ({res['full_passes']} full passes, "
@@ -200,12 +205,7 @@ def run(
     for n in hand_end_to_end:
         res = run_stage("hand", n, support=n <= support_up_to)
         hand.append(res)
-        extra = (
-            f"; support verification {res['support_time_s']:.1f} s ({res['support']} support "
-            f"scenarios, {res['support_extra_sdps']} SDPs beyond one per removal)"
-            if res["support_time_s"] is not None
-            else ""
-        )
+        extra = _support_note(res)
         echo(
             f"hand C^Xi_feas end to end, N={n}: {res['time_s']:.1f} s (sampling "
             f"{res['sampling_s']:.1f} s, solve + certificate {res['solve_s']:.1f} s of which "
