@@ -15,7 +15,7 @@ import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from robust_dexterity.synthesis.cores import available_cores
+from robust_dexterity.synthesis.cores import available_cores, ignore_sigint, stop_pool
 
 DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
 
@@ -67,12 +67,6 @@ def interrupt_once():
             signal.signal(signal.SIGINT, previous)
 
 
-def _ignore_sigint() -> None:
-    """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent
-    reacts; a worker interrupted mid-task would break the pool and leave the parent waiting."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 @contextlib.contextmanager
 def _sigint_ignored():
     """No second Ctrl-C while the workers are being stopped (only possible in the main thread)."""
@@ -85,22 +79,6 @@ def _sigint_ignored():
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
-
-
-def _stop_pool(pool: ProcessPoolExecutor, futures) -> None:
-    """Cancels the queued tasks and terminates the workers now (a task in progress is lost)."""
-    for future in futures:
-        future.cancel()
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # stdlib: pid -> Process
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=1.0)
-        if process.is_alive():
-            process.kill()
-            process.join(timeout=1.0)
 
 
 def dask_client(scheduler: str):
@@ -172,7 +150,7 @@ def run_tasks(
 
 
 def _run_pool(function, tasks, workers, done) -> None:
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
     futures: dict = {}
     try:
         futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
@@ -180,7 +158,7 @@ def _run_pool(function, tasks, workers, done) -> None:
             done(futures[future], future.result())
     except BaseException:
         with _sigint_ignored():
-            _stop_pool(pool, futures)
+            stop_pool(pool, futures)
         raise
     pool.shutdown(wait=True)
 

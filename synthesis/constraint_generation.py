@@ -18,12 +18,14 @@ support when the optimum without it is lower.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from robust_dexterity.synthesis.cores import ignore_sigint, stop_pool
 from robust_dexterity.synthesis.dregion import (
     DEFAULT_CHUNK,
     REGION_LMIS,
@@ -170,6 +172,208 @@ def _removal_bound(
     if t <= 0:
         return None
     return sol.gamma + t * (relaxed.gamma - sol.gamma)
+
+
+@dataclass
+class _RemovalSearch:
+    """What every removal of the support search starts from: the screen at z* (restored after
+    each removal, so removals are independent of each other and of their order)."""
+
+    screen: _Screen
+    sol: LMISolution
+    v_final: np.ndarray  # exact violations at z* on all N
+    working: np.ndarray  # (N, 3) the final SDP's pairs
+    near: np.ndarray  # flat indices of the near-active pairs outside it
+    threshold: float  # gamma below this without i: i is of support
+    tol_abs: float
+    common: dict  # _generate's settings
+
+    def run(self, i: int) -> tuple[float, float, int, int]:
+        """(an upper bound on the optimum without i, or that optimum; solver time; SDPs beyond the
+        first; scenario evaluations). The bound is below ``threshold`` iff i is of support."""
+        screen, sol, threshold = self.screen, self.sol, self.threshold
+        reduced = self.working.copy()
+        reduced.ravel()[self.near] = True
+        reduced[i] = False
+        pool = np.ones(reduced.shape[0], dtype=bool)
+        pool[i] = False
+        saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs), screen.evaluations)
+        proof: list[float] = []
+
+        def settled(relaxed: LMISolution) -> bool:
+            # Stop as soon as "is the optimum without i below threshold" is answered: a
+            # relaxation at or above it says no; a feasible point on the segment below it yes.
+            if relaxed.gamma >= threshold:
+                return True
+            b = _removal_bound(screen, sol, self.v_final, relaxed, i, self.tol_abs)
+            if b is not None and b < threshold:
+                proof.append(b)
+                return True
+            return False
+
+        try:
+            without, _, solve_time, rounds = _generate(
+                screen,
+                pool,
+                reduced,
+                require_region=False,
+                history=None,
+                progress=None,
+                stop=settled,
+                **self.common,
+            )
+            evaluations = screen.evaluations - saved[3]
+        finally:
+            screen.v_ref, screen.ref_id, screen.refs, screen.evaluations = saved
+        return (proof[0] if proof else without.gamma), solve_time, rounds - 1, evaluations
+
+
+# A worker process's removal search: (the folder it was read from, the search), read by its tasks.
+_worker_search: tuple[str, _RemovalSearch] | None = None
+
+
+def _warm_up_removal_worker() -> None:
+    """A worker's first task: load what every removal needs (the compiled screen from Numba's
+    cache, the SDP solver) before the search begins."""
+    A, B = np.zeros((1, 6, 6)), np.zeros((1, 6, 3))
+    lmi_violations(A, B, np.eye(6), np.zeros((3, 6)), 1.0, ProgramSpec().region, floor=1.0)
+
+
+def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
+    """One removal in a worker, the search read from ``folder`` on the first call: the scenarios
+    memory-mapped (the page cache holds one copy for every process), the rest unpickled."""
+    import pickle
+
+    global _worker_search
+    if _worker_search is None or _worker_search[0] != folder:
+        A = np.asarray(np.load(f"{folder}/A.npy", mmap_mode="r"))
+        B = np.asarray(np.load(f"{folder}/B.npy", mmap_mode="r"))
+        with open(f"{folder}/search.pickle", "rb") as file:
+            search = pickle.load(file)
+        screen = _Screen(A, B, search.screen.spec, search.screen.chunk)
+        screen.v_ref, screen.ref_id, screen.refs = (
+            search.screen.v_ref,
+            search.screen.ref_id,
+            search.screen.refs,
+        )
+        search.screen = screen
+        _worker_search = (folder, search)
+    return _worker_search[1].run(i)
+
+
+class _RemovalWorkers:
+    """Worker processes for the support search's removals, started with the program so that their
+    start (a fresh interpreter importing numpy, Drake and the compiled screen: about 2 s) overlaps
+    constraint generation. They get the search through files when it begins: as task arguments
+    the caller would block writing them into a pipe until the worker reads them."""
+
+    # The caller computes a worker's removal itself while no worker has started (unless False).
+    REMOVE_WHILE_STARTING = True
+
+    def __init__(self, count: int):
+        import concurrent.futures
+        import multiprocessing
+        import tempfile
+        import threading
+
+        self.count = count
+        self.started = threading.Event()  # a worker has finished its warm-up
+        self.folder = tempfile.TemporaryDirectory()
+        self.pool = concurrent.futures.ProcessPoolExecutor(
+            count,
+            mp_context=multiprocessing.get_context("spawn"),  # a fork could copy a held lock
+            initializer=ignore_sigint,
+        )
+        self.futures = [self.pool.submit(_warm_up_removal_worker) for _ in range(count)]
+        for future in self.futures:
+            future.add_done_callback(self._on_done)
+
+    def _on_done(self, future) -> None:
+        if not future.cancelled() and future.exception() is None:
+            self.started.set()
+
+    def submit(self, i: int):
+        future = self.pool.submit(_worker_removal, self.folder.name, i)
+        self.futures.append(future)
+        return future
+
+    def close(self) -> None:
+        stop_pool(self.pool, self.futures)  # a worker still starting is not waited for
+        self.folder.cleanup()
+
+
+def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWorkers | None):
+    """(i, search.run(i)) for every candidate, in the candidates' order: in this process alone, or
+    with the workers taking candidates from the back while this one takes them from the front
+    (each worker is handed its next candidate as soon as it answers). While no worker has started,
+    this process also computes the candidates held by the workers (their copies are ignored), so
+    a slow start costs nothing. The answers do not depend on who computes them."""
+    if workers is None or len(candidates) < 2:
+        for i in candidates:
+            yield i, search.run(i)
+        return
+    import collections
+    import concurrent.futures
+    import pickle
+    import threading
+
+    screen = search.screen
+    folder = workers.folder.name
+    np.save(f"{folder}/A.npy", screen.A)
+    np.save(f"{folder}/B.npy", screen.B)
+    light = _Screen.__new__(_Screen)  # the screen's state without the scenarios
+    light.spec, light.chunk = screen.spec, screen.chunk
+    light.v_ref, light.ref_id, light.refs = screen.v_ref, screen.ref_id, screen.refs
+    with open(f"{folder}/search.pickle", "wb") as file:
+        pickle.dump(dataclasses.replace(search, screen=light), file)
+
+    results: dict[int, tuple[float, float, int, int]] = {}
+    todo = collections.deque(candidates)
+    at_workers: dict[int, concurrent.futures.Future] = {}  # handed out, not answered
+    answered: dict[int, concurrent.futures.Future] = {}
+    lock = threading.Lock()  # todo, at_workers, answered: this thread's and the pool's callbacks
+
+    def feed() -> None:
+        # Hand a worker the last candidate, unless it is the only one left (this process's).
+        with lock:
+            if len(todo) < 2 or len(at_workers) >= workers.count:
+                return
+            i = todo.pop()
+            future = at_workers[i] = workers.submit(i)
+        future.add_done_callback(lambda future, i=i: on_answer(i, future))
+
+    def on_answer(i: int, future) -> None:
+        with lock:
+            if at_workers.get(i) is future:
+                del at_workers[i]
+                answered[i] = future
+        feed()
+
+    for _ in range(workers.count):
+        feed()
+    while True:
+        with lock:
+            i = todo.popleft() if todo else None
+        if i is not None:
+            results[i] = search.run(i)
+            continue
+        with lock:
+            held = dict(at_workers)
+        if not held:
+            break
+        if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
+            i = next(iter(held))
+            with lock:
+                at_workers.pop(i, None)
+            results[i] = search.run(i)
+        else:
+            concurrent.futures.wait(
+                list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
+            )
+    for i, future in answered.items():
+        results.setdefault(i, future.result())
+    for i in candidates:
+        yield i, results[i]
 
 
 # Near-active (scenario, LMI) pairs added to each removal's first SDP in the support search.
@@ -327,6 +531,7 @@ def solve_constraint_generation(
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[dict], None] | None = None,
     presolve: int | None = None,
+    workers: int = 1,
 ) -> ConstraintGenerationResult:
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
@@ -341,7 +546,9 @@ def solve_constraint_generation(
     ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
     first runs on ``presolve`` random scenarios, whose working set then starts the run over all N
     (measured at 10^6 with 50 000: 7 rounds over all N instead of 8, a small gain, because the
-    subsample's optimum is far from the full one). Raises RegionInfeasibleError when gamma* >= 0.
+    subsample's optimum is far from the full one). ``workers`` > 1: the support search's removals
+    (independent of each other) run in this process and ``workers - 1`` worker processes; the
+    same support, bit for bit. Raises RegionInfeasibleError when gamma* >= 0.
     """
     t_start = time.perf_counter()
     spec = ProgramSpec() if spec is None else spec
@@ -356,130 +563,119 @@ def solve_constraint_generation(
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
         raise ValueError(f"add_per_round must be >= 1, got {add_per_round}")
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise ValueError(f"workers={workers!r} must be a positive integer")
     reason = spec.infeasible_by_construction()
     if reason is not None:
         raise RegionInfeasibleError(reason)
-    working = np.zeros((N, len(REGION_LMIS)), dtype=bool)
-    working[rng.choice(N, size=n0, replace=False)] = True  # the first scenarios with all LMIs
-    screen = _Screen(A, B, spec, chunk)
-    history: list[dict] = []
-    everyone = np.ones(N, dtype=bool)
-    common = dict(
-        solver=solver,
-        tol=tol_abs,
-        add_per_round=add_per_round,
-        max_rounds=max_rounds,
-        full_fraction=full_fraction,
-        drop_inactive=drop_inactive,
-    )
-    solve_time, rounds = 0.0, 0
-    if presolve is not None and N > 4 * presolve:
-        sub = np.zeros(N, dtype=bool)
-        sub[rng.choice(N, size=presolve, replace=False)] = True
-        sub[working.any(axis=1)] = True
-        _, working, more_time, more_rounds = _generate(
-            screen, sub, working, require_region=False, history=history, progress=progress, **common
+    # The support search's workers start now, so their start overlaps the generation.
+    removal_workers = _RemovalWorkers(workers - 1) if find_support and workers > 1 else None
+    try:
+        working = np.zeros((N, len(REGION_LMIS)), dtype=bool)
+        working[rng.choice(N, size=n0, replace=False)] = True  # the first scenarios with all LMIs
+        screen = _Screen(A, B, spec, chunk)
+        history: list[dict] = []
+        everyone = np.ones(N, dtype=bool)
+        common = dict(
+            solver=solver,
+            tol=tol_abs,
+            add_per_round=add_per_round,
+            max_rounds=max_rounds,
+            full_fraction=full_fraction,
+            drop_inactive=drop_inactive,
         )
-        solve_time += more_time
-        rounds += more_rounds
-    # Generate on the screen's bounds, then certify with one exact pass over all N at the final
-    # point (the screen is only a bound); resume generation if that pass finds a violation.
-    while True:
-        sol, working, more_time, more_rounds = _generate(
-            screen,
-            everyone,
-            working,
-            require_region=False,
-            history=history,
-            progress=progress,
-            **common,
-        )
-        solve_time += more_time
-        rounds += more_rounds
-        if screen.complete is not None and screen.complete[0] is sol:
-            v = screen.complete[1]  # the last round's pass was complete and exact
-        else:
-            v = screen.exact(None, sol)
-            screen.record(None, sol, v)
-        if v.max() <= tol_abs:
-            break
-    if sol.gamma >= 0:
-        # Re-solve on the working set with the diagnosis switched on, which names the region.
-        w = np.flatnonzero(working.any(axis=1))
-        solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
-        raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
-    v_final = v
-    certificate = float(v_final.max())
-    per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
-
-    support, support_gammas = [], []
-    main_solve_time, main_passes = solve_time, screen.full_passes
-    extra_sdps = 0
-    t_support = time.perf_counter()
-    if find_support:
-        w = np.flatnonzero(working.any(axis=1))
-        active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
-        threshold = sol.gamma - support_rtol * abs(sol.gamma)
-        # The pairs nearest to active at z* outside the working set: the likely new blockers once a
-        # support scenario is removed. With them in the first SDP, the segment bound below usually
-        # settles the question at once.
-        outside = np.where(working, -np.inf, v_final).ravel()
-        if outside.size > NEAR_ACTIVE_LMIS:
-            near = np.argpartition(-outside, NEAR_ACTIVE_LMIS)[:NEAR_ACTIVE_LMIS]
-        else:
-            near = np.arange(outside.size)
-        near = near[np.isfinite(outside[near])]
-        for i in active.tolist():
-            reduced = working.copy()
-            reduced.ravel()[near] = True
-            reduced[i] = False
-            pool = everyone.copy()
-            pool[i] = False
-            saved = (screen.v_ref.copy(), screen.ref_id.copy(), list(screen.refs))
-            proof: list[float] = []
-
-            def settled(relaxed: LMISolution, i=i, proof=proof) -> bool:
-                # Stop as soon as "is the optimum without i below threshold" is answered: a
-                # relaxation at or above it says no; a feasible point on the segment below it yes.
-                if relaxed.gamma >= threshold:
-                    return True
-                b = _removal_bound(screen, sol, v_final, relaxed, i, tol_abs)
-                if b is not None and b < threshold:
-                    proof.append(b)
-                    return True
-                return False
-
-            without, _, more_time, more_rounds = _generate(
+        solve_time, rounds = 0.0, 0
+        if presolve is not None and N > 4 * presolve:
+            sub = np.zeros(N, dtype=bool)
+            sub[rng.choice(N, size=presolve, replace=False)] = True
+            sub[working.any(axis=1)] = True
+            _, working, more_time, more_rounds = _generate(
                 screen,
-                pool,
-                reduced,
+                sub,
+                working,
                 require_region=False,
-                history=None,
-                progress=None,
-                stop=settled,
+                history=history,
+                progress=progress,
                 **common,
             )
-            screen.v_ref, screen.ref_id, screen.refs = saved
             solve_time += more_time
-            extra_sdps += more_rounds - 1
-            bound = proof[0] if proof else without.gamma
-            if bound < threshold:
-                support.append(i)
-                support_gammas.append(bound)
-    return ConstraintGenerationResult(
-        solution=sol,
-        working_lmis=np.argwhere(working),
-        support=np.array(support, dtype=np.int64),
-        support_gammas=np.array(support_gammas),
-        certificate=certificate,
-        max_lmi_eigenvalues=per_lmi,
-        n_scenarios=N,
-        rounds=rounds,
-        full_passes=main_passes,
-        evaluations=screen.evaluations,
-        solve_time=main_solve_time,
-        total_time=time.perf_counter() - t_start,
-        history=history,
-        support_extra_sdps=extra_sdps,
-        support_time=time.perf_counter() - t_support,
-    )
+            rounds += more_rounds
+        # Generate on the screen's bounds, then certify with one exact pass over all N at the final
+        # point (the screen is only a bound); resume generation if that pass finds a violation.
+        while True:
+            sol, working, more_time, more_rounds = _generate(
+                screen,
+                everyone,
+                working,
+                require_region=False,
+                history=history,
+                progress=progress,
+                **common,
+            )
+            solve_time += more_time
+            rounds += more_rounds
+            if screen.complete is not None and screen.complete[0] is sol:
+                v = screen.complete[1]  # the last round's pass was complete and exact
+            else:
+                v = screen.exact(None, sol)
+                screen.record(None, sol, v)
+            if v.max() <= tol_abs:
+                break
+        if sol.gamma >= 0:
+            # Re-solve on the working set with the diagnosis switched on, which names the region.
+            w = np.flatnonzero(working.any(axis=1))
+            solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
+            raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
+        v_final = v
+        certificate = float(v_final.max())
+        per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
+
+        support, support_gammas = [], []
+        main_solve_time, main_passes = solve_time, screen.full_passes
+        extra_sdps = 0
+        t_support = time.perf_counter()
+        if find_support:
+            w = np.flatnonzero(working.any(axis=1))
+            active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
+            threshold = sol.gamma - support_rtol * abs(sol.gamma)
+            # The pairs nearest to active at z* outside the working set: the likely new blockers once a
+            # support scenario is removed. With them in the first SDP, the segment bound below usually
+            # settles the question at once.
+            outside = np.where(working, -np.inf, v_final).ravel()
+            if outside.size > NEAR_ACTIVE_LMIS:
+                near = np.argpartition(-outside, NEAR_ACTIVE_LMIS)[:NEAR_ACTIVE_LMIS]
+            else:
+                near = np.arange(outside.size)
+            near = near[np.isfinite(outside[near])]
+            removal = _RemovalSearch(
+                screen, sol, v_final, working, near, threshold, tol_abs, common
+            )
+            for i, (bound, more_time, extra, evaluations) in _removals(
+                removal, active.tolist(), removal_workers
+            ):
+                solve_time += more_time
+                extra_sdps += extra
+                screen.evaluations += evaluations
+                if bound < threshold:
+                    support.append(i)
+                    support_gammas.append(bound)
+        return ConstraintGenerationResult(
+            solution=sol,
+            working_lmis=np.argwhere(working),
+            support=np.array(support, dtype=np.int64),
+            support_gammas=np.array(support_gammas),
+            certificate=certificate,
+            max_lmi_eigenvalues=per_lmi,
+            n_scenarios=N,
+            rounds=rounds,
+            full_passes=main_passes,
+            evaluations=screen.evaluations,
+            solve_time=main_solve_time,
+            total_time=time.perf_counter() - t_start,
+            history=history,
+            support_extra_sdps=extra_sdps,
+            support_time=time.perf_counter() - t_support,
+        )
+    finally:
+        if removal_workers is not None:
+            removal_workers.close()

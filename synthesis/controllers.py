@@ -221,7 +221,8 @@ def synthesize(
     workers: int = 1,
 ) -> ControllerGains:
     """Solves one controller's scenario program exactly, verifies it, and returns gains + metadata.
-    ``workers``: processes for sampling Xi (the same scenarios, so the same gains, for any)."""
+    ``workers``: processes for sampling Xi and for the support search (the same scenarios and
+    support, so the same gains and guarantee, for any)."""
     check_controller_name(name)
     fingerprint = model_fingerprint(config.design_model) if fingerprint is None else fingerprint
     need = required_samples(name, config)
@@ -248,6 +249,7 @@ def synthesize(
         seed=config.seed,
         progress=progress,
         find_support=find_support,
+        workers=workers,
     )
     check = verify_solution(A_hat, B_hat, result.solution, spec)
     k = int(result.support.size)

@@ -1,8 +1,11 @@
-"""How many cores this process may use (the parallel screen here, process pools in ``sims``)."""
+"""Cores and worker processes: how many cores this process may use (the parallel screen, the
+process pools of sampling, the support search and ``sims``), and the two things every pool here
+does with its workers (they ignore Ctrl-C; they are stopped at once when no longer needed)."""
 
 from __future__ import annotations
 
 import os
+import signal
 
 
 def available_cores() -> int:
@@ -11,3 +14,26 @@ def available_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def ignore_sigint() -> None:
+    """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent
+    reacts; a worker interrupted mid-task would break the pool and leave the parent waiting."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def stop_pool(pool, futures) -> None:
+    """Cancels the queued tasks of a ``ProcessPoolExecutor`` and terminates its workers now (a
+    task in progress is lost)."""
+    for future in futures:
+        future.cancel()
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # stdlib: pid -> Process
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=1.0)
+        if process.is_alive():
+            process.kill()
+            process.join(timeout=1.0)

@@ -81,7 +81,7 @@ def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
     A, B = shell.balanced(batch.A, batch.B, in_place=True)  # as synthesize does
     spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
     res = solve_constraint_generation(
-        A, B, spec, solver=config.solver, seed=config.seed, find_support=support
+        A, B, spec, solver=config.solver, seed=config.seed, find_support=support, workers=workers
     )
     t2 = time.perf_counter() - res.support_time
     return {

@@ -80,7 +80,8 @@ def register(parser) -> None:
         "--workers",
         "workers",
         type=int,
-        help="processes for sampling Xi (1); the same scenarios and gains for any number",
+        help="processes for sampling Xi and for the support search (1); the same scenarios, "
+        "support and gains for any number",
     )
     parser.add_argument("--force", action="store_true", help="re-synthesize even if gains match")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

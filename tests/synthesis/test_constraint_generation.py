@@ -83,6 +83,27 @@ def test_support_scenarios_are_verified_by_removal(batch, cg60):
     assert without.gamma == pytest.approx(gamma, rel=1e-5)
 
 
+def test_removals_in_worker_processes_give_the_same_support(batch, monkeypatch):
+    # The removals are independent, so a worker process's answers are this process's; with the
+    # caller kept off the workers' candidates, the workers must have answered some of them.
+    import robust_dexterity.synthesis.constraint_generation as cg
+
+    A, B = batch[0][:60], batch[1][:60]
+    here = []
+    run = cg._RemovalSearch.run
+    monkeypatch.setattr(cg._RemovalWorkers, "REMOVE_WHILE_STARTING", False)
+    monkeypatch.setattr(cg._RemovalSearch, "run", lambda self, i: here.append(i) or run(self, i))
+    alone = solve_constraint_generation(A, B, ProgramSpec(), n_initial=10)
+    removals, here[:] = len(here), []
+    pooled = solve_constraint_generation(A, B, ProgramSpec(), n_initial=10, workers=2)
+    assert alone.support.size >= 2
+    np.testing.assert_array_equal(pooled.support, alone.support)
+    np.testing.assert_array_equal(pooled.support_gammas, alone.support_gammas)
+    assert pooled.support_extra_sdps == alone.support_extra_sdps
+    assert pooled.evaluations == alone.evaluations
+    assert 1 <= len(here) < removals  # the worker answered the others
+
+
 def test_infeasible_region_is_reported_by_name():
     A, B = spring_damper_batch(20, seed=2)
     A[:, 0, :] = 0.0
@@ -96,6 +117,8 @@ def test_bad_arguments():
     A, B = spring_damper_batch(5)
     with pytest.raises(ValueError, match="add_per_round"):
         solve_constraint_generation(A, B, add_per_round=0)
+    with pytest.raises(ValueError, match="workers=0 must be a positive integer"):
+        solve_constraint_generation(A, B, workers=0)
 
 
 @pytest.mark.slow
