@@ -35,10 +35,12 @@ from robust_dexterity.models.pendulums import add_simple_pendulum
 from robust_dexterity.synthesis.intervals import (
     Interval,
     PlantIntervalDynamics,
+    ScalarInterval,
     inner_acceleration_bounds_1dof,
     inner_acceleration_scale,
     inverse_mass_bound,
     mp_interval,
+    scalar_inner_acceleration_bounds_1dof,
 )
 from robust_dexterity.synthesis.viability import (
     KERNEL_TOLERANCE,
@@ -297,6 +299,16 @@ def _largest_box(qa, qb, va, vb, target_v, decel, printed_curve=False):
     return q_star, v_star
 
 
+def _braking_bound(dynamics, qa: float, qb: float, va: float, vb: float) -> float:
+    """The lower acceleration bound of Alg. 5 on one region (the negated certified braking).
+    Bravo's regions come one at a time from a priority queue, so they take the scalar interval
+    path: a 0-d numpy interval would spend far more on dispatch than on arithmetic."""
+    low, _ = scalar_inner_acceleration_bounds_1dof(
+        dynamics, ScalarInterval(qa, qb), ScalarInterval(va, vb)
+    )
+    return low
+
+
 def _extended_target(boxes_by_left_edge, qa, qb, va, dynamics, chain_limit):
     """Alg. 9 (ModifyL1Area), generalized: an Area 1 region ``[qa, qb] x [va, ...]`` sits on a
     box whose top is ``va``; the boxes right of ``qb`` (Area 2's, analyzed first) are viable
@@ -321,10 +333,11 @@ def _extended_target(boxes_by_left_edge, qa, qb, va, dynamics, chain_limit):
         return qb, va, va
     ends = np.array(edges)
     bases = np.array(levels)
-    low, _ = inner_acceleration_bounds_1dof(
-        dynamics,
-        Interval(np.full((1, ends.size), qa), ends[None, :]),
-        Interval(bases[None, :], bases[None, :]),
+    low = np.array(
+        [
+            _braking_bound(dynamics, qa, end, level, level)
+            for end, level in zip(edges, levels, strict=True)
+        ]
     )
     scores = bases**2 + 2.0 * (-low) * (ends - qa)
     best = int(np.argmax(scores))
@@ -402,10 +415,7 @@ def extended_bravo(
             )
         if extend_targets and parent_box is not None:
             qb, va, target_v = _extended_target(by_left_edge, qa, qb, va, dynamics, chain_limit)
-        low, _ = inner_acceleration_bounds_1dof(
-            dynamics, Interval([[qa]], [[qb]]), Interval([[va]], [[vb]])
-        )
-        decel = -float(low[0])
+        decel = -_braking_bound(dynamics, qa, qb, va, vb)
         if decel <= 0.0:
             discarded += 1
             continue
