@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
+from robust_dexterity.synthesis.cores import ignore_sigint, stop_pool
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
@@ -39,7 +40,6 @@ from robust_dexterity.synthesis.hand_dynamics import (
     implemented_law_forces,
     inverse_kinematics,
     linearize,
-    linearize_implemented,
 )
 
 # Paper Sec. IV-B: joint operating box (rad) and object height range (m).
@@ -127,7 +127,9 @@ def _batch(kind, x_o, delta, f_n, rate, seed, geometry, design_model, lean=False
         tau = equilibrium_torques(x_o, delta, f_n, geometry)
         a, b, v = linearize(OperatingPoints(x_o, tau, delta), geometry)
     else:
-        a, b, v, u_star = linearize_implemented(x_o, delta, f_n, geometry)
+        from robust_dexterity.synthesis import hand_dynamics_kernel  # Numba, compiled once
+
+        a, b, v, u_star = hand_dynamics_kernel.linearize_implemented(x_o, delta, f_n, geometry)
         if lean:
             return ScenarioBatch(
                 kind, a, b, None, None, None, None, None, None, rate, seed, design_model
@@ -185,9 +187,10 @@ def _propose(seed: int, chunk: int, geometry, normal_force_range=NORMAL_FORCE_RA
     x_o = rng.uniform(POSE_BOX[0], POSE_BOX[1], size=(CHUNK, 3))
     delta = rng.uniform(*DELTA_RANGE, size=CHUNK)
     f_n = rng.uniform(*normal_force_range, size=CHUNK)
-    with np.errstate(invalid="ignore"):
-        q = inverse_kinematics(x_o, delta, geometry, check=False)
-    return x_o, delta, f_n, in_joint_box(q)
+    # in_joint_box(inverse_kinematics(x_o, delta, geometry, check=False)), compiled: bit for bit.
+    from robust_dexterity.synthesis.hand_dynamics_kernel import proposals_in_joint_box
+
+    return x_o, delta, f_n, proposals_in_joint_box(x_o, delta, Q_BOX, geometry)
 
 
 def _accepted_chunk(seed, chunk, geometry, f_n_range, design_model, lean, names, limit=None):
@@ -205,17 +208,14 @@ def _accepted_chunk(seed, chunk, geometry, f_n_range, design_model, lean, names,
     return {name: getattr(part, name) for name in names}, int(take.size), used
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C reaches the whole process group; only the caller reacts."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 # The calling process works ahead of a busy worker by at most this many chunks (held in memory),
 # and computes the workers' first chunks itself while they start (unless False).
 MAX_CHUNKS_AHEAD = 128
 COMPUTE_WHILE_WORKERS_START = True
+# A worker process starts only for at least this many scenarios per process: its start (a fresh
+# interpreter importing numpy, Drake and the compiled kernels, about 1 s of a core) is longer
+# than computing fewer (about 2.5 us per scenario).
+SCENARIOS_PER_WORKER = 200_000
 
 
 def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers):
@@ -232,7 +232,7 @@ def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers
     rest = (geometry, f_n_range, design_model, lean, names)
     context = multiprocessing.get_context("spawn")  # a fork could copy a held lock of Drake's
     pool = concurrent.futures.ProcessPoolExecutor(
-        workers - 1, mp_context=context, initializer=_ignore_sigint
+        workers - 1, mp_context=context, initializer=ignore_sigint
     )
     queued = 2 * (workers - 1)  # chunks waiting at the workers
     claimed = 0  # chunks 0 .. claimed - 1 are handed out
@@ -269,7 +269,7 @@ def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers
                 continue
             wanted += 1
     finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+        stop_pool(pool, at_workers.values())  # a worker still starting is not waited for
 
 
 def sample_scenarios(
@@ -289,8 +289,8 @@ def sample_scenarios(
     ``normal_force``) or of Xi ("xi": see the module docstring, squeeze uniform on
     ``normal_force_range``); reproducible by ``seed`` and nested in n. Squeezes default to the
     design model's (``DEFAULT_SQUEEZE``, ``DEFAULT_SQUEEZE_RANGE``). ``lean`` keeps only A, B.
-    ``workers`` > 1: Xi's chunks are computed in that many processes, this one included (the same
-    scenarios, bit for bit)."""
+    ``workers`` > 1: Xi's chunks are computed in up to that many processes, this one included,
+    with at least ``SCENARIOS_PER_WORKER`` scenarios each (the same scenarios, bit for bit)."""
     check_design_model(design_model)
     if normal_force is None:
         normal_force = DEFAULT_SQUEEZE[design_model]
@@ -325,7 +325,8 @@ def sample_scenarios(
 
         bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
     rest = (geometry, f_n_range, design_model, lean, names)
-    pooled = _pooled_chunks(seed, *rest, int(workers)) if workers > 1 else None
+    processes = min(int(workers), max(1, n // SCENARIOS_PER_WORKER))
+    pooled = _pooled_chunks(seed, *rest, processes) if processes > 1 else None
     chunk = 0
     try:
         while accepted < n:

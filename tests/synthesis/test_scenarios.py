@@ -166,6 +166,7 @@ def test_worker_processes_give_the_same_scenarios_bit_for_bit(lean, ahead, monke
     starts, which for 22 chunks may be all of them)."""
     import robust_dexterity.synthesis.scenarios as scenarios
 
+    monkeypatch.setattr(scenarios, "SCENARIOS_PER_WORKER", 1)  # a worker even for 20 000
     if ahead is not None:
         monkeypatch.setattr(scenarios, "MAX_CHUNKS_AHEAD", ahead)
         monkeypatch.setattr(scenarios, "COMPUTE_WHILE_WORKERS_START", False)
