@@ -262,10 +262,11 @@ def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
 
 
 class _RemovalWorkers:
-    """Worker processes for the support search's removals, started with the program so that their
-    start (a fresh interpreter importing numpy, Drake and the compiled screen: about 2 s) overlaps
-    constraint generation. They get the search through files when it begins: as task arguments
-    the caller would block writing them into a pipe until the worker reads them."""
+    """Worker processes for the support search's removals, started when it begins (started with
+    the program, a fresh interpreter importing numpy, Drake and the compiled screen, about 2 s of a
+    core, slowed constraint generation down more than it saved). They get the search through files:
+    as task arguments the caller would block writing them into a pipe until the worker reads
+    them, i.e. until it has imported its modules."""
 
     # The caller computes a worker's removal itself while no worker has started (unless False).
     REMOVE_WHILE_STARTING = True
@@ -568,90 +569,81 @@ def solve_constraint_generation(
     reason = spec.infeasible_by_construction()
     if reason is not None:
         raise RegionInfeasibleError(reason)
-    # The support search's workers start now, so their start overlaps the generation.
-    removal_workers = _RemovalWorkers(workers - 1) if find_support and workers > 1 else None
-    try:
-        working = np.zeros((N, len(REGION_LMIS)), dtype=bool)
-        working[rng.choice(N, size=n0, replace=False)] = True  # the first scenarios with all LMIs
-        screen = _Screen(A, B, spec, chunk)
-        history: list[dict] = []
-        everyone = np.ones(N, dtype=bool)
-        common = dict(
-            solver=solver,
-            tol=tol_abs,
-            add_per_round=add_per_round,
-            max_rounds=max_rounds,
-            full_fraction=full_fraction,
-            drop_inactive=drop_inactive,
+    working = np.zeros((N, len(REGION_LMIS)), dtype=bool)
+    working[rng.choice(N, size=n0, replace=False)] = True  # the first scenarios with all LMIs
+    screen = _Screen(A, B, spec, chunk)
+    history: list[dict] = []
+    everyone = np.ones(N, dtype=bool)
+    common = dict(
+        solver=solver,
+        tol=tol_abs,
+        add_per_round=add_per_round,
+        max_rounds=max_rounds,
+        full_fraction=full_fraction,
+        drop_inactive=drop_inactive,
+    )
+    solve_time, rounds = 0.0, 0
+    if presolve is not None and N > 4 * presolve:
+        sub = np.zeros(N, dtype=bool)
+        sub[rng.choice(N, size=presolve, replace=False)] = True
+        sub[working.any(axis=1)] = True
+        _, working, more_time, more_rounds = _generate(
+            screen, sub, working, require_region=False, history=history, progress=progress, **common
         )
-        solve_time, rounds = 0.0, 0
-        if presolve is not None and N > 4 * presolve:
-            sub = np.zeros(N, dtype=bool)
-            sub[rng.choice(N, size=presolve, replace=False)] = True
-            sub[working.any(axis=1)] = True
-            _, working, more_time, more_rounds = _generate(
-                screen,
-                sub,
-                working,
-                require_region=False,
-                history=history,
-                progress=progress,
-                **common,
-            )
-            solve_time += more_time
-            rounds += more_rounds
-        # Generate on the screen's bounds, then certify with one exact pass over all N at the final
-        # point (the screen is only a bound); resume generation if that pass finds a violation.
-        while True:
-            sol, working, more_time, more_rounds = _generate(
-                screen,
-                everyone,
-                working,
-                require_region=False,
-                history=history,
-                progress=progress,
-                **common,
-            )
-            solve_time += more_time
-            rounds += more_rounds
-            if screen.complete is not None and screen.complete[0] is sol:
-                v = screen.complete[1]  # the last round's pass was complete and exact
-            else:
-                v = screen.exact(None, sol)
-                screen.record(None, sol, v)
-            if v.max() <= tol_abs:
-                break
-        if sol.gamma >= 0:
-            # Re-solve on the working set with the diagnosis switched on, which names the region.
-            w = np.flatnonzero(working.any(axis=1))
-            solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
-            raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
-        v_final = v
-        certificate = float(v_final.max())
-        per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
+        solve_time += more_time
+        rounds += more_rounds
+    # Generate on the screen's bounds, then certify with one exact pass over all N at the final
+    # point (the screen is only a bound); resume generation if that pass finds a violation.
+    while True:
+        sol, working, more_time, more_rounds = _generate(
+            screen,
+            everyone,
+            working,
+            require_region=False,
+            history=history,
+            progress=progress,
+            **common,
+        )
+        solve_time += more_time
+        rounds += more_rounds
+        if screen.complete is not None and screen.complete[0] is sol:
+            v = screen.complete[1]  # the last round's pass was complete and exact
+        else:
+            v = screen.exact(None, sol)
+            screen.record(None, sol, v)
+        if v.max() <= tol_abs:
+            break
+    if sol.gamma >= 0:
+        # Re-solve on the working set with the diagnosis switched on, which names the region.
+        w = np.flatnonzero(working.any(axis=1))
+        solve_region_program(A[w], B[w], spec, solver=solver, require_region=True)
+        raise RegionInfeasibleError(f"D-region infeasible: gamma* = {sol.gamma:.4g} >= 0")
+    v_final = v
+    certificate = float(v_final.max())
+    per_lmi = {name: float(v_final[:, k].max()) for k, name in enumerate(REGION_LMIS)}
 
-        support, support_gammas = [], []
-        main_solve_time, main_passes = solve_time, screen.full_passes
-        extra_sdps = 0
-        t_support = time.perf_counter()
-        if find_support:
-            w = np.flatnonzero(working.any(axis=1))
-            active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
-            threshold = sol.gamma - support_rtol * abs(sol.gamma)
-            # The pairs nearest to active at z* outside the working set: the likely new blockers once a
-            # support scenario is removed. With them in the first SDP, the segment bound below usually
-            # settles the question at once.
-            outside = np.where(working, -np.inf, v_final).ravel()
-            if outside.size > NEAR_ACTIVE_LMIS:
-                near = np.argpartition(-outside, NEAR_ACTIVE_LMIS)[:NEAR_ACTIVE_LMIS]
-            else:
-                near = np.arange(outside.size)
-            near = near[np.isfinite(outside[near])]
-            removal = _RemovalSearch(
-                screen, sol, v_final, working, near, threshold, tol_abs, common
-            )
+    support, support_gammas = [], []
+    main_solve_time, main_passes = solve_time, screen.full_passes
+    extra_sdps = 0
+    t_support = time.perf_counter()
+    if find_support:
+        w = np.flatnonzero(working.any(axis=1))
+        active = w[v_final[w].max(axis=1) >= -max(1e-5 * abs(sol.gamma), 10 * tol_abs)]
+        threshold = sol.gamma - support_rtol * abs(sol.gamma)
+        # The pairs nearest to active at z* outside the working set: the likely new blockers once a
+        # support scenario is removed. With them in the first SDP, the segment bound below usually
+        # settles the question at once.
+        outside = np.where(working, -np.inf, v_final).ravel()
+        if outside.size > NEAR_ACTIVE_LMIS:
+            near = np.argpartition(-outside, NEAR_ACTIVE_LMIS)[:NEAR_ACTIVE_LMIS]
+        else:
+            near = np.arange(outside.size)
+        near = near[np.isfinite(outside[near])]
+        removal = _RemovalSearch(screen, sol, v_final, working, near, threshold, tol_abs, common)
+        helpers = _RemovalWorkers(workers - 1) if workers > 1 and active.size > 1 else None
+        try:
             for i, (bound, more_time, extra, evaluations) in _removals(
-                removal, active.tolist(), removal_workers
+                removal, active.tolist(), helpers
             ):
                 solve_time += more_time
                 extra_sdps += extra
@@ -659,23 +651,23 @@ def solve_constraint_generation(
                 if bound < threshold:
                     support.append(i)
                     support_gammas.append(bound)
-        return ConstraintGenerationResult(
-            solution=sol,
-            working_lmis=np.argwhere(working),
-            support=np.array(support, dtype=np.int64),
-            support_gammas=np.array(support_gammas),
-            certificate=certificate,
-            max_lmi_eigenvalues=per_lmi,
-            n_scenarios=N,
-            rounds=rounds,
-            full_passes=main_passes,
-            evaluations=screen.evaluations,
-            solve_time=main_solve_time,
-            total_time=time.perf_counter() - t_start,
-            history=history,
-            support_extra_sdps=extra_sdps,
-            support_time=time.perf_counter() - t_support,
-        )
-    finally:
-        if removal_workers is not None:
-            removal_workers.close()
+        finally:
+            if helpers is not None:
+                helpers.close()
+    return ConstraintGenerationResult(
+        solution=sol,
+        working_lmis=np.argwhere(working),
+        support=np.array(support, dtype=np.int64),
+        support_gammas=np.array(support_gammas),
+        certificate=certificate,
+        max_lmi_eigenvalues=per_lmi,
+        n_scenarios=N,
+        rounds=rounds,
+        full_passes=main_passes,
+        evaluations=screen.evaluations,
+        solve_time=main_solve_time,
+        total_time=time.perf_counter() - t_start,
+        history=history,
+        support_extra_sdps=extra_sdps,
+        support_time=time.perf_counter() - t_support,
+    )
