@@ -30,7 +30,11 @@ class TorqueViabilityFilter(LeafSystem):
     ``acceleration`` (n, the clamped command), ``bounds`` (2n: lb then ub).
     """
 
-    def __init__(self, plant, certified: CertifiedInvariantSet):
+    def __init__(self, plant, certified: CertifiedInvariantSet, *, reference_bounds: bool = False):
+        """``reference_bounds`` True evaluates :func:`torque_aware_bounds` itself every tick (the
+        reference the compiled tick of :mod:`systems.torque_viability_filter_kernel` is tested
+        against); otherwise an asymmetric or position-dependent set takes the compiled tick.
+        The symmetric set's bounds are compiled already (:mod:`synthesis.viability_kernel`)."""
         super().__init__()
         n = require_one_actuator_per_velocity(plant, "TorqueViabilityFilter")
         if certified.limits.n_joints != n:
@@ -46,6 +50,14 @@ class TorqueViabilityFilter(LeafSystem):
         else:
             check_discrete_time_condition(certified.limits, certified.dt, certified.w_max)
         self._certified = certified
+        self._packed = None  # the compiled tick's constants, if it applies
+        if certified.asymmetric and not reference_bounds:
+            # Imported here, so Numba loads only with an asymmetric set (from its on-disk cache).
+            from robust_dexterity.systems import torque_viability_filter_kernel as kernel
+
+            if kernel.reference_cannot_fail(certified):  # else the reference raises its error
+                self._clamp_command = kernel.clamp_command
+                self._packed = kernel.pack_constants(certified)
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
         self._n = n
@@ -70,22 +82,23 @@ class TorqueViabilityFilter(LeafSystem):
     def _update(self, context, discrete_state) -> None:
         x = self._state_port.Eval(context)
         desired = self._desired_port.Eval(context)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(desired))):
+        if not (np.isfinite(x).all() and np.isfinite(desired).all()):
             raise ValueError(
                 f"TorqueViabilityFilter: non-finite input at t = {context.get_time():.6g} s: "
                 f"state {x}, desired_acceleration {desired}"
             )
-        n, c = self._n, self._certified
-        q, v = x[:n], x[n:]
-        lb, ub = torque_aware_bounds(c, q, v)
-        command = np.minimum(np.maximum(desired, lb), ub)
-        self._plant.SetPositionsAndVelocities(self._plant_context, x)
-        mass = self._plant.CalcMassMatrix(self._plant_context)
-        bias = self._plant.CalcBiasTerm(
-            self._plant_context
-        ) - self._plant.CalcGravityGeneralizedForces(self._plant_context)
-        discrete_state.get_mutable_vector(self._torque_index).SetFromVector(mass @ command + bias)
-        discrete_state.get_mutable_vector(self._command_index).SetFromVector(command)
-        discrete_state.get_mutable_vector(self._bounds_index).SetFromVector(
-            np.concatenate([lb, ub])
-        )
+        # The held outputs are written in place: the update starts from a copy of the state.
+        command = discrete_state.get_mutable_value(self._command_index)
+        if self._packed is not None:
+            bounds = discrete_state.get_mutable_value(self._bounds_index)
+            self._clamp_command(x, desired, *self._packed, command, bounds)
+        else:
+            n = self._n
+            lb, ub = torque_aware_bounds(self._certified, x[:n], x[n:])
+            command[:] = np.minimum(np.maximum(desired, lb), ub)
+            discrete_state.set_value(self._bounds_index, np.concatenate([lb, ub]))
+        plant, plant_context = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(plant_context, x)
+        mass = plant.CalcMassMatrix(plant_context)
+        bias = plant.CalcBiasTerm(plant_context) - plant.CalcGravityGeneralizedForces(plant_context)
+        discrete_state.set_value(self._torque_index, mass @ command + bias)

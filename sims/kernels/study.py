@@ -58,19 +58,15 @@ BRUTE_FORCE_POINTS = 9  # per state dimension: 9^4 = 6561 grid states (0.15 rad,
 
 def _plot_boxes(params, exact, result, path: Path, title: str) -> Path:
     plt = pyplot()
-    from matplotlib.collections import PatchCollection
-    from matplotlib.patches import Rectangle
+    from matplotlib.collections import PolyCollection
 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    # One collection, not one artist per box: thousands of boxes at the finest threshold.
-    rectangles = [
-        Rectangle((box.q_min, box.v_min), box.q_max - box.q_min, box.v_max - box.v_min)
-        for box in result.boxes
-    ]
+    # One collection of vertex arrays, not an artist (nor a Rectangle patch) per box: thousands
+    # of boxes at the finest threshold. Corners counter-clockwise from (q_min, v_min).
+    extents = np.array([(b.q_min, b.q_max, b.v_min, b.v_max) for b in result.boxes]).reshape(-1, 4)
+    corners = extents[:, [[0, 2], [1, 2], [1, 3], [0, 3]]]
     ax.add_collection(
-        PatchCollection(
-            rectangles, facecolor="tab:blue", edgecolor="white", linewidth=0.3, alpha=0.75
-        )
+        PolyCollection(corners, facecolor="tab:blue", edgecolor="white", linewidth=0.3, alpha=0.75)
     )
     ax.plot(exact.q, exact.v_upper, "k", lw=1.6, label="exact kernel boundary")
     ax.set_xlim(params.q_min, params.q_max)
@@ -345,6 +341,12 @@ def double_pendulum_box() -> dict[str, float]:
     """The state box the double-pendulum study certifies: the joint limits of
     ``models/double_pendulum.sdf`` read from the plant, one interval shared by both joints
     (``q_min``, ``q_max`` in rad, ``v_max`` in rad/s)."""
+    return dict(_read_double_pendulum_box())  # a copy: the cached one stays as read
+
+
+@functools.lru_cache(maxsize=1)
+def _read_double_pendulum_box() -> dict[str, float]:
+    """:func:`double_pendulum_box`, parsed from the SDF once (a report asks three times)."""
     plant = MultibodyPlant(0.0)
     add_double_pendulum(plant)
     plant.Finalize()
