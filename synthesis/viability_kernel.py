@@ -57,6 +57,24 @@ def _minimum(a, b):
     return a if (a < b or a != a) else b
 
 
+@njit(inline="always")
+def effective_upper_terms(gap, v, braking_dt2, two_braking, scalar):
+    """``_effective_upper``'s position and viability bounds of one side at distance ``gap`` from
+    its bound, moving towards it at ``v``, with braking ``B`` given as ``B dt^2`` and ``2 B``
+    (the velocity bound is the caller's), in the reference's operations and order."""
+    stop = v * scalar[STOP]
+    end_gap = gap - scalar[DT] * v
+    vv = v * v
+    at_step_end = end_gap * scalar[STEP_END]
+    peak_inside = vv * -0.5 / _maximum(gap, scalar[TINY_GAP])
+    position = peak_inside if (v > 0.0 and at_step_end < stop) else at_step_end
+    b = v * scalar[TWO_DT] + braking_dt2
+    c = vv - two_braking * end_gap
+    discriminant = b * b - scalar[FOUR_DT2] * c
+    root = (math.sqrt(_maximum(discriminant, 0.0)) - b) * scalar[HALF_OVER_DT2]
+    return position, _maximum(stop, root)
+
+
 @njit(cache=True, nogil=True)
 def upper_bounds(q, v, side, scalar, upper):
     """``upper`` (2n) of the stacked sides ``[q, -q]``; returns OK, NOT_FINITE or
@@ -74,18 +92,9 @@ def upper_bounds(q, v, side, scalar, upper):
         else:
             q_s, v_s = -q[s - n], -v[s - n]
         gap = side[BOUND, s] - q_s
-        # _effective_upper
-        stop = v_s * scalar[STOP]
-        end_gap = gap - dt * v_s
-        vv = v_s * v_s
-        at_step_end = end_gap * scalar[STEP_END]
-        peak_inside = vv * -0.5 / _maximum(gap, scalar[TINY_GAP])
-        position = peak_inside if (v_s > 0.0 and at_step_end < stop) else at_step_end
-        b = v_s * scalar[TWO_DT] + side[BRAKING_DT2, s]
-        c = vv - side[TWO_BRAKING, s] * end_gap
-        discriminant = b * b - scalar[FOUR_DT2] * c
-        root = (math.sqrt(_maximum(discriminant, 0.0)) - b) * scalar[HALF_OVER_DT2]
-        viability = _maximum(stop, root)
+        position, viability = effective_upper_terms(
+            gap, v_s, side[BRAKING_DT2, s], side[TWO_BRAKING, s], scalar
+        )
         # effective = min(min(position, velocity), viability); the command clip
         velocity = (side[V_MAX, s] - v_s) / dt
         effective = _minimum(_minimum(position, velocity), viability)

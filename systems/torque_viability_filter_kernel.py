@@ -32,15 +32,10 @@ from robust_dexterity.synthesis.viability import _TINY_GAP, KERNEL_TOLERANCE
 from robust_dexterity.synthesis.viability_kernel import (
     DT,
     DT2,
-    FOUR_DT2,
-    HALF_OVER_DT2,
-    STEP_END,
-    STOP,
-    TINY_GAP,
     TOLERANCE,
-    TWO_DT,
     _maximum,
     _minimum,
+    effective_upper_terms,
     scalar_constants,
 )
 
@@ -116,21 +111,12 @@ def _authority(edges, edge_counts, down_cells, up_cells, i, q):
 
 @njit(inline="always")
 def _upper_terms(gap, v, braking, v_max, w, scalar):
-    """``upper_bound_terms`` of one side (``_effective_upper`` inlined): the position,
+    """``upper_bound_terms`` of one side: the position,
     velocity and viability bounds, each minus the worst disturbance ``w``."""
-    dt = scalar[DT]
-    stop = v * scalar[STOP]
-    end_gap = gap - dt * v
-    vv = v * v
-    at_step_end = end_gap * scalar[STEP_END]
-    peak_inside = vv * -0.5 / _maximum(gap, scalar[TINY_GAP])
-    position = peak_inside if (v > 0.0 and at_step_end < stop) else at_step_end
-    b = v * scalar[TWO_DT] + braking * scalar[DT2]
-    c = vv - 2.0 * braking * end_gap
-    discriminant = b * b - scalar[FOUR_DT2] * c
-    root = (math.sqrt(_maximum(discriminant, 0.0)) - b) * scalar[HALF_OVER_DT2]
-    viability = _maximum(stop, root)
-    return position - w, (v_max - v) / dt - w, viability - w
+    position, viability = effective_upper_terms(
+        gap, v, braking * scalar[DT2], 2.0 * braking, scalar
+    )
+    return position - w, (v_max - v) / scalar[DT] - w, viability - w
 
 
 @njit(cache=True, nogil=True)

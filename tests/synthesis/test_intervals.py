@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydrake.multibody.plant import MultibodyPlant
-from robust_dexterity.models.pendulums import add_double_pendulum, add_simple_pendulum
+from robust_dexterity.models.pendulums import add_simple_pendulum
 from robust_dexterity.synthesis.intervals import (
     Interval,
     PlantIntervalDynamics,
@@ -84,14 +84,6 @@ def test_numpy_intervals_agree_with_mpmath_directed_rounding():
     theirs = (15.0 + iv.mpf("29.43") * iv.sin(mp_interval(lo, hi))) / 6
     assert ours.lo <= float(theirs.a) and float(theirs.b) <= ours.hi
     assert ours.hi - ours.lo < float(theirs.b - theirs.a) + 1e-12
-
-
-@pytest.fixture(scope="module")
-def double_pendulum():
-    plant = MultibodyPlant(0.0)
-    add_double_pendulum(plant)
-    plant.Finalize()
-    return plant, PlantIntervalDynamics(plant)
 
 
 def test_double_pendulum_enclosures_contain_sampled_plant_values(double_pendulum):

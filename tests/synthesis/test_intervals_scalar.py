@@ -9,8 +9,6 @@ import math
 import numpy as np
 import pydrake.symbolic as sym
 import pytest
-from pydrake.multibody.plant import MultibodyPlant
-from robust_dexterity.models.pendulums import add_double_pendulum
 from robust_dexterity.synthesis import kernels as K
 from robust_dexterity.synthesis.intervals import (
     INTERVAL_OPS,
@@ -18,7 +16,6 @@ from robust_dexterity.synthesis.intervals import (
     SCALAR_INTERVAL_OPS,
     ExpressionCompiler,
     Interval,
-    PlantIntervalDynamics,
     ScalarInterval,
     iabs,
     icos,
@@ -171,14 +168,6 @@ def test_compiled_expressions_evaluate_alike_on_both_interval_types():
     np.testing.assert_allclose(s_hi, vector.hi, rtol=1e-13, atol=1e-13)
     (values,) = fn(list(_points(rng, lo, hi)), NUMERIC_OPS)
     _assert_encloses(scalar, values)
-
-
-@pytest.fixture(scope="module")
-def double_pendulum():
-    plant = MultibodyPlant(0.0)
-    add_double_pendulum(plant)
-    plant.Finalize()
-    return plant, PlantIntervalDynamics(plant)
 
 
 def test_plant_enclosures_match_the_vectorized_ones(double_pendulum):
