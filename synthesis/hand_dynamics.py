@@ -259,6 +259,81 @@ def hand_jacobian(q, x_o=None, geometry: HandGeometry = DEFAULT_GEOMETRY):
     return np.einsum("...ji,...jk->...ik", contact_directions_world(theta), jp)
 
 
+def hand_kinematics_constants(geometry: HandGeometry) -> tuple:
+    """The constants :func:`hand_jacobian_factors` reads, as Python floats, per finger:
+    (mirror sign, l1, l2, base x, base y), then the mounting tilt and the fingertip radius."""
+    links, bases = geometry.links, geometry.bases
+    fingers = tuple(
+        (
+            -1.0 if FINGER_MIRRORED[i] else 1.0,
+            float(links[i][0]),
+            float(links[i][1]),
+            float(bases[i][0]),
+            float(bases[i][1]),
+        )
+        for i in range(2)
+    )
+    return fingers, float(geometry.mount_tilt), float(geometry.fingertip_radius)
+
+
+def _cos(x: float) -> float:
+    """numpy's cos of one float, as the reference's ``np.cos`` on a scalar (the same loop, so the
+    same bits on every platform; ``math.cos`` agrees here but need not where numpy's is SIMD)."""
+    return float(np.cos(x))
+
+
+def _sin(x: float) -> float:
+    """numpy's sin of one float (see :func:`_cos`)."""
+    return float(np.sin(x))
+
+
+_NORMALS = tuple(tuple(float(c) for c in n) for n in OUTWARD_NORMALS)
+_DIRECTIONS = tuple(tuple(tuple(float(c) for c in row) for row in d) for d in CONTACT_DIRECTIONS)
+
+
+def hand_jacobian_factors(q_hand, theta, kinematics) -> tuple[np.ndarray, np.ndarray]:
+    """``(D, J_p)`` (4 x 4 each) of :func:`hand_jacobian` for one hand state (a per-tick call, so
+    no validation; ``kinematics`` from :func:`hand_kinematics_constants`),
+    J_h = D^T J_p: the same elementwise expressions as ``fingertip_centres``,
+    ``_contact_kinematics`` and ``contact_directions_world`` (numpy's cos and sin, one float at a
+    time), in Python floats instead of a dozen small numpy calls. Their products with the 0 and
+    +-1 entries of the normals and directions are exact, so the two-term sums the reference's
+    einsums make are too, in any order."""
+    fingers, tilt, rho = kinematics
+    theta = float(theta)
+    c, s = _cos(theta), _sin(theta)
+    rot = ((c, -s), (s, c))
+    jp = [[0.0] * 4 for _ in range(4)]
+    for i in range(2):
+        sign, l1, l2, bx, by = fingers[i]
+        qa, qb = float(q_hand[2 * i]) + tilt, float(q_hand[2 * i + 1])
+        cos_a, sin_a = _cos(qa), _sin(qa)
+        # fingertip_centres
+        lx = l1 * cos_a + l2 * _cos(qa + qb)
+        ly = l1 * sin_a + l2 * _sin(qa + qb)
+        cx, cy = bx + lx * sign, by + ly * 1.0
+        # the contact point on the fingertip disc, -rho R(theta) nu_i
+        nx, ny = _NORMALS[i]
+        px = cx + -rho * (rot[0][0] * nx + rot[0][1] * ny)
+        py = cy + -rho * (rot[1][0] * nx + rot[1][1] * ny)
+        ex, ey = bx + l1 * (sign * cos_a), by + l1 * sin_a
+        r1x, r1y = ex - bx, ey - by
+        r2x, r2y = px - ex, py - ey
+        jp[2 * i][2 * i] = sign * -(r1y + r2y)
+        jp[2 * i + 1][2 * i] = sign * (r1x + r2x)
+        jp[2 * i][2 * i + 1] = sign * -r2y
+        jp[2 * i + 1][2 * i + 1] = sign * r2x
+    d = [[0.0] * 4 for _ in range(4)]
+    for k in range(2):
+        directions = _DIRECTIONS[k]
+        for a in range(2):
+            for b in range(2):
+                d[2 * k + a][2 * k + b] = (
+                    rot[a][0] * directions[0][b] + rot[a][1] * directions[1][b]
+                )
+    return np.array(d), np.array(jp)
+
+
 def world_grasp_map(x_o, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY):
     """G_w = diag(R(theta), 1) G(delta): contact components -> world wrench (S+(3,4))."""
     x_o = np.asarray(x_o)

@@ -31,7 +31,12 @@ from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import HandGeometry, HandHandles
-from robust_dexterity.synthesis.hand_dynamics import control_torques
+from robust_dexterity.synthesis.grasp import G_HAT_PINV, N_G_HAT
+from robust_dexterity.synthesis.hand_dynamics import (
+    control_torques,
+    hand_jacobian_factors,
+    hand_kinematics_constants,
+)
 
 
 class ArmComputedTorque(LeafSystem):
@@ -58,6 +63,8 @@ class ArmComputedTorque(LeafSystem):
         self._arm = np.asarray(arm_velocity_indices, dtype=int)
         n, nv = self._arm.size, plant.num_velocities()
         self._n, self._nv = n, nv
+        self._arm_block = np.ix_(self._arm, self._arm)  # M[arm, arm], built once
+        self._zero_vdot = np.zeros(nv)
         self._state_port = self.DeclareVectorInputPort(
             "state", plant.num_positions() + plant.num_velocities()
         )
@@ -73,12 +80,13 @@ class ArmComputedTorque(LeafSystem):
         self.DeclareVectorOutputPort("arm_actuation", n, self._calc_actuation)
 
     def _update(self, context, discrete_state) -> None:
-        plant, ctx = self._plant, self._plant_context
+        plant, ctx, n2 = self._plant, self._plant_context, self._n * self._n
         plant.SetPositionsAndVelocities(ctx, self._state_port.Eval(context))
-        M = plant.CalcMassMatrix(ctx)[np.ix_(self._arm, self._arm)]
+        # Written straight into the state's storage (the values of the former concatenate).
+        sample = discrete_state.get_mutable_value(self._sample)
+        sample[:n2] = plant.CalcMassMatrix(ctx)[self._arm_block].ravel()
         plant.CalcForceElementsContribution(ctx, self._forces)
-        bias = plant.CalcInverseDynamics(ctx, np.zeros(self._nv), self._forces)[self._arm]
-        discrete_state.set_value(self._sample, np.concatenate([M.ravel(), bias]))
+        sample[n2:] = plant.CalcInverseDynamics(ctx, self._zero_vdot, self._forces)[self._arm]
 
     def _calc_actuation(self, context, output) -> None:
         sample = context.get_discrete_state(self._sample).value()
@@ -137,6 +145,8 @@ class ObjectPDStandIn(LeafSystem):
             raise ValueError(f"kp, kd, ki need 3 entries each: {gains.kp}, {gains.kd}, {gains.ki}")
         self._period = float(period)
         self._squeeze = check_positive("squeeze", gains.squeeze, "N")  # it holds the object
+        self._lam = np.asarray(self._squeeze, dtype=float)
+        self._kinematics = hand_kinematics_constants(geometry)
         nq = plant.num_positions()
         self._nq = nq
         self._finger_q = np.array([j.position_start() for j in hand.finger_joints])
@@ -168,8 +178,20 @@ class ObjectPDStandIn(LeafSystem):
         pid = self._kp * e + self._kd * e_dot + self._ki * integral
         u = self._M @ pid - gravity[self._object_v]
         q_hand = q[self._finger_q]
-        tau = control_torques(q_hand, x_o, u, self._squeeze, self._geometry)
+        tau = self._control_torques(q_hand, x_o, u)
         return tau - gravity[self._finger_v], e
+
+    def _control_torques(self, q_hand, x_o, u):
+        """``synthesis.hand_dynamics.control_torques(q_hand, x_o, u, squeeze, geometry)``, bit for
+        bit: J_h's two factors (D and J_p, elementwise arithmetic only) from Python floats, then the
+        reference's own einsums on the same arrays. Non-finite inputs go to the reference, which
+        raises its ValueError."""
+        if not (np.isfinite(q_hand).all() and np.isfinite(u).all()):
+            return control_torques(q_hand, x_o, u, self._squeeze, self._geometry)
+        d, jp = hand_jacobian_factors(q_hand, x_o[2], self._kinematics)
+        j_h = np.einsum("...ji,...jk->...ik", d, jp)
+        f = np.einsum("ij,...j->...i", G_HAT_PINV, u) + self._lam[..., None] * N_G_HAT[:, 0]
+        return np.einsum("...ji,...j->...i", j_h, f)
 
     def _update(self, context, discrete_state) -> None:
         x = self._state_port.Eval(context)
@@ -239,6 +261,9 @@ class MountedHandCompensation(LeafSystem):
         self._finger_v = np.array([j.velocity_start() for j in hand.finger_joints])
         self._object_q = hand.object_joint.position_start() + np.arange(3)
         self._object_v = hand.object_joint.velocity_start() + np.arange(3)
+        self._object_v_in_x = self._nq + self._object_v
+        self._zero_vdot = np.zeros(self._nv)
+        self._vdot = np.zeros(self._nv)
         self._state_port = self.DeclareVectorInputPort("state", self._nq + self._nv)
         self._estimate_port = self.DeclareVectorInputPort("object_estimate", 6)
         self._acceleration_port = None
@@ -276,11 +301,13 @@ class MountedHandCompensation(LeafSystem):
                 f"MountedHandCompensation: non-finite state or object estimate {estimate}"
             )
         x[self._object_q] = estimate[:3]
-        x[self._nq + self._object_v] = estimate[3:]
+        x[self._object_v_in_x] = estimate[3:]
         plant, ctx = self._plant, self._plant_context
         plant.SetPositionsAndVelocities(ctx, x)
-        vdot = np.zeros(self._nv)
-        if base_acceleration is not None:
+        if base_acceleration is None:
+            vdot = self._zero_vdot
+        else:
+            vdot = self._vdot  # zero off the arm's rows, which are overwritten on every call
             vdot[self._arm_v] = base_acceleration
         plant.CalcForceElementsContribution(ctx, self._forces)
         return plant.CalcInverseDynamics(ctx, vdot, self._forces)

@@ -152,10 +152,12 @@ def _add_hand_controller(
     gain_dir,
     arm_velocity_indices,
     arm_acceleration_port,
+    gain=None,
 ):
     """The hand's object controller; returns ``(controller, port of the 4 joint torques)``.
     ``arm_acceleration_port`` (the arm's a + w) feeds the scenario controller's
-    MountedHandCompensation when ``hand.base_compensation`` is "commanded"."""
+    MountedHandCompensation when ``hand.base_compensation`` is "commanded". ``gain``: the
+    scenario controller's ``controller_gain(hand.gain, gain_dir)`` when already loaded."""
     if hand.controller == "stand_in":
         m_eq = object_level_terms(XO_EQ, geometry=geometry).M
         controller = builder.AddSystem(
@@ -173,7 +175,7 @@ def _add_hand_controller(
         builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
         return controller, controller.GetOutputPort("hand_actuation")
 
-    gain, _ = controller_gain(hand.gain, gain_dir)
+    gain, _ = controller_gain(hand.gain, gain_dir) if gain is None else gain
     # Gravity in the turning hand plane is compensated outside the controller (its own
     # feed-forward assumes a fixed in-plane gravity, A.3).
     params = controller_params(
@@ -223,11 +225,18 @@ def _add_hand_controller(
 
 
 def build_arm_hand_diagram(
-    params: ArmHandParams, meshcat=None, *, arm_still: bool = False, gain_dir: Path = Path("out")
+    params: ArmHandParams,
+    meshcat=None,
+    *,
+    arm_still: bool = False,
+    gain_dir: Path = Path("out"),
+    gain=None,
 ):
     """Baxter with the hand on its left wrist, the task-space viability QP on the arm, the stand-in
     object controller on the hand. ``arm_still``: the arm holds its initial pose undisturbed (the
-    baseline that isolates the cost of a moving hand base). Returns ``(diagram, ArmHandHandles)``.
+    baseline that isolates the cost of a moving hand base). ``gain``: the scenario controller's
+    ``controller_gain(params.hand.gain, gain_dir)`` when the caller has loaded it (else loaded
+    here). Returns ``(diagram, ArmHandHandles)``.
     """
     arm, hand = params.arm, params.hand
     builder = DiagramBuilder()
@@ -318,6 +327,7 @@ def build_arm_hand_diagram(
         gain_dir,
         bax.velocity_indices,
         arm_acceleration.get_output_port(),
+        gain,
     )
 
     # The hand's 4 torques (q order) routed to their actuators on the full actuation port.

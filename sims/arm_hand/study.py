@@ -245,16 +245,23 @@ def _run_label(controller: str, still: bool) -> str:
 def resolve_gain(params: ArmHandParams, gain_dir: Path) -> tuple[ArmHandParams, str]:
     """``params`` with a gain the scenario controller can load, and a note saying which: the
     configured one, or the nominal gain (labelled as such) when the synthesis cannot provide it."""
+    return _resolve_gain(params, gain_dir)[:2]
+
+
+def _resolve_gain(params: ArmHandParams, gain_dir: Path):
+    """:func:`resolve_gain`, and the gain it loaded (``controller_gain``'s ``(L_c, description)``
+    for the returned params), so the runs' diagrams do not load and check it again."""
     hand = params.hand
     if hand.gain == "nominal":
-        return params, "nominal (sims.hand_closed_loop.nominal_gain)"
+        return params, "nominal (sims.hand_closed_loop.nominal_gain)", controller_gain("nominal")
 
     try:
-        controller_gain(hand.gain, gain_dir)
+        gain = controller_gain(hand.gain, gain_dir)
     except (RuntimeError, ValueError) as err:
         note = f"nominal: the synthesized gain '{hand.gain}' is not available ({err})"
-        return dataclasses.replace(params, hand=dataclasses.replace(hand, gain="nominal")), note
-    return params, f"{hand.gain} (synthesized, cached under {Path(gain_dir) / 'gains'})"
+        params = dataclasses.replace(params, hand=dataclasses.replace(hand, gain="nominal"))
+        return params, note, controller_gain("nominal")
+    return params, f"{hand.gain} (synthesized, cached under {Path(gain_dir) / 'gains'})", gain
 
 
 def run_arm_hand(
@@ -277,8 +284,9 @@ def run_arm_hand(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     result = ArmHandResult(params=dataclasses.asdict(params))
+    gain = None
     if "scenario" in params.controllers:
-        params, result.scenario_gain = resolve_gain(params, gain_dir)
+        params, result.scenario_gain, gain = _resolve_gain(params, gain_dir)
     cases = [(c, s) for c in params.controllers for s in ((False, True) if baseline else (False,))]
     if meshcat is not None:
         # Baxter's left side and the hand, from the front-left (the view a previous scene set is
@@ -293,7 +301,9 @@ def run_arm_hand(
         case = dataclasses.replace(
             params, hand=dataclasses.replace(params.hand, controller=controller)
         )
-        diagram, handles = build_arm_hand_diagram(case, live, arm_still=still, gain_dir=gain_dir)
+        diagram, handles = build_arm_hand_diagram(
+            case, live, arm_still=still, gain_dir=gain_dir, gain=gain
+        )
         run = simulate_arm_hand(diagram, handles, params.duration)
         runs[name] = run
         result.runs[name] = RunSummary(
