@@ -83,6 +83,7 @@ class _Screen:
         self.evaluations = 0
         # (solution, (N, 3) violations) of the last pass that evaluated all N exactly, or None.
         self.complete: tuple[LMISolution, np.ndarray] | None = None
+        self.threads: int | None = None  # the screen's threads (None: one per core)
 
     def exact(
         self, idx: np.ndarray | None, sol: LMISolution, exact_limit: int | None = None
@@ -106,6 +107,7 @@ class _Screen:
             floor=floor,
             chunk=self.chunk,
             exact_limit=exact_limit,
+            threads=self.threads,
         )
 
     def record(self, idx: np.ndarray | None, sol: LMISolution, v: np.ndarray) -> None:
@@ -256,6 +258,7 @@ def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
             search.screen.ref_id,
             search.screen.refs,
         )
+        screen.threads = 1  # one core per process while the caller works too
         search.screen = screen
         _worker_search = (folder, search)
     return _worker_search[1].run(i)
@@ -305,8 +308,8 @@ class _RemovalWorkers:
 
 def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWorkers | None):
     """(i, search.run(i)) for every candidate, in the candidates' order: in this process alone, or
-    with the workers taking candidates from the back while this one takes them from the front
-    (each worker is handed its next candidate as soon as it answers). While no worker has started,
+    with the workers, all taking the next candidate in order when free (a worker is handed its next
+    one as soon as it answers, so the long removals spread out). While no worker has started,
     this process also computes the candidates held by the workers (their copies are ignored), so
     a slow start costs nothing. The answers do not depend on who computes them."""
     if workers is None or len(candidates) < 2:
@@ -335,11 +338,11 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
     lock = threading.Lock()  # todo, at_workers, answered: this thread's and the pool's callbacks
 
     def feed() -> None:
-        # Hand a worker the last candidate, unless it is the only one left (this process's).
+        # Hand a free worker the next candidate.
         with lock:
-            if len(todo) < 2 or len(at_workers) >= workers.count:
+            if not todo or len(at_workers) >= workers.count:
                 return
-            i = todo.pop()
+            i = todo.popleft()
             future = at_workers[i] = workers.submit(i)
         future.add_done_callback(lambda future, i=i: on_answer(i, future))
 
@@ -350,27 +353,31 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
                 answered[i] = future
         feed()
 
-    for _ in range(workers.count):
-        feed()
-    while True:
-        with lock:
-            i = todo.popleft() if todo else None
-        if i is not None:
-            results[i] = search.run(i)
-            continue
-        with lock:
-            held = dict(at_workers)
-        if not held:
-            break
-        if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
-            i = next(iter(held))
+    screen.threads = 1  # one core per process: a second screen thread here would slow a worker
+    try:
+        while True:
             with lock:
-                at_workers.pop(i, None)
-            results[i] = search.run(i)
-        else:
-            concurrent.futures.wait(
-                list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
-            )
+                i = todo.popleft() if todo else None
+            if i is not None:
+                for _ in range(workers.count):
+                    feed()  # the next ones to the free workers
+                results[i] = search.run(i)
+                continue
+            with lock:
+                held = dict(at_workers)
+            if not held:
+                break
+            if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
+                i = next(iter(held))
+                with lock:
+                    at_workers.pop(i, None)
+                results[i] = search.run(i)
+            else:
+                concurrent.futures.wait(
+                    list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
+                )
+    finally:
+        screen.threads = None
     for i, future in answered.items():
         results.setdefault(i, future.result())
     for i in candidates:
