@@ -158,7 +158,7 @@ def _run_pool(function, tasks, workers, done) -> None:
             done(futures[future], future.result())
     except BaseException:
         with _sigint_ignored():
-            stop_pool(pool, futures)
+            stop_pool(pool)
         raise
     pool.shutdown(wait=True)
 

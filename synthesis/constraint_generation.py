@@ -302,7 +302,8 @@ class _RemovalWorkers:
         return future
 
     def close(self) -> None:
-        stop_pool(self.pool, self.futures)  # a worker still starting is not waited for
+        # Not waited for (a worker may still be starting); its results are small tuples.
+        stop_pool(self.pool)
         self.folder.cleanup()
 
 

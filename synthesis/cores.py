@@ -22,11 +22,13 @@ def ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def stop_pool(pool, futures) -> None:
+def stop_pool(pool) -> None:
     """Cancels the queued tasks of a ``ProcessPoolExecutor`` and terminates its workers now (a
-    task in progress is lost)."""
-    for future in futures:
-        future.cancel()
+    task in progress is lost). Only for pools whose results are small (one atomic pipe write):
+    a worker killed while sending a large one leaves the pool's reader thread waiting for the
+    rest forever, and the interpreter's exit with it. The pool's own thread cancels the queued
+    tasks (``cancel_futures``); cancelling them here as well could race with its marking the
+    pool broken (CPython 3.11 then raises InvalidStateError in that thread)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())  # stdlib: pid -> Process
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
-from robust_dexterity.synthesis.cores import ignore_sigint, stop_pool
+from robust_dexterity.synthesis.cores import ignore_sigint
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
@@ -269,7 +269,9 @@ def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers
                 continue
             wanted += 1
     finally:
-        stop_pool(pool, at_workers.values())  # a worker still starting is not waited for
+        # Not waited for, and not terminated: a worker killed while sending a chunk (hundreds of
+        # kB) would leave the pool's reader thread, and so the interpreter's exit, waiting.
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def sample_scenarios(
