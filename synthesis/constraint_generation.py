@@ -648,10 +648,10 @@ def solve_constraint_generation(
             near = np.arange(outside.size)
         near = near[np.isfinite(outside[near])]
         removal = _RemovalSearch(screen, sol, v_final, working, near, threshold, tol_abs, common)
-        helpers = _RemovalWorkers(workers - 1) if workers > 1 and active.size > 1 else None
+        removal_workers = _RemovalWorkers(workers - 1) if workers > 1 and active.size > 1 else None
         try:
             for i, (bound, more_time, extra, evaluations) in _removals(
-                removal, active.tolist(), helpers
+                removal, active.tolist(), removal_workers
             ):
                 solve_time += more_time
                 extra_sdps += extra
@@ -660,8 +660,8 @@ def solve_constraint_generation(
                     support.append(i)
                     support_gammas.append(bound)
         finally:
-            if helpers is not None:
-                helpers.close()
+            if removal_workers is not None:
+                removal_workers.close()
     return ConstraintGenerationResult(
         solution=sol,
         working_lmis=np.argwhere(working),
