@@ -18,7 +18,6 @@ support when the optimum without it is lower.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -70,12 +69,9 @@ class _Screen:
     """Exact violations at reference points plus Weyl bounds for every later point."""
 
     def __init__(self, A: np.ndarray, B: np.ndarray, spec: ProgramSpec, chunk: int):
-        self.A, self.B, self.spec, self.chunk = A, B, spec, chunk
+        self.spec, self.chunk = spec, chunk
+        self.attach(A, B)
         N = A.shape[0]
-        # Frobenius >= spectral norms, without an (N, n, n) temporary.
-        a, b = A.reshape(N, -1), B.reshape(N, -1)
-        self.norm_a = np.sqrt(np.einsum("ij,ij->i", a, a))
-        self.norm_b = np.sqrt(np.einsum("ij,ij->i", b, b))
         self.v_ref = np.full((N, 3), np.inf)
         self.ref_id = np.full(N, -1, dtype=np.int64)
         self.refs: list[tuple[np.ndarray, np.ndarray, float]] = []
@@ -83,7 +79,19 @@ class _Screen:
         self.evaluations = 0
         # (solution, (N, 3) violations) of the last pass that evaluated all N exactly, or None.
         self.complete: tuple[LMISolution, np.ndarray] | None = None
-        self.threads: int | None = None  # the screen's threads (None: one per core)
+
+    def attach(self, A: np.ndarray, B: np.ndarray) -> None:
+        """The scenarios, and their norms (Frobenius >= spectral, without an (N, n, n)
+        temporary)."""
+        N = A.shape[0]
+        self.A, self.B = A, B
+        a, b = A.reshape(N, -1), B.reshape(N, -1)
+        self.norm_a = np.sqrt(np.einsum("ij,ij->i", a, a))
+        self.norm_b = np.sqrt(np.einsum("ij,ij->i", b, b))
+
+    def __getstate__(self) -> dict:
+        # Pickled without the scenarios: a worker process attaches its own view of them.
+        return {k: v for k, v in vars(self).items() if k not in ("A", "B", "norm_a", "norm_b")}
 
     def exact(
         self, idx: np.ndarray | None, sol: LMISolution, exact_limit: int | None = None
@@ -107,7 +115,6 @@ class _Screen:
             floor=floor,
             chunk=self.chunk,
             exact_limit=exact_limit,
-            threads=self.threads,
         )
 
     def record(self, idx: np.ndarray | None, sol: LMISolution, v: np.ndarray) -> None:
@@ -252,14 +259,7 @@ def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
         B = np.asarray(np.load(f"{folder}/B.npy", mmap_mode="r"))
         with open(f"{folder}/search.pickle", "rb") as file:
             search = pickle.load(file)
-        screen = _Screen(A, B, search.screen.spec, search.screen.chunk)
-        screen.v_ref, screen.ref_id, screen.refs = (
-            search.screen.v_ref,
-            search.screen.ref_id,
-            search.screen.refs,
-        )
-        screen.threads = 1  # one core per process while the caller works too
-        search.screen = screen
+        search.screen.attach(A, B)
         _worker_search = (folder, search)
     return _worker_search[1].run(i)
 
@@ -288,18 +288,15 @@ class _RemovalWorkers:
             mp_context=multiprocessing.get_context("spawn"),  # a fork could copy a held lock
             initializer=ignore_sigint,
         )
-        self.futures = [self.pool.submit(_warm_up_removal_worker) for _ in range(count)]
-        for future in self.futures:
-            future.add_done_callback(self._on_done)
+        for _ in range(count):
+            self.pool.submit(_warm_up_removal_worker).add_done_callback(self._on_done)
 
     def _on_done(self, future) -> None:
         if not future.cancelled() and future.exception() is None:
             self.started.set()
 
     def submit(self, i: int):
-        future = self.pool.submit(_worker_removal, self.folder.name, i)
-        self.futures.append(future)
-        return future
+        return self.pool.submit(_worker_removal, self.folder.name, i)
 
     def close(self) -> None:
         # Not waited for (a worker may still be starting); its results are small tuples.
@@ -326,11 +323,8 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
     folder = workers.folder.name
     np.save(f"{folder}/A.npy", screen.A)
     np.save(f"{folder}/B.npy", screen.B)
-    light = _Screen.__new__(_Screen)  # the screen's state without the scenarios
-    light.spec, light.chunk = screen.spec, screen.chunk
-    light.v_ref, light.ref_id, light.refs = screen.v_ref, screen.ref_id, screen.refs
     with open(f"{folder}/search.pickle", "wb") as file:
-        pickle.dump(dataclasses.replace(search, screen=light), file)
+        pickle.dump(search, file)  # the screen without its scenarios (_Screen.__getstate__)
 
     results: dict[int, tuple[float, float, int, int]] = {}
     todo = collections.deque(candidates)
@@ -354,31 +348,27 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
                 answered[i] = future
         feed()
 
-    screen.threads = 1  # one core per process: a second screen thread here would slow a worker
-    try:
-        while True:
+    while True:
+        with lock:
+            i = todo.popleft() if todo else None
+        if i is not None:
+            for _ in range(workers.count):
+                feed()  # the next ones to the free workers
+            results[i] = search.run(i)
+            continue
+        with lock:
+            held = dict(at_workers)
+        if not held:
+            break
+        if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
+            i = next(iter(held))
             with lock:
-                i = todo.popleft() if todo else None
-            if i is not None:
-                for _ in range(workers.count):
-                    feed()  # the next ones to the free workers
-                results[i] = search.run(i)
-                continue
-            with lock:
-                held = dict(at_workers)
-            if not held:
-                break
-            if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
-                i = next(iter(held))
-                with lock:
-                    at_workers.pop(i, None)
-                results[i] = search.run(i)
-            else:
-                concurrent.futures.wait(
-                    list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
-                )
-    finally:
-        screen.threads = None
+                at_workers.pop(i, None)
+            results[i] = search.run(i)
+        else:
+            concurrent.futures.wait(
+                list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
+            )
     for i, future in answered.items():
         results.setdefault(i, future.result())
     for i in candidates:

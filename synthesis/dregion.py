@@ -279,7 +279,6 @@ def lmi_violations(
     floor: float,
     chunk: int = DEFAULT_CHUNK,
     exact_limit: int | None = None,
-    threads: int | None = None,
 ) -> np.ndarray:
     """(N, 3) violations lambda_max(M_k) - level, exact wherever they are >= -floor (floor > 0),
     and otherwise an upper bound (-floor): enough to rank violated scenarios and to certify.
@@ -291,8 +290,7 @@ def lmi_violations(
 
     Screen first, eigenvalues only where needed: lambda_max(M_k) < s = level - floor iff
     s I - M_k is positive definite, a Cholesky factorization per scenario in compiled code
-    (``synthesis.lmi_kernel``, in ``threads`` threads: default one per core for large batches)
-    rather than eigenvalues. For the disk matrix (2n x 2n), with R = r P + s I > 0, Schur's complement reduces
+    (``synthesis.lmi_kernel``) rather than eigenvalues. For the disk matrix (2n x 2n), with R = r P + s I > 0, Schur's complement reduces
     that to the n x n matrix R - X^T R^-1 X (R common to all scenarios). Only
     scenarios failing a screen get their exact eigenvalues (``eigvalsh``).
     """
@@ -319,7 +317,6 @@ def lmi_violations(
         np.ascontiguousarray(l_inv),
         schur,
         float(region.r),
-        threads=threads,
     )
     out = np.full(fail.shape, -floor)
     matrices = (
