@@ -1,6 +1,7 @@
 """Cores and worker processes: how many cores this process may use (the parallel screen, the
-process pools of sampling, the support search and ``sims``), and the two things every pool here
-does with its workers (they ignore Ctrl-C; they are stopped at once when no longer needed)."""
+process pools of sampling, the support search and ``sims``), and what the pools here do with
+their workers: they ignore Ctrl-C, and a pool with small results is stopped at once when no longer
+needed (``stop_pool``)."""
 
 from __future__ import annotations
 
