@@ -429,15 +429,28 @@ class ObjectLevelTerms:
     G_w: np.ndarray  # (3,4)
 
 
-def _object_level(x_o, x_o_dot, delta, geometry, *, q=None):
-    """M, Cv, N, Gamma, q, q_dot (no validation; complex-step safe)."""
-    theta = x_o[..., 2]
+def _grasp_closure(x_o, x_o_dot, delta, geometry, q=None):
+    """q, q_dot, Gamma, J_p and the finger and object lever arms of the grasp closure (no
+    validation; complex-step safe)."""
     if q is None:
         q = inverse_kinematics(x_o, delta, geometry, check=False)
-    _, jp, arms_f = _contact_kinematics(q, theta, geometry)
+    _, jp, arms_f = _contact_kinematics(q, x_o[..., 2], geometry)
     w, arms_o = object_contact_map(x_o, delta, geometry)
     gamma = np.linalg.solve(jp, w)
     q_dot = (gamma @ x_o_dot[..., None])[..., 0]
+    return q, q_dot, gamma, jp, arms_f, arms_o
+
+
+def grasp_closure_state(x_o, x_o_dot, delta=0.0, geometry: HandGeometry = DEFAULT_GEOMETRY):
+    """(q, q_dot): the joint angles and rates that keep the contacts fixed while the object moves
+    at (x_o, x_o_dot), the hand state of :func:`object_level_terms` without its dynamics terms.
+    No validation (a per-evaluation call; ``inverse_kinematics`` checks the grasp)."""
+    return _grasp_closure(np.asarray(x_o, float), np.asarray(x_o_dot, float), delta, geometry)[:2]
+
+
+def _object_level(x_o, x_o_dot, delta, geometry, *, q=None):
+    """M, Cv, N, Gamma, q, q_dot (no validation; complex-step safe)."""
+    q, q_dot, gamma, jp, arms_f, arms_o = _grasp_closure(x_o, x_o_dot, delta, geometry, q)
     # J_p_dot q_dot for material points on the distal links; W_dot x_o_dot = -theta_dot^2 R c_i.
     bias_p, w_dot_x = [], []
     for i in range(2):

@@ -23,10 +23,10 @@ from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles, regio
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
     fingertip_centres,
+    grasp_closure_state,
     inverse_kinematics,
     linearize,
     object_acceleration,
-    object_level_terms,
 )
 from robust_dexterity.systems.object_controller import control_law
 
@@ -154,20 +154,22 @@ def implemented_loop_poles(result: ClosedLoopResult, params, stride: float = 0.1
 
     delta = result.config.delta
     fixed = dataclasses.replace(params, rolling_contacts=False)
+    geometry = result.config.geometry
 
     def flow(x, reference):
-        terms = object_level_terms(x[:3], x[3:], delta, result.config.geometry)
-        tau = control_law(terms.q, terms.q_dot, reference, fixed)[0]
-        return np.concatenate(
-            [x[3:], object_acceleration(x[:3], x[3:], tau, delta, result.config.geometry)]
-        )
+        # The grasps are checked per pose below; q and q_dot are object_level_terms' own.
+        q, q_dot = grasp_closure_state(x[:3], x[3:], delta, geometry)
+        tau = control_law(q, q_dot, reference, fixed)[0]
+        acceleration = object_acceleration(x[:3], x[3:], tau, delta, geometry, check=False)
+        return np.concatenate([x[3:], acceleration])
 
     step = max(1, round(stride / max(1e-9, result.config.log_period)))
-    poles, h = [], 1e-6
+    poles, h, e3 = [], 1e-6, np.eye(3)
     for k in range(0, len(result.times), step):
         x = np.concatenate([result.object_pose[k], np.zeros(3)])
         try:
-            inverse_kinematics(x[:3], delta, result.config.geometry)  # raises: no grasp here
+            # Raises if the pose or a perturbed one has no grasp.
+            inverse_kinematics(x[:3] + h * np.vstack([np.zeros(3), e3, -e3]), delta, geometry)
             jac = np.column_stack(
                 [(flow(x + h * e, x) - flow(x - h * e, x)) / (2 * h) for e in np.eye(6)]
             )

@@ -25,6 +25,7 @@ from robust_dexterity.synthesis.hand_dynamics import (
     finger_mass_matrix,
     fingertip_centres,
     grasp_centre_targets,
+    grasp_closure_state,
     hand_jacobian,
     inverse_kinematics,
     object_acceleration,
@@ -374,8 +375,9 @@ def test_plant_contact_jacobian_equals_the_closed_form():
 )
 def test_grasp_closure_properties(x, y, theta, delta, rates):
     """For any pose of the operating region: IK and the forward map invert each other, eq. (2)
-    holds with q_dot = Gamma x_o_dot, and Gamma^T is the transpose of the velocity map (power
-    balance: tau . q_dot = (Gamma^T tau) . x_o_dot)."""
+    holds with q_dot = Gamma x_o_dot, Gamma^T is the transpose of the velocity map (power
+    balance: tau . q_dot = (Gamma^T tau) . x_o_dot), and ``grasp_closure_state`` is the hand state
+    of ``object_level_terms``."""
     from robust_dexterity.synthesis.hand_dynamics import object_pose_from_joints
 
     x_o = np.array([x, y, theta])
@@ -388,6 +390,9 @@ def test_grasp_closure_properties(x, y, theta, delta, rates):
     )
     tau = np.array([0.1, -0.2, 0.05, 0.3])
     assert tau @ terms.q_dot == pytest.approx((terms.Gamma.T @ tau) @ x_o_dot, abs=1e-14)
+    # The hand state alone (the implemented-loop poles' flow) is the same, bit for bit.
+    q_alone, q_dot_alone = grasp_closure_state(x_o, x_o_dot, delta)
+    assert np.array_equal(q_alone, terms.q) and np.array_equal(q_dot_alone, terms.q_dot)
 
 
 def test_object_level_gravity_is_the_n_of_eq_1():
