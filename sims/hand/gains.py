@@ -4,6 +4,7 @@ gain, converted to SI for ``ObjectControllerParams``."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from collections.abc import Callable
@@ -25,7 +26,7 @@ from robust_dexterity.synthesis.controllers import (
     synthesize,
     synthesize_max_decay,
 )
-from robust_dexterity.synthesis.dregion import lmi_max_eigenvalues
+from robust_dexterity.synthesis.dregion import DRegion, lmi_max_eigenvalues
 from robust_dexterity.synthesis.hand_dynamics import object_level_terms
 from robust_dexterity.synthesis.scenarios import (
     DELTA_GRID_SIZE,
@@ -34,7 +35,11 @@ from robust_dexterity.synthesis.scenarios import (
 )
 from robust_dexterity.systems.object_controller import ObjectControllerParams
 
-GAIN_SOURCES = (*CONTROLLERS, "nominal", "feas_max_decay")
+# C^Xi_feas's scenarios with the largest decay rate one gain allows (synthesize_max_decay), cached
+# like the three designs; its spec hash covers the bisection's steps too.
+MAX_DECAY = "feas_max_decay"
+MAX_DECAY_STEPS = 6
+GAIN_SOURCES = (*CONTROLLERS, "nominal", MAX_DECAY)
 
 
 NOMINAL_OMEGA, NOMINAL_ZETA = 6.0, 0.9  # rad/s, damping: poles -5.4 +- 2.6j, inside the D-region
@@ -67,8 +72,8 @@ def gain_in_si(gain, metadata: dict | None = None) -> np.ndarray:
 
 
 def controller_gain(name: str, out_dir="out", synthesis=None) -> tuple[np.ndarray, dict]:
-    """(L_c in SI, description) of controller ``name``: "delta" | "feas" | "opt" from the synthesis
-    (``synthesis.controllers.load_or_synthesize``: the gain file under ``out_dir/gains`` when it
+    """(L_c in SI, description) of controller ``name``: "delta" | "feas" | "opt" | "feas_max_decay"
+    from the synthesis (:func:`load_or_synthesize`: the gain file under ``out_dir/gains`` when it
     matches the current model and spec, else synthesized), or "nominal" (:func:`nominal_gain`).
     ``synthesis`` is a ``synthesis.controllers.SynthesisConfig`` (default: the paper's Sec. IV-C)."""
     if name not in GAIN_SOURCES:
@@ -80,10 +85,9 @@ def controller_gain(name: str, out_dir="out", synthesis=None) -> tuple[np.ndarra
             "zeta": NOMINAL_ZETA,
         }
 
-    if name == "feas_max_decay":  # C^Xi_feas's scenarios, largest decay rate (not cached)
-        gains = synthesize_max_decay(SynthesisConfig() if synthesis is None else synthesis)
-        return gains.gain, dict(gains.metadata)
     gains = load_or_synthesize(name, out_dir, SynthesisConfig() if synthesis is None else synthesis)
+    if name == MAX_DECAY:
+        return gains.gain, {k: v for k, v in gains.metadata.items() if k != "cache"}
     return gain_in_si(gains.gain, gains.metadata), {
         "controller": name,
         "spec_hash": gains.metadata.get("spec_hash"),
@@ -117,19 +121,37 @@ LMI_TOLERANCE = 1e-6  # largest LMI eigenvalue may exceed gamma by this much (ro
 PROBE_SCENARIOS = 256  # Xi controllers: the first scenarios of their recorded seed are re-checked
 
 
+def _check_cached_name(name: str) -> str:
+    return name if name == MAX_DECAY else check_controller_name(name)
+
+
+def cache_hash(name: str, config: SynthesisConfig, fingerprint: str) -> str:
+    """The spec hash a gain file of ``name`` must carry (the max-decay design's includes its
+    bisection steps)."""
+    if name == MAX_DECAY:
+        return spec_hash(f"{name}(steps={MAX_DECAY_STEPS})", config, fingerprint)
+    return spec_hash(name, config, fingerprint)
+
+
 def gains_path(out_dir: Path | str, name: str, config: SynthesisConfig | None = None) -> Path:
     """``<out_dir>/gains/<name>.json`` for the default spec, ``<name>-<spec_hash>.json`` for any
     other ``config``."""
-    check_controller_name(name)
+    _check_cached_name(name)
     if config is None or config == SynthesisConfig():
         return Path(out_dir, "gains", f"{name}.json")
-    return Path(out_dir, "gains", f"{name}-{spec_hash(name, config, model_fingerprint())}.json")
+    return Path(out_dir, "gains", f"{name}-{cache_hash(name, config, model_fingerprint())}.json")
 
 
 def save_gains(
-    gains: ControllerGains, out_dir: Path | str, config: SynthesisConfig | None = None
+    gains: ControllerGains,
+    out_dir: Path | str,
+    config: SynthesisConfig | None = None,
+    *,
+    name: str | None = None,
 ) -> Path:
-    """Writes the gain file of ``gains`` (atomically) where :func:`gains_path` puts ``config``."""
+    """Writes the gain file of ``gains`` (atomically) where :func:`gains_path` puts ``config``
+    for ``name`` (default ``gains.name``; the max-decay design's gains are named "feas", the
+    family of their scenarios)."""
     payload = {
         "name": gains.name,
         "gain": gains.gain,
@@ -139,7 +161,7 @@ def save_gains(
         "state_scaling": gains.state_scaling,
         "metadata": {k: v for k, v in gains.metadata.items() if k != "cache"},
     }
-    path = gains_path(out_dir, gains.name, config)
+    path = gains_path(out_dir, gains.name if name is None else name, config)
     return write_json(path, payload)
 
 
@@ -209,6 +231,18 @@ def check_gains(gains: ControllerGains, config: SynthesisConfig, path: Path | st
         )
 
 
+def _checked_spec(name: str, config: SynthesisConfig, gains, path) -> SynthesisConfig:
+    """The spec whose LMIs a cached gain must satisfy: ``config``, with the max-decay design's
+    region at the decay rate it reached."""
+    if name != MAX_DECAY:
+        return config
+    try:
+        region = DRegion(**gains.metadata["region"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"gain file {path} has no valid reached region: {err}") from None
+    return dataclasses.replace(config, region=region)
+
+
 def _say(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
@@ -227,11 +261,13 @@ def load_or_synthesize(
     configuration and hand model and :func:`check_gains` accepts it, otherwise synthesized and
     saved there. ``log`` (stderr by default, None: silent) is told which of the three happened;
     ``metadata["cache"]`` says it too (``status``: reused | synthesized | regenerated, ``file``,
-    ``reason``), and is not written to the file. ``workers``: processes for sampling Xi."""
+    ``reason``), and is not written to the file. ``workers``: processes for sampling Xi.
+    ``controller_name`` "feas_max_decay": :func:`synthesize_max_decay`'s gains, checked in the
+    region they reached."""
     config = SynthesisConfig() if config is None else config
-    check_controller_name(controller_name)
+    _check_cached_name(controller_name)
     fingerprint = model_fingerprint(config.design_model)
-    expected = spec_hash(controller_name, config, fingerprint)
+    expected = cache_hash(controller_name, config, fingerprint)
     path = gains_path(out_dir, controller_name, config)
     reason = None
     if force:
@@ -239,7 +275,7 @@ def load_or_synthesize(
     elif path.exists():
         try:
             gains = load_gains(path, expected)
-            check_gains(gains, config, path)
+            check_gains(gains, _checked_spec(controller_name, config, gains, path), path)
         except ValueError as err:
             stale = "was made for spec" in str(err)
             reason = ("stale spec: " if stale else "rejected: ") + str(err)
@@ -248,10 +284,14 @@ def load_or_synthesize(
             if log is not None:
                 log(f"gains {controller_name}: reused {path}")
             return gains
-    gains = synthesize(
-        controller_name, config, fingerprint=fingerprint, progress=progress, workers=workers
-    )
-    save_gains(gains, out_dir, config)
+    if controller_name == MAX_DECAY:
+        gains = synthesize_max_decay(config, steps=MAX_DECAY_STEPS)
+        gains.metadata.update(spec_hash=expected, model_fingerprint=fingerprint)
+    else:
+        gains = synthesize(
+            controller_name, config, fingerprint=fingerprint, progress=progress, workers=workers
+        )
+    save_gains(gains, out_dir, config, name=controller_name)
     status = "synthesized" if reason is None else "regenerated"
     gains.metadata["cache"] = {"status": status, "file": str(path), "reason": reason}
     if log is not None:

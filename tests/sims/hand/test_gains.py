@@ -255,3 +255,32 @@ def test_synth_reports_a_cache_hit_as_cached(hand_out, capsys):
     captured = capsys.readouterr()
     assert "cached (synthesized in" in captured.out and "synthesis " not in captured.out
     assert f"gains delta: reused {hand_out / 'gains' / 'delta.json'}" in captured.err
+
+
+def test_max_decay_gain_is_cached_in_the_region_it_reached(tmp_path, capsys):
+    """The max-decay design (a truncated N = 8) is synthesized once, then reused from its own file
+    (not feas.json), checked in its reached region: a gain that breaks that region's LMIs is
+    synthesized again."""
+    from robust_dexterity.sims.hand.gains import MAX_DECAY, controller_gain
+
+    config = SynthesisConfig(samples=8)
+    first = load_or_synthesize(MAX_DECAY, tmp_path, config)
+    path = gains_path(tmp_path, MAX_DECAY, config)
+    assert first.metadata["cache"] == {"status": "synthesized", "file": str(path), "reason": None}
+    assert path.name.startswith("feas_max_decay-") and [p.name for p in path.parent.iterdir()] == [
+        path.name
+    ]
+    assert first.metadata["alpha_max"] > config.region.alpha
+    capsys.readouterr()
+    gain, description = controller_gain(MAX_DECAY, tmp_path, config)
+    assert capsys.readouterr().err == f"gains {MAX_DECAY}: reused {path}\n"
+    np.testing.assert_array_equal(gain, first.gain)
+    assert description["alpha_max"] == first.metadata["alpha_max"] and "cache" not in description
+    # Claiming a faster decay than the gain reaches fails the check, and the design is redone.
+    payload = json.loads(path.read_text())
+    payload["metadata"]["region"]["alpha"] = 2.0 * first.metadata["alpha_max"]
+    path.write_text(json.dumps(payload))
+    again = load_or_synthesize(MAX_DECAY, tmp_path, config)
+    assert again.metadata["cache"]["status"] == "regenerated"
+    assert "break their LMIs" in again.metadata["cache"]["reason"]
+    np.testing.assert_array_equal(again.gain, first.gain)  # deterministic
