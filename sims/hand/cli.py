@@ -107,6 +107,7 @@ def run_figures_command(args) -> int:
         controllers=tuple(p.controllers),
         synthesis=p.synthesis.synthesis(),
         progress=not args.no_progress,
+        workers=p.workers,
     )
     if args.json:
         print_json(summary)
@@ -222,6 +223,7 @@ def _register_figures(parser) -> None:
         choices=CONTROLLER_CHOICES,
         help="controllers to draw (delta feas opt nominal)",
     )
+    add_flag(parser, "--workers", "workers", type=int, help="processes (default: one per core)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

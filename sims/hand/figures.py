@@ -19,6 +19,7 @@ from robust_dexterity.sims.hand.closed_loop import (
 from robust_dexterity.sims.hand.gains import controller_gain, controller_params
 from robust_dexterity.sims.hand.results import ControllerFigureMetrics, FiguresResult
 from robust_dexterity.sims.hand.scene import draw_hand
+from robust_dexterity.sims.parallel import run_tasks
 from robust_dexterity.synthesis.dregion import DRegion, closed_loop_poles, region_outline
 from robust_dexterity.synthesis.hand_dynamics import (
     OperatingPoints,
@@ -225,6 +226,15 @@ def poles_figure(pole_sets: dict, path, title: str, region=None, implemented: di
     return path
 
 
+def _analysed_run(task) -> tuple[ClosedLoopResult, np.ndarray, np.ndarray]:
+    """One run of Figs. 2-6 with its design-model and implemented-loop poles (``task``: initial
+    condition, gain, duration; top level so that pool workers can run it)."""
+    ic, gain, duration = task
+    params = controller_params(gain)
+    result = run_closed_loop(ClosedLoopConfig(ic=ic, duration=duration), params)
+    return result, trajectory_poles(result, gain), implemented_loop_poles(result, params)
+
+
 def run_figures(
     out_dir="out",
     *,
@@ -232,8 +242,10 @@ def run_figures(
     controllers=("delta", "feas", "opt", "nominal"),
     progress=True,
     synthesis=None,
+    workers: int | None = None,
 ) -> FiguresResult:
-    """Figs. 2-6 for every controller whose gain is available, plus the metrics table."""
+    """Figs. 2-6 for every controller whose gain is available, plus the metrics table. The runs
+    and their poles are computed on ``workers`` processes (default: one per core; 1: here)."""
 
     out = output_dir(Path(out_dir), "hand")
     gains, skipped = {}, {}
@@ -243,20 +255,16 @@ def run_figures(
         except (RuntimeError, ValueError) as err:  # synthesis failure: report, draw the others
             skipped[name] = str(err)
     runs = [(ic, name) for ic in (1, 2) for name in gains]
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(runs), desc="closed-loop runs", unit="run")
-    results = {1: {}, 2: {}}
-    for ic, name in runs:
-        results[ic][name] = run_closed_loop(
-            ClosedLoopConfig(ic=ic, duration=duration), controller_params(gains[name])
-        )
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+    analysed, _ = run_tasks(
+        _analysed_run,
+        [(ic, gains[name], duration) for ic, name in runs],
+        workers=workers,
+        progress="closed-loop runs" if progress else None,
+    )
+    results, design_poles, implemented_poles = {1: {}, 2: {}}, {1: {}, 2: {}}, {1: {}, 2: {}}
+    for (ic, name), (result, design, implemented) in zip(runs, analysed, strict=True):
+        results[ic][name] = result
+        design_poles[ic][name], implemented_poles[ic][name] = design, implemented
     figures, metrics = {}, {}
     poles = {}  # (controller, "ic1_design" ...) -> the largest real part
     for ic, fig_no in ((1, 2), (2, 3)):
@@ -266,11 +274,7 @@ def run_figures(
                 out / f"closed_loop_tracking_ic{ic}.png",
                 f"IC{ic}: object pose against the reference (paper Fig. {fig_no})",
             )
-            pole_sets = {name: trajectory_poles(r, gains[name]) for name, r in results[ic].items()}
-            implemented = {
-                name: implemented_loop_poles(r, controller_params(gains[name]))
-                for name, r in results[ic].items()
-            }
+            pole_sets, implemented = design_poles[ic], implemented_poles[ic]
             figures[f"fig{fig_no + 3}"] = poles_figure(
                 pole_sets,
                 out / f"closed_loop_poles_ic{ic}.png",

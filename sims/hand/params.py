@@ -134,10 +134,13 @@ class HandFiguresParams:
     # Figs. 2-6's controllers; feas_max_decay (a bisection over alpha, minutes) is opt-in.
     controllers: list[str] = field(default_factory=lambda: ["delta", "feas", "opt", "nominal"])
     synthesis: RegionOverride = field(default_factory=RegionOverride)
+    workers: int | None = None  # processes for the runs and their poles (None: one per core)
 
     def __post_init__(self) -> None:
         check_positive("duration", self.duration, "s")
         _check_controllers("controllers", self.controllers)
+        if self.workers is not None:
+            check_count("workers", self.workers)
 
 
 @dataclass
