@@ -57,9 +57,12 @@ class KernelParams:
     methods: str = "all"  # exact | bravo | certified | all
     gilbert_tan: bool = True
     double_pendulum: bool = True
+    workers: int | None = None  # processes for the reports (None: one per core)
 
     def __post_init__(self) -> None:
         for length in self.lengths:
             check_positive("lengths", length, "m")
         if self.methods not in METHODS:
             raise ValueError(f"methods = {self.methods!r}; valid: {', '.join(METHODS)}")
+        if self.workers is not None:
+            check_count("workers", self.workers)

@@ -17,22 +17,36 @@ from robust_dexterity.sims.kernels.study import (
     gilbert_tan_report,
     pendulum_report,
 )
+from robust_dexterity.sims.parallel import run_tasks
 from robust_dexterity.sims.report import Comparison, Section, StageContext, Table, fmt
 
 
 def kernels_stage(ctx: StageContext, p: KernelParams) -> Section:
-    """The pendulum kernels against the thesis' numbers, Gilbert-Tan and the double pendulum."""
+    """The pendulum kernels against the thesis' numbers, Gilbert-Tan and the double pendulum,
+    each report a task on ``p.workers`` processes (they are independent)."""
     folder = output_dir(ctx.out, "kernels")
-    results = {
-        f"pendulum_l{length:g}": pendulum_report(length, p.methods, None, folder)
-        for length in p.lengths
-    }
+    tasks = [(f"pendulum_l{length:g}", length, p.methods, folder) for length in p.lengths]
     if p.gilbert_tan:
-        results["gilbert_tan"] = gilbert_tan_report(folder)
+        tasks.append(("gilbert_tan", None, None, folder))
     if p.double_pendulum:
-        results["double_pendulum"] = double_pendulum_report(folder)
+        tasks.append(("double_pendulum", None, None, folder))
+    # The longest report first, so that it does not trail the others on the pool.
+    scheduled = sorted(tasks, key=lambda task: task[0] != "double_pendulum")
+    reports, _ = run_tasks(_report, scheduled, workers=p.workers)
+    by_name = {task[0]: report for task, report in zip(scheduled, reports, strict=True)}
+    results = {task[0]: by_name[task[0]] for task in tasks}
     write_json(folder / "kernels.json", results)
     return kernels_section(results, folder)
+
+
+def _report(task):
+    """One report of the stage (top level so that pool workers can run it)."""
+    name, length, methods, folder = task
+    if name == "gilbert_tan":
+        return gilbert_tan_report(folder)
+    if name == "double_pendulum":
+        return double_pendulum_report(folder)
+    return pendulum_report(length, methods, None, folder)
 
 
 def kernels_section(

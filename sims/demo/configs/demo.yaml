@@ -65,6 +65,7 @@ kernels:
   methods: all
   gilbert_tan: true
   double_pendulum: true
+  workers: null
 arm_hand:
   duration: 6.0
   plant:  # Drake's MultibodyPlantConfig
