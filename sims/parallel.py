@@ -3,7 +3,8 @@ Ctrl-C: the shared executor of the Monte Carlo campaigns (``sims.hand.montecarlo
 ``sims.hand.faults``, ``sims.viability.campaign``).
 
 Every task is a top-level function of one picklable argument and deterministic in it, so the three
-back ends give the same results in the same order. Ctrl-C cancels the queued tasks, stops the
+back ends give the same results in the same order (Drake's ``MultibodyPlantConfig`` and
+``SimulatorConfig`` are made picklable here, through their YAML). Ctrl-C cancels the queued tasks, stops the
 workers (pool workers ignore SIGINT themselves and are terminated; Dask futures are cancelled and
 an own client closed) and raises :class:`TasksInterrupted` with the finished results.
 """
@@ -11,13 +12,31 @@ an own client closed) and raises :class:`TasksInterrupted` with the finished res
 from __future__ import annotations
 
 import contextlib
+import copyreg
 import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
 from robust_dexterity.synthesis.cores import available_cores, ignore_sigint, stop_pool
 
 DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
+
+
+def _config_from_yaml(schema, text: str):
+    return yaml_load_typed(schema=schema, data=text)
+
+
+def _config_to_yaml(config):
+    return _config_from_yaml, (type(config), yaml_dump_typed(config))
+
+
+# Tasks and results cross processes pickled, and Drake's config structs, which study parameters
+# and run configs nest, do not pickle; their YAML form is exact (shortest round-trip doubles).
+for _schema in (MultibodyPlantConfig, SimulatorConfig):
+    copyreg.pickle(_schema, _config_to_yaml)
 
 
 class TasksInterrupted(KeyboardInterrupt):
@@ -105,11 +124,14 @@ def run_tasks(
     scheduler: str | None = None,
     client=None,
     progress: str | None = None,
+    alongside: Callable[[], None] | None = None,
 ) -> tuple[list, dict]:
     """``[function(t) for t in tasks]`` and a description of the back end: on ``client`` or the
     Dask scheduler at ``scheduler`` if given, else serially (``workers == 1``) or on a process
     pool of ``workers`` (default: one per core). ``progress``: a tqdm bar with that title (shown
-    only on a terminal). Ctrl-C: :class:`TasksInterrupted`."""
+    only on a terminal). ``alongside``: work for this process while the workers run the tasks
+    (it is called once they are submitted; serially, before them), e.g. the one run that draws
+    into this process' Meshcat. Ctrl-C: :class:`TasksInterrupted`."""
     workers = check_workers(workers)
     own = client is None and scheduler is not None
     if own:
@@ -127,16 +149,18 @@ def run_tasks(
             bar.update(1)
 
     try:
+        alongside = alongside or (lambda: None)
         if client is not None:
             backend = {"backend": "dask", "scheduler": scheduler or str(client.scheduler.address)}
-            _run_dask(function, tasks, client, done)
+            _run_dask(function, tasks, client, done, alongside)
         elif workers == 1:
             backend = {"backend": "serial", "workers": 1}
+            alongside()
             for i, task in enumerate(tasks):
                 done(i, function(task))
         else:
             backend = {"backend": "process_pool", "workers": workers}
-            _run_pool(function, tasks, workers, done)
+            _run_pool(function, tasks, workers, done, alongside)
     except KeyboardInterrupt:
         finished = sum(r is not None for r in results)
         raise TasksInterrupted(finished, len(results), results) from None
@@ -149,11 +173,12 @@ def run_tasks(
     return results, backend
 
 
-def _run_pool(function, tasks, workers, done) -> None:
+def _run_pool(function, tasks, workers, done, alongside) -> None:
     pool = ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
     futures: dict = {}
     try:
         futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
+        alongside()
         for future in as_completed(futures):
             done(futures[future], future.result())
     except BaseException:
@@ -163,12 +188,13 @@ def _run_pool(function, tasks, workers, done) -> None:
     pool.shutdown(wait=True)
 
 
-def _run_dask(function, tasks, client, done) -> None:
+def _run_dask(function, tasks, client, done, alongside) -> None:
     from distributed import as_completed as dask_completed
 
     futures: dict = {}
     try:
         futures = {client.submit(function, task, pure=False): i for i, task in enumerate(tasks)}
+        alongside()
         for future in dask_completed(list(futures)):
             done(futures[future], future.result())
     except BaseException:

@@ -387,7 +387,7 @@ def build_arm_hand_diagram(
 
 @dataclass
 class ArmHandRun:
-    handles: ArmHandHandles
+    handles: ArmHandHandles | None  # None once detached (sent back from a pool worker)
     t: np.ndarray
     q_arm: np.ndarray  # 14 x T
     v_arm: np.ndarray
@@ -397,10 +397,16 @@ class ArmHandRun:
     contact: np.ndarray  # 5 x T: fn1, ft1, fn2, ft2, count
     wall_time: float
     failure: str | None = None  # a controller's error, when the run stopped early
+    # The scenario controller's commanded cone (cone_margin * mu); None for the stand-in.
+    cone_margin: float | None = None
 
     @property
     def realtime_factor(self) -> float:
         return float(self.t[-1] / self.wall_time) if self.wall_time > 0 else math.inf
+
+    def detached(self) -> ArmHandRun:
+        """The logs without the diagram's handles (which do not pickle)."""
+        return dataclasses.replace(self, handles=None)
 
 
 def simulate_arm_hand(diagram, handles: ArmHandHandles, duration: float, meshcat=None):
@@ -437,4 +443,7 @@ def simulate_arm_hand(diagram, handles: ArmHandHandles, duration: float, meshcat
         contact=handles.contact_log.FindLog(context).data(),
         wall_time=wall,
         failure=failure,
+        cone_margin=handles.hand_controller.params.cone_margin
+        if isinstance(handles.hand_controller, ObjectStateFeedback)
+        else None,
     )

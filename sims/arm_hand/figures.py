@@ -12,7 +12,6 @@ from robust_dexterity.models.hand import HandGeometry
 from robust_dexterity.sims.arm_hand.diagram import ArmHandRun
 from robust_dexterity.sims.common import pyplot, save_figure
 from robust_dexterity.systems.contact_monitor import FIELDS_PER_CONTACT
-from robust_dexterity.systems.object_controller import ObjectStateFeedback
 
 
 def plot_joint_bounds(run: ArmHandRun, path: Path) -> Path:
@@ -66,11 +65,7 @@ def plot_object(runs: dict[str, ArmHandRun], path: Path) -> Path:
         ratio = np.where(fn > 1e-6, ft / (mu * np.maximum(fn, 1e-12)), np.nan)
         ax.plot(run.t, np.fmax(ratio[0], ratio[1]), styles[n % 4], color=f"C{n}", lw=1, label=name)
     ax.axhline(1.0, color="k", ls="--", lw=0.8)
-    margins = {
-        run.handles.hand_controller.params.cone_margin
-        for run in runs.values()
-        if isinstance(run.handles.hand_controller, ObjectStateFeedback)
-    }
+    margins = {run.cone_margin for run in runs.values() if run.cone_margin is not None}
     for margin in margins:
         # The scenario controller's internal-force QP keeps its commanded forces inside
         # cone_margin * mu: a ratio at this line is the squeeze raised just enough.

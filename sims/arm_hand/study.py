@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,6 +57,7 @@ from robust_dexterity.sims.arm_hand.params import (
 )
 from robust_dexterity.sims.common import OMIT_IF_NONE, save_replay
 from robust_dexterity.sims.hand.gains import controller_gain
+from robust_dexterity.sims.parallel import run_tasks
 from robust_dexterity.synthesis.viability import limit_excess
 from robust_dexterity.systems.contact_monitor import FIELDS_PER_CONTACT
 
@@ -264,6 +264,36 @@ def _resolve_gain(params: ArmHandParams, gain_dir: Path):
     return params, f"{hand.gain} (synthesized, cached under {Path(gain_dir) / 'gains'})", gain
 
 
+def run_summary(run: ArmHandRun, controller: str, still: bool) -> RunSummary:
+    """The metrics of one run (needs the run's handles)."""
+    return RunSummary(
+        controller=controller,
+        arm_still=still,
+        completed=run.failure is None,
+        failure=run.failure,
+        arm=arm_metrics(run),
+        hand=hand_metrics(run),
+        palm=palm_acceleration(run),
+        realtime_factor=run.realtime_factor,
+        wall_time_s=run.wall_time,
+    )
+
+
+def _case(params: ArmHandParams, controller: str) -> ArmHandParams:
+    return dataclasses.replace(params, hand=dataclasses.replace(params.hand, controller=controller))
+
+
+def _simulated_case(task) -> tuple[ArmHandRun, RunSummary]:
+    """One run without Meshcat and its metrics, the run detached from its diagram (top level so
+    that pool workers can run it; ``task``: params, arm still, gain folder, loaded gain)."""
+    params, still, gain_dir, gain = task
+    diagram, handles = build_arm_hand_diagram(
+        params, None, arm_still=still, gain_dir=gain_dir, gain=gain
+    )
+    run = simulate_arm_hand(diagram, handles, params.duration)
+    return run.detached(), run_summary(run, params.hand.controller, still)
+
+
 def run_arm_hand(
     params: ArmHandParams | None = None,
     out_dir: Path = Path("out"),
@@ -272,14 +302,14 @@ def run_arm_hand(
     baseline: bool = True,
     progress: bool = True,
     gain_dir: Path = Path("out"),
+    workers: int | None = None,
 ) -> ArmHandResult:
     """For each of ``params.controllers``: the moving-arm run and, with ``baseline``, the same hand
     task with the arm still. The first controller's moving run is shown in Meshcat when given.
     Metrics, figures and the replay path. ``gain_dir``: where the synthesized gains are cached
     (``<gain_dir>/gains``), for the scenario controller. A run in which a controller raises (the
-    internal-force QP finds no squeeze, say) is kept up to that instant and reported as failed."""
-    from tqdm import tqdm
-
+    internal-force QP finds no squeeze, say) is kept up to that instant and reported as failed.
+    The runs after the first go to ``workers`` processes (default: one per core; 1: here)."""
     params = params or ArmHandParams()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -292,36 +322,34 @@ def run_arm_hand(
         # Baxter's left side and the hand, from the front-left (the view a previous scene set is
         # replaced).
         meshcat.SetCameraPose(camera_in_world=[1.5, 1.6, 0.45], target_in_world=[0.7, 0.85, -0.1])
-    runs: dict[str, ArmHandRun] = {}
-    for index, (controller, still) in enumerate(
-        tqdm(cases, desc="arm-hand", file=sys.stderr, disable=not progress)
-    ):
-        name = _run_label(controller, still)
-        live = meshcat if index == 0 else None
-        case = dataclasses.replace(
-            params, hand=dataclasses.replace(params.hand, controller=controller)
-        )
+    # The first case (the first controller, arm moving) runs here, drawn into the Meshcat and
+    # giving the figures the diagram's limits; the others on worker processes meanwhile.
+    first = {}
+
+    def first_case():
         diagram, handles = build_arm_hand_diagram(
-            case, live, arm_still=still, gain_dir=gain_dir, gain=gain
+            _case(params, cases[0][0]), meshcat, gain_dir=gain_dir, gain=gain
         )
-        run = simulate_arm_hand(diagram, handles, params.duration)
-        runs[name] = run
-        result.runs[name] = RunSummary(
-            controller=controller,
-            arm_still=still,
-            completed=run.failure is None,
-            failure=run.failure,
-            arm=arm_metrics(run),
-            hand=hand_metrics(run),
-            palm=palm_acceleration(run),
-            realtime_factor=run.realtime_factor,
-            wall_time_s=run.wall_time,
-        )
-        if not still and result.w_max is None:
-            result.w_max = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
-            result.w_max_capped_joints = handles.capped_joints
-        if live is not None:
-            result.replay = save_replay(live, out_dir / "arm_hand_replay.html")
+        first["run"] = simulate_arm_hand(diagram, handles, params.duration)
+        first["summary"] = run_summary(first["run"], *cases[0])
+        result.w_max = dict(zip(baxter.ARM_JOINT_NAMES, handles.w_max, strict=True))
+        result.w_max_capped_joints = handles.capped_joints
+        if meshcat is not None:
+            result.replay = save_replay(meshcat, out_dir / "arm_hand_replay.html")
+
+    others, _ = run_tasks(
+        _simulated_case,
+        [(_case(params, c), still, gain_dir, gain) for c, still in cases[1:]],
+        workers=workers,
+        progress="arm-hand" if progress else None,
+        alongside=first_case,
+    )
+    runs: dict[str, ArmHandRun] = {}
+    for (controller, still), (run, summary) in zip(
+        cases, [(first["run"], first["summary"]), *others], strict=True
+    ):
+        runs[_run_label(controller, still)] = run
+        result.runs[_run_label(controller, still)] = summary
     if baseline:
         result.fixed_base_cost = {}
         for controller in params.controllers:
@@ -334,9 +362,8 @@ def run_arm_hand(
                 - still.rms_rotation_error_deg,
                 max_cone_ratio_increase=moving.max_cone_ratio - still.max_cone_ratio,
             )
-    first = _run_label(params.controllers[0], False)
     result.figures = [
-        plot_joint_bounds(runs[first], out_dir / "arm_hand_joint_bounds.png"),
+        plot_joint_bounds(first["run"], out_dir / "arm_hand_joint_bounds.png"),
         plot_object(runs, out_dir / "arm_hand_object.png"),
     ]
     return result

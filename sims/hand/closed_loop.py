@@ -34,7 +34,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.geometry import MeshcatVisualizer
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
@@ -115,20 +114,6 @@ class ClosedLoopConfig:
             if pose.shape != (3,) or not np.isfinite(pose).all():
                 raise ValueError(f"initial_pose={self.initial_pose!r} must be 3 finite numbers")
             object.__setattr__(self, "initial_pose", pose)
-
-    # Drake's config structs do not pickle, their YAML does: runs come back from process pools.
-    def __getstate__(self) -> dict:
-        return {
-            **self.__dict__,
-            "plant": yaml_dump_typed(self.plant),
-            "simulator": yaml_dump_typed(self.simulator),
-        }
-
-    def __setstate__(self, state: dict) -> None:
-        state = dict(state)
-        state["plant"] = yaml_load_typed(schema=MultibodyPlantConfig, data=state["plant"])
-        state["simulator"] = yaml_load_typed(schema=SimulatorConfig, data=state["simulator"])
-        self.__dict__.update(state)
 
     @property
     def x_o0(self) -> np.ndarray:

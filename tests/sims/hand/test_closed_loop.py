@@ -4,10 +4,8 @@ paper's C^Delta at the paper's D-region; gain files are checked."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import pickle
 
 import numpy as np
 import pytest
@@ -217,17 +215,6 @@ def test_closed_loop_runs_on_drakes_configs_and_the_models_contact_material():
         assert props.GetProperty("material", "relaxation_time") == 0.02
     with pytest.raises(ValueError, match=r"plant\.time_step = 0\.0"):
         ClosedLoopConfig(plant=MultibodyPlantConfig(time_step=0.0))
-    # Runs come back from process pools: the config pickles, Drake's structs included.
-    config = dataclasses.replace(
-        config,
-        simulator=SimulatorConfig(integration_scheme="radau3", accuracy=1e-6),
-        initial_pose=np.array([0.01, 0.05, 0.1]),
-    )
-    back = pickle.loads(pickle.dumps(config))
-    assert repr(back.plant) == repr(config.plant) and repr(back.simulator) == repr(config.simulator)
-    assert back.contact == config.contact and back.geometry == config.geometry
-    assert np.array_equal(back.initial_pose, config.initial_pose)
-    assert np.array_equal(back.move, config.move)
 
 
 def test_trajectory_does_not_depend_on_the_integrator():
