@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 from robust_dexterity.sims.common import output_dir, write_json
+from robust_dexterity.sims.parallel import run_tasks
 from robust_dexterity.sims.report import Comparison, Section, StageContext, Table, fmt
 from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
 from robust_dexterity.sims.viability.arm_study import (
@@ -97,15 +98,20 @@ def arm_stage(
     the multibody runs, ~40 MB each)."""
     folder = output_dir(ctx.out, "viability_arm")
     meshcat = ctx.meshcat if replays else None
-    results = {
-        "arm_joint": run_arm_joint(joint, out_dir=folder, meshcat=meshcat, progress=False),
-        "arm_cartesian": run_arm_cartesian(
-            cartesian, out_dir=folder, meshcat=meshcat, progress=False
-        ),
-    }
+    tests = [("arm_joint", joint, folder, meshcat), ("arm_cartesian", cartesian, folder, meshcat)]
+    # The two tests on two processes; with replays both draw into this process' Meshcat.
+    reports, _ = run_tasks(_arm_test, tests, workers=1 if meshcat is not None else None)
+    results = {test[0]: report for test, report in zip(tests, reports, strict=True)}
     for name, result in results.items():
         write_json(folder / f"{name}.json", result)
     return arm_section(results)
+
+
+def _arm_test(task) -> ArmStudyResult:
+    """One of Baxter's tests (top level so that pool workers can run it)."""
+    name, params, folder, meshcat = task
+    run = run_arm_joint if name == "arm_joint" else run_arm_cartesian
+    return run(params, out_dir=folder, meshcat=meshcat, progress=False)
 
 
 def arm_section(results: dict[str, ArmStudyResult]) -> Section:
