@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import contextlib
 import copyreg
+import gc
+import pickle
 import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -100,6 +102,34 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
+def _start_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool whose workers ignore Ctrl-C. Garbage is collected here first: the pool's threads
+    pickle the tasks and unpickle the results, and a collection they trigger must not find
+    objects whose destructors have to run on this thread (Drake's Meshcat aborts otherwise)."""
+    gc.collect()
+    return ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
+
+
+def _call_pickled(function: Callable, payload: bytes):
+    return function(pickle.loads(payload))
+
+
+@contextlib.contextmanager
+def in_background(function: Callable, argument):
+    """``function(argument)`` on a worker process while the caller's block runs: yields its
+    future (``result()`` waits for it). An exception in the block, Ctrl-C included, stops the
+    worker; the function may run pools of its own."""
+    pool = _start_pool(1)
+    try:
+        # Pickled on this thread, so the pool's thread handles one bytes object (see _start_pool).
+        yield pool.submit(_call_pickled, function, pickle.dumps(argument))
+    except BaseException:
+        with _sigint_ignored():
+            stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
 def dask_client(scheduler: str):
     """A client of the scheduler at ``scheduler``; RuntimeError (one line) if it cannot be
     reached within DASK_CONNECT_TIMEOUT."""
@@ -174,7 +204,7 @@ def run_tasks(
 
 
 def _run_pool(function, tasks, workers, done, alongside) -> None:
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
+    pool = _start_pool(workers)
     futures: dict = {}
     try:
         futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}

@@ -135,3 +135,4 @@ campaigns:  # small live campaigns; the recorded full-size ones are shown beside
   recorded: true
 arm_hand_baseline: true
 viability_replays: false
+second_process: true
