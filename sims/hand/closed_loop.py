@@ -38,7 +38,7 @@ from pydrake.geometry import MeshcatVisualizer
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import MatrixGain, TrajectorySource, VectorLogSink
+from pydrake.systems.primitives import MatrixGain, Multiplexer, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import (
@@ -153,16 +153,18 @@ class ClosedLoopHandles:
     hand: object  # models.hand.HandHandles
     controller: ObjectStateFeedback
     reference: object
-    state_log: VectorLogSink  # plant state
-    torque_log: VectorLogSink
-    estimate_log: VectorLogSink
-    reference_log: VectorLogSink
-    contact_log: VectorLogSink
+    # Every logged signal in one sink, side by side: "state" (the plant's), "torque", "estimate",
+    # "reference", "contact", and with a fault hook (sims.hand.faults) "sensed_state" (what the
+    # controller read) and "applied_torque" (what the plant received).
+    log: VectorLogSink
+    log_columns: dict[str, slice]
     visualizer: object | None
     overlay: ContactForceOverlay | None = None  # with Meshcat: forces and friction cones
-    # With a fault hook (sims.hand.faults): what the controller read and what the plant received.
-    sensed_state_log: VectorLogSink | None = None
-    applied_torque_log: VectorLogSink | None = None
+
+    def logged(self, name: str, context) -> tuple[np.ndarray, np.ndarray]:
+        """(sample times, rows of samples) of the logged signal ``name`` after a run."""
+        log = self.log.FindLog(context)
+        return log.sample_times(), log.data()[self.log_columns[name]].T
 
 
 def add_hand_plant(builder, config: ClosedLoopConfig):
@@ -249,28 +251,36 @@ def build_closed_loop(
     )
     builder.Connect(plant.get_contact_results_output_port(), monitor.get_input_port())
 
-    def log(port, name):
-        sink = builder.AddNamedSystem(name, VectorLogSink(port.size(), config.log_period))
-        builder.Connect(port, sink.get_input_port())
-        return sink
-
+    logged = {
+        "state": plant.get_state_output_port(),
+        "torque": controller.GetOutputPort("joint_torque"),
+        "estimate": controller.GetOutputPort("object_estimate"),
+        "reference": reference.get_output_port(),
+        "contact": monitor.get_output_port(),
+    }
+    if sensor_fault is not None:
+        logged["sensed_state"] = sensed
+    if actuator_fault is not None:
+        logged["applied_torque"] = applied
+    # One sink behind a Multiplexer: every sink is a periodic event of its own, and at 1 kHz five
+    # of them cost about a tenth of the loop.
+    signals = builder.AddNamedSystem("logged", Multiplexer([p.size() for p in logged.values()]))
+    columns, start = {}, 0
+    for i, (name, port) in enumerate(logged.items()):
+        builder.Connect(port, signals.get_input_port(i))
+        columns[name], start = slice(start, start + port.size()), start + port.size()
+    log = builder.AddNamedSystem("log", VectorLogSink(start, config.log_period))
+    builder.Connect(signals.get_output_port(), log.get_input_port())
     handles = ClosedLoopHandles(
         plant=plant,
         scene_graph=scene_graph,
         hand=hand,
         controller=controller,
         reference=reference,
-        state_log=log(plant.get_state_output_port(), "state_log"),
-        torque_log=log(controller.GetOutputPort("joint_torque"), "torque_log"),
-        estimate_log=log(controller.GetOutputPort("object_estimate"), "estimate_log"),
-        reference_log=log(reference.get_output_port(), "reference_log"),
-        contact_log=log(monitor.get_output_port(), "contact_log"),
+        log=log,
+        log_columns=columns,
         visualizer=None,
     )
-    if sensor_fault is not None:
-        handles.sensed_state_log = log(sensed, "sensed_state_log")
-    if actuator_fault is not None:
-        handles.applied_torque_log = log(applied, "applied_torque_log")
     if meshcat is not None:
         handles.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
         # Forces and friction cones, drawn live and into the replay (run_closed_loop records).
@@ -314,11 +324,6 @@ class ClosedLoopResult:
     wall_time: float
     sensed_state: np.ndarray | None = None  # (n, 8) with a sensor fault: the controller's input
     applied_torque: np.ndarray | None = None  # (n, 4) with an actuator fault: the plant's input
-
-
-def _logged(sink, context):
-    log = sink.FindLog(context)
-    return log.sample_times(), log.data().T
 
 
 def run_closed_loop(
@@ -374,32 +379,30 @@ def run_closed_loop(
         h.overlay.stop_recording()
         h.visualizer.PublishRecording()
 
-    times, state = _logged(h.state_log, context)
+    times, state = h.logged("state", context)
     nq = h.plant.num_positions()
     oq, ov = h.hand.object_joint.position_start(), h.hand.object_joint.velocity_start()
     fq = [j.position_start() for j in h.hand.finger_joints]
-    _, torque = _logged(h.torque_log, context)
-    _, estimate = _logged(h.estimate_log, context)
-    _, reference = _logged(h.reference_log, context)
-    _, contact = _logged(h.contact_log, context)
-    n = min(len(times), len(torque), len(estimate), len(reference), len(contact))
+    torque, estimate, reference, contact = (
+        h.logged(name, context)[1] for name in ("torque", "estimate", "reference", "contact")
+    )
     result = ClosedLoopResult(
         config=config,
-        times=times[:n],
-        object_pose=state[:n, oq : oq + 3],
-        object_velocity=state[:n, nq + ov : nq + ov + 3],
-        joint_angles=state[:n, fq],
-        reference=reference[:n],
-        estimate=estimate[:n],
-        torque=torque[:n],
-        contact=contact[:n].reshape(n, 2, FIELDS_PER_CONTACT),
+        times=times,
+        object_pose=state[:, oq : oq + 3],
+        object_velocity=state[:, nq + ov : nq + ov + 3],
+        joint_angles=state[:, fq],
+        reference=reference,
+        estimate=estimate,
+        torque=torque,
+        contact=contact.reshape(len(times), 2, FIELDS_PER_CONTACT),
         metrics={},
         wall_time=wall,
     )
-    if h.sensed_state_log is not None:
-        result.sensed_state = _logged(h.sensed_state_log, context)[1][:n]
-    if h.applied_torque_log is not None:
-        result.applied_torque = _logged(h.applied_torque_log, context)[1][:n]
+    if "sensed_state" in h.log_columns:
+        result.sensed_state = h.logged("sensed_state", context)[1]
+    if "applied_torque" in h.log_columns:
+        result.applied_torque = h.logged("applied_torque", context)[1]
     result.metrics = compute_metrics(result, params, completed=completed, failure=failure)
     return result
 
