@@ -7,8 +7,10 @@ Measured in one run, on this machine:
 1. the closed loop of ``sims.hand.closed_loop`` (SAP plant at 1 ms, the controller at 1 kHz, the
    contact monitor and the logs): real-time factor, against ``TARGET_REAL_TIME_FACTOR``;
 2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
-3. the baseline: the same plant with a constant squeeze torque from a ``ConstantVectorSource``
-   (no Python in the loop), whose real-time factor bounds what any controller can reach;
+3. the baselines, with no Python in the loop: the same plant with a constant squeeze torque from a
+   ``ConstantVectorSource``, and the same plant replaying the closed loop's own torques (a
+   zero-order-hold ``TrajectorySource``: the same physics, so its real-time factor bounds what any
+   controller can reach on this run);
 4. one controller tick in microseconds: the compiled tick as ``ObjectStateFeedback`` calls it
    (into preallocated outputs), the same through ``_FastLaw.__call__`` (which builds its arrays),
    and the reference ``control_law`` (the ratio is the speed-up of the tick);
@@ -28,11 +30,14 @@ import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models.hand import Q_EQ, XO_EQ, add_hand_and_object, set_hand_state
 from robust_dexterity.sims.common import bench_main
 from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopConfig,
+    actuation_routing,
+    add_hand_plant,
     build_closed_loop,
     run_closed_loop,
 )
@@ -62,7 +67,26 @@ def _plant_only_rtf(duration: float) -> float:
     set_hand_state(
         plant, plant.GetMyMutableContextFromRoot(context), hand, inverse_kinematics(XO_EQ), XO_EQ
     )
-    simulator = Simulator(diagram, context)
+    return _timed(Simulator(diagram, context), duration)
+
+
+def _replayed_torques_rtf(result) -> float:
+    """The closed loop's plant driven by that run's own torques, held per tick: its physics."""
+    builder = DiagramBuilder()
+    plant, _, hand, _ = add_hand_plant(builder, result.config)
+    held = PiecewisePolynomial.ZeroOrderHold(result.times, result.torque.T)
+    source = builder.AddSystem(TrajectorySource(held))
+    actuation = builder.AddSystem(MatrixGain(actuation_routing(plant, hand)))
+    builder.Connect(source.get_output_port(), actuation.get_input_port())
+    builder.Connect(actuation.get_output_port(), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    config = result.config
+    set_hand_state(plant, plant.GetMyMutableContextFromRoot(context), hand, config.q0, config.x_o0)
+    return _timed(Simulator(diagram, context), config.duration)
+
+
+def _timed(simulator, duration: float) -> float:
     simulator.Initialize()
     start = time.perf_counter()
     simulator.AdvanceTo(duration)
@@ -101,6 +125,7 @@ def run(quick: bool = False) -> dict:
         ClosedLoopConfig(ic=1, duration=duration), params, reference_law=True
     )
     baseline = _plant_only_rtf(duration)
+    replayed = _replayed_torques_rtf(result)
     reference = np.concatenate([XO_EQ, np.zeros(3)])
     origin = (Q_EQ, 0.0)
     ticks = 500 if quick else 2000
@@ -143,6 +168,10 @@ def run(quick: bool = False) -> dict:
         "baseline_plant_only": {
             "real_time_factor": baseline,
             "closed_loop_over_baseline": rtf / baseline,
+        },
+        "baseline_replayed_torques": {
+            "real_time_factor": replayed,
+            "closed_loop_over_baseline": rtf / replayed,
         },
         "controller_tick": {
             "microseconds": fast_us,

@@ -88,14 +88,15 @@ def rows(scenario: dict, hand_sim: dict) -> list[tuple[str, str, str, str]]:
             )
         )
     loop, ref = hand_sim["closed_loop"], hand_sim["closed_loop_reference_law"]
-    plant = hand_sim["baseline_plant_only"]
+    plant, replayed = hand_sim["baseline_plant_only"], hand_sim["baseline_replayed_torques"]
     out.append(
         (
             "hand closed loop at 1 kHz: real-time factor",
             f"{loop['real_time_factor']:.2f}",
             f"reference law {ref['real_time_factor']:.2f} ({ref['fast_over_reference']:.2f}x); "
             f"plant alone {plant['real_time_factor']:.2f} "
-            f"({plant['closed_loop_over_baseline']:.2f} of it)",
+            f"({plant['closed_loop_over_baseline']:.2f} of it), on the run's own torques "
+            f"{replayed['real_time_factor']:.2f} ({replayed['closed_loop_over_baseline']:.2f})",
             ">= 5",
         )
     )
