@@ -598,6 +598,20 @@ def add_hand_and_object(
     )
 
 
+def hand_actuation_routing(plant, handles: HandHandles) -> np.ndarray:
+    """The matrix taking the finger torques (4, in q order) to the plant's actuation vector (the
+    SDF joints carry the actuators; the plant may hold other actuated models)."""
+    route = np.zeros((plant.num_actuated_dofs(), 4))
+    for k, joint in enumerate(handles.finger_joints):
+        (actuator,) = [
+            plant.get_joint_actuator(a)
+            for a in plant.GetJointActuatorIndices()
+            if plant.get_joint_actuator(a).joint().index() == joint.index()
+        ]
+        route[actuator.input_start(), k] = 1.0
+    return route
+
+
 def set_hand_state(plant, context, handles: HandHandles, q, x_o, q_dot=None, x_o_dot=None):
     """Writes q = [q1..q4] (and rates) and the object pose (x, y, theta) into ``context``."""
     q = np.asarray(q)

@@ -31,6 +31,7 @@ from robust_dexterity.models.hand import (
     HandGeometry,
     HandHandles,
     add_hand_and_object,
+    hand_actuation_routing,
     set_hand_state,
 )
 from robust_dexterity.sims.arm_hand.params import ArmHandParams, ArmMotionParams, HandTaskParams
@@ -331,14 +332,7 @@ def build_arm_hand_diagram(
     )
 
     # The hand's 4 torques (q order) routed to their actuators on the full actuation port.
-    route = np.zeros((plant.num_actuated_dofs(), 4))
-    for k, joint in enumerate(hand_handles.finger_joints):
-        (actuator,) = [
-            plant.get_joint_actuator(a)
-            for a in plant.GetJointActuatorIndices()
-            if plant.get_joint_actuator(a).joint().index() == joint.index()
-        ]
-        route[actuator.input_start(), k] = 1.0
+    route = hand_actuation_routing(plant, hand_handles)
     hand_actuation = builder.AddNamedSystem("hand_actuation", MatrixGain(route))
     builder.Connect(hand_torque_port, hand_actuation.get_input_port())
     builder.Connect(hand_actuation.get_output_port(), plant.get_actuation_input_port())

@@ -32,11 +32,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
-from robust_dexterity.models.hand import Q_EQ, XO_EQ, add_hand_and_object, set_hand_state
+from robust_dexterity.models.hand import (
+    Q_EQ,
+    XO_EQ,
+    add_hand_and_object,
+    hand_actuation_routing,
+    set_hand_state,
+)
 from robust_dexterity.sims.common import bench_main
 from robust_dexterity.sims.hand.closed_loop import (
     ClosedLoopConfig,
-    actuation_routing,
     add_hand_plant,
     build_closed_loop,
     run_closed_loop,
@@ -76,7 +81,7 @@ def _replayed_torques_rtf(result) -> float:
     plant, _, hand, _ = add_hand_plant(builder, result.config)
     held = PiecewisePolynomial.ZeroOrderHold(result.times, result.torque.T)
     source = builder.AddSystem(TrajectorySource(held))
-    actuation = builder.AddSystem(MatrixGain(actuation_routing(plant, hand)))
+    actuation = builder.AddSystem(MatrixGain(hand_actuation_routing(plant, hand)))
     builder.Connect(source.get_output_port(), actuation.get_input_port())
     builder.Connect(actuation.get_output_port(), plant.get_actuation_input_port())
     diagram = builder.Build()

@@ -50,6 +50,7 @@ from robust_dexterity.models.hand import (
     ContactMaterial,
     HandGeometry,
     add_hand_and_object,
+    hand_actuation_routing,
     set_hand_state,
 )
 from robust_dexterity.synthesis.grasp import check_delta
@@ -186,20 +187,6 @@ def add_hand_plant(builder, config: ClosedLoopConfig):
     return plant, scene_graph, hand, hand_state
 
 
-def actuation_routing(plant, hand) -> np.ndarray:
-    """The matrix taking tau (4, in q order) to the plant's actuation vector (the SDF joints
-    carry the actuators)."""
-    route = np.zeros((plant.num_actuated_dofs(), 4))
-    for k, joint in enumerate(hand.finger_joints):
-        (actuator,) = [
-            plant.get_joint_actuator(a)
-            for a in plant.GetJointActuatorIndices()
-            if plant.get_joint_actuator(a).joint().index() == joint.index()
-        ]
-        route[actuator.input_start(), k] = 1.0
-    return route
-
-
 def build_closed_loop(
     config: ClosedLoopConfig,
     params: ObjectControllerParams,
@@ -244,7 +231,7 @@ def build_closed_loop(
         sensor = builder.AddNamedSystem("object_sensor", MatrixGain(pick))
         builder.Connect(plant.get_state_output_port(), sensor.get_input_port())
         builder.Connect(sensor.get_output_port(), controller.GetInputPort("object_state"))
-    actuation = builder.AddNamedSystem("actuation", MatrixGain(actuation_routing(plant, hand)))
+    actuation = builder.AddNamedSystem("actuation", MatrixGain(hand_actuation_routing(plant, hand)))
     applied = controller.GetOutputPort("joint_torque")
     if actuator_fault is not None:
         applied = actuator_fault(builder, applied)
