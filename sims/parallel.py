@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import copyreg
 import gc
-import pickle
 import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -103,31 +102,12 @@ def _sigint_ignored():
 
 
 def _start_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool whose workers ignore Ctrl-C. Garbage is collected here first: the pool's threads
-    pickle the tasks and unpickle the results, and a collection they trigger must not find
-    objects whose destructors have to run on this thread (Drake's Meshcat aborts otherwise)."""
+    """A pool whose workers ignore Ctrl-C. Garbage is collected here first (about 0.1 s): the
+    pool's threads pickle the tasks and unpickle the results, and a collection they trigger must
+    not find objects whose destructors have to run on this thread (a Meshcat in a reference cycle
+    aborted a test run so, when a demo's configuration was pickled there)."""
     gc.collect()
     return ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
-
-
-def _call_pickled(function: Callable, payload: bytes):
-    return function(pickle.loads(payload))
-
-
-@contextlib.contextmanager
-def in_background(function: Callable, argument):
-    """``function(argument)`` on a worker process while the caller's block runs: yields its
-    future (``result()`` waits for it). An exception in the block, Ctrl-C included, stops the
-    worker; the function may run pools of its own."""
-    pool = _start_pool(1)
-    try:
-        # Pickled on this thread, so the pool's thread handles one bytes object (see _start_pool).
-        yield pool.submit(_call_pickled, function, pickle.dumps(argument))
-    except BaseException:
-        with _sigint_ignored():
-            stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
 
 
 def dask_client(scheduler: str):

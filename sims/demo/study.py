@@ -24,7 +24,6 @@ All parameters come from :class:`DemoConfig`, which nests each study's params (e
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import gc
 import sys
@@ -46,7 +45,6 @@ from robust_dexterity.sims.hand.params import (
 )
 from robust_dexterity.sims.kernels import section as kernels_section
 from robust_dexterity.sims.kernels.params import KernelParams
-from robust_dexterity.sims.parallel import in_background
 from robust_dexterity.sims.report import Section, StageContext, Table, write_report
 from robust_dexterity.sims.viability import section as viability_section
 from robust_dexterity.sims.viability.arm import ArmCartesianParams, ArmJointParams
@@ -64,11 +62,6 @@ STAGES = (
     "kernels",
     "arm_hand",
 )
-
-# Stages that need neither the synthesis stage's gains nor this process' Meshcat (unless the
-# Baxter replays are on): run in a second process beside the hand's chain, they fill the cores
-# the hand's stages leave idle (their serial parts, their pools' tails).
-BESIDE_THE_HAND = ("viability_joint", "viability_arm", "kernels")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -96,8 +89,6 @@ class DemoConfig:
     synthesis_samples: int | None = None
     # Replays of the Baxter viability runs (three methods x two tests, ~40 MB each): off by default.
     viability_replays: bool = False
-    # The stages of BESIDE_THE_HAND in a second process, beside the hand's chain.
-    second_process: bool = True
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.stages if s not in STAGES]
@@ -189,63 +180,6 @@ class DemoResult:
         return 1 if self.failed else 0
 
 
-def _run_stage(name: str, ctx: StageContext, config: DemoConfig) -> tuple[Section, StageOutcome]:
-    """One stage; a stage that raises gives a section with its error and a failed outcome."""
-    t0 = time.perf_counter()
-    try:
-        section = STAGE_FUNCTIONS[name](ctx, config)
-        outcome = StageOutcome(name, "ok", time.perf_counter() - t0)
-    except Exception as err:  # a failing stage is reported, and fails the exit status
-        outcome = StageOutcome(
-            name, "failed", time.perf_counter() - t0, f"{type(err).__name__}: {err}"
-        )
-        section = Section(
-            f"{name}: FAILED",
-            f"The stage raised {type(err).__name__}: {err}\n\n"
-            + traceback.format_exc(limit=-3).replace(f"{Path.cwd()}/", "")[-3000:],
-        )
-        print(f"rdex demo: stage {name} failed: {err}", file=sys.stderr)
-    section.text = (section.text + f"\n\nstage time: {outcome.seconds:.1f} s").strip()
-    # A stage's diagrams, plants and figures hold reference cycles: free them before the next
-    # stage builds its own, so the stages' peaks do not stack up.
-    gc.collect()
-    return section, outcome
-
-
-def _run_stages(task) -> list[tuple[Section, StageOutcome]]:
-    """Stages in order in one process (top level: the second process runs it)."""
-    names, ctx, config = task
-    return [_run_stage(name, ctx, config) for name in names]
-
-
-def _second_results(future, names: list[str]) -> list[tuple[Section, StageOutcome]]:
-    """The second process' stages, or each reported failed when that process died."""
-    try:
-        return future.result()
-    except Exception as err:  # a crashed worker (BrokenProcessPool): the stages failed
-        message = f"{type(err).__name__}: {err}"
-        print(f"rdex demo: the second process failed: {message}", file=sys.stderr)
-        return [
-            (
-                Section(f"{name}: FAILED", f"The second process running it failed: {message}"),
-                StageOutcome(name, "failed", 0.0, message),
-            )
-            for name in names
-        ]
-
-
-def second_process_stages(config: DemoConfig) -> list[str]:
-    """The configured stages of ``BESIDE_THE_HAND`` that run in the second process: all of them
-    with ``config.second_process``, except the Baxter stage when its replays draw into Meshcat."""
-    if not config.second_process:
-        return []
-    return [
-        name
-        for name in config.stages
-        if name in BESIDE_THE_HAND and not (name == "viability_arm" and config.viability_replays)
-    ]
-
-
 def run_demo(
     out: Path,
     config: DemoConfig | None = None,
@@ -262,26 +196,32 @@ def run_demo(
         config = quick_config(config)
     out = output_dir(out)
     ctx = StageContext(out=out, quick=quick, meshcat=meshcat)
-    beside = second_process_stages(config)
-    done: dict[str, tuple[Section, StageOutcome]] = {}
+    sections: list[Section] = []
+    outcomes: list[StageOutcome] = []
     start = time.perf_counter()
-    bar = tqdm(total=len(config.stages), desc="rdex demo", file=sys.stderr, disable=not progress)
-    with contextlib.ExitStack() as stack:
-        second = None
-        if beside:
-            task = (beside, dataclasses.replace(ctx, meshcat=None), config)
-            second = stack.enter_context(in_background(_run_stages, task))
-        for name in (n for n in config.stages if n not in beside):
-            bar.set_postfix_str(name)
-            done[name] = _run_stage(name, ctx, config)
-            bar.update(1)
-        if second is not None:
-            bar.set_postfix_str(", ".join(beside))
-            done.update(zip(beside, _second_results(second, beside), strict=True))
-            bar.update(len(beside))
-    bar.close()
-    sections = [done[name][0] for name in config.stages]
-    outcomes = [done[name][1] for name in config.stages]
+    bar = tqdm(config.stages, desc="rdex demo", file=sys.stderr, disable=not progress)
+    for name in bar:
+        bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        try:
+            section = STAGE_FUNCTIONS[name](ctx, config)
+            outcome = StageOutcome(name, "ok", time.perf_counter() - t0)
+        except Exception as err:  # a failing stage is reported, and fails the exit status
+            outcome = StageOutcome(
+                name, "failed", time.perf_counter() - t0, f"{type(err).__name__}: {err}"
+            )
+            section = Section(
+                f"{name}: FAILED",
+                f"The stage raised {type(err).__name__}: {err}\n\n"
+                + traceback.format_exc(limit=-3).replace(f"{Path.cwd()}/", "")[-3000:],
+            )
+            print(f"rdex demo: stage {name} failed: {err}", file=sys.stderr)
+        section.text = (section.text + f"\n\nstage time: {outcome.seconds:.1f} s").strip()
+        sections.append(section)
+        outcomes.append(outcome)
+        # A stage's diagrams, plants and figures hold reference cycles: free them before the
+        # next stage builds its own, so the stages' peaks do not stack up.
+        gc.collect()
     total = time.perf_counter() - start
     summary = Section(
         "Stages",
@@ -289,13 +229,7 @@ def run_demo(
             Table(
                 ["stage", "status", "time [s]", "note"],
                 [[o.name, o.status, f"{o.seconds:.1f}", o.message] for o in outcomes],
-                f"total {total:.0f} s{' (--quick: shortened simulations)' if quick else ''}"
-                + (
-                    f"; {', '.join(beside)} ran in a second process beside the others, so "
-                    "stage times overlap"
-                    if beside
-                    else ""
-                ),
+                f"total {total:.0f} s{' (--quick: shortened simulations)' if quick else ''}",
             )
         ],
     )

@@ -135,4 +135,3 @@ campaigns:  # small live campaigns; the recorded full-size ones are shown beside
   recorded: true
 arm_hand_baseline: true
 viability_replays: false
-second_process: true

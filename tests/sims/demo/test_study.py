@@ -95,16 +95,6 @@ def test_the_demo_only_orchestrates():
             assert not any(i.startswith("sims.demo") for i in imports), module
     packages = {m for m in graph if any(other.startswith(f"{m}.") for other in graph)}
     studies = {i for i in graph["sims.demo.study"] if i not in packages}
-    allowed = (
-        "section",
-        "params",
-        "study",
-        "arm",
-        "joint",
-        "common",
-        "config",
-        "report",
-        "parallel",
-    )
+    allowed = ("section", "params", "study", "arm", "joint", "common", "config", "report")
     assert all(i.rsplit(".", 1)[-1] in allowed for i in studies), studies
     assert {f"sims.{s}.section" for s in ("hand", "viability", "kernels", "arm_hand")} <= studies
