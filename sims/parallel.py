@@ -101,13 +101,22 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
-def _start_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool whose workers ignore Ctrl-C. Garbage is collected here first (about 0.1 s): the
-    pool's threads pickle the tasks and unpickle the results, and a collection they trigger must
-    not find objects whose destructors have to run on this thread (a Meshcat in a reference cycle
-    aborted a test run so, when a demo's configuration was pickled there)."""
+@contextlib.contextmanager
+def _pool(workers: int):
+    """A pool whose workers ignore Ctrl-C, with this process' objects frozen out of the garbage
+    collector while it runs (``gc.freeze``):
+
+    * the forked workers' collections then never write to the objects they inherited, which would
+      copy every page of this process' heap into each of them;
+    * garbage is collected first (about 0.1 s), because the pool's threads pickle the tasks and
+      unpickle the results, and a collection they trigger must not find objects whose destructors
+      have to run on this thread (a Meshcat in a reference cycle aborted a test run so)."""
     gc.collect()
-    return ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
+    gc.freeze()
+    try:
+        yield ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
+    finally:
+        gc.unfreeze()
 
 
 def dask_client(scheduler: str):
@@ -184,18 +193,18 @@ def run_tasks(
 
 
 def _run_pool(function, tasks, workers, done, alongside) -> None:
-    pool = _start_pool(workers)
-    futures: dict = {}
-    try:
-        futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
-        alongside()
-        for future in as_completed(futures):
-            done(futures[future], future.result())
-    except BaseException:
-        with _sigint_ignored():
-            stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
+    with _pool(workers) as pool:
+        futures: dict = {}
+        try:
+            futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
+            alongside()
+            for future in as_completed(futures):
+                done(futures[future], future.result())
+        except BaseException:
+            with _sigint_ignored():
+                stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
 
 
 def _run_dask(function, tasks, client, done, alongside) -> None:
