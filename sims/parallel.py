@@ -4,9 +4,9 @@ Ctrl-C: the shared executor of the Monte Carlo campaigns (``sims.hand.montecarlo
 
 Every task is a top-level function of one picklable argument and deterministic in it, so the three
 back ends give the same results in the same order (Drake's ``MultibodyPlantConfig`` and
-``SimulatorConfig`` are made picklable here, through their YAML). Ctrl-C cancels the queued tasks, stops the
-workers (pool workers ignore SIGINT themselves and are terminated; Dask futures are cancelled and
-an own client closed) and raises :class:`TasksInterrupted` with the finished results.
+``SimulatorConfig`` are made picklable here, through their YAML). Ctrl-C cancels the queued tasks,
+stops the workers (pool workers ignore SIGINT themselves and are terminated; Dask futures are
+cancelled and an own client closed) and raises :class:`TasksInterrupted` with the finished results.
 """
 
 from __future__ import annotations
