@@ -131,7 +131,7 @@ class HandFiguresParams:
     """``rdex hand figures``: Figs. 2-6 for each controller whose gain is available."""
 
     duration: float = 6.0  # s
-    # Figs. 2-6's controllers; feas_max_decay (a bisection over alpha, minutes) is opt-in.
+    # Figs. 2-6's controllers; feas_max_decay (a bisection over alpha, cached once solved) is opt-in.
     controllers: list[str] = field(default_factory=lambda: ["delta", "feas", "opt", "nominal"])
     synthesis: RegionOverride = field(default_factory=RegionOverride)
     workers: int | None = None  # processes for the runs and their poles (None: one per core)
