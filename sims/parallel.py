@@ -21,6 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
+from robust_dexterity.synthesis import cores
 from robust_dexterity.synthesis.cores import available_cores, ignore_sigint, stop_pool
 
 DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
@@ -54,10 +55,8 @@ def default_workers() -> int:
 
 
 def check_workers(workers) -> int:
-    workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
-    return workers
+    """``workers`` checked (``synthesis.cores.check_workers``); None: one per core."""
+    return default_workers() if workers is None else cores.check_workers(workers)
 
 
 @contextlib.contextmanager

@@ -18,13 +18,19 @@ support when the optimum without it is lower.
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import math
+import multiprocessing
+import pickle
+import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from robust_dexterity.synthesis.cores import ignore_sigint, stop_pool
+from robust_dexterity.synthesis.cores import check_workers, ignore_sigint, stop_pool
 from robust_dexterity.synthesis.dregion import (
     DEFAULT_CHUNK,
     REGION_LMIS,
@@ -251,8 +257,6 @@ def _warm_up_removal_worker() -> None:
 def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
     """One removal in a worker, the search read from ``folder`` on the first call: the scenarios
     memory-mapped (the page cache holds one copy for every process), the rest unpickled."""
-    import pickle
-
     global _worker_search
     if _worker_search is None or _worker_search[0] != folder:
         A = np.asarray(np.load(f"{folder}/A.npy", mmap_mode="r"))
@@ -275,11 +279,6 @@ class _RemovalWorkers:
     REMOVE_WHILE_STARTING = True
 
     def __init__(self, count: int):
-        import concurrent.futures
-        import multiprocessing
-        import tempfile
-        import threading
-
         self.count = count
         self.started = threading.Event()  # a worker has finished its warm-up
         self.folder = tempfile.TemporaryDirectory()
@@ -314,11 +313,6 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
         for i in candidates:
             yield i, search.run(i)
         return
-    import collections
-    import concurrent.futures
-    import pickle
-    import threading
-
     screen = search.screen
     folder = workers.folder.name
     np.save(f"{folder}/A.npy", screen.A)
@@ -562,8 +556,7 @@ def solve_constraint_generation(
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
         raise ValueError(f"add_per_round must be >= 1, got {add_per_round}")
-    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
+    workers = check_workers(workers)
     reason = spec.infeasible_by_construction()
     if reason is not None:
         raise RegionInfeasibleError(reason)

@@ -5,6 +5,7 @@ needed (``stop_pool``)."""
 
 from __future__ import annotations
 
+import numbers
 import os
 import signal
 
@@ -15,6 +16,13 @@ def available_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def check_workers(workers) -> int:
+    """``workers`` (processes for a job) as an int >= 1; ValueError naming it otherwise."""
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
+        raise ValueError(f"workers={workers!r} must be a positive integer")
+    return int(workers)
 
 
 def ignore_sigint() -> None:

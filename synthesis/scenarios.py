@@ -24,12 +24,15 @@ samples of a batch therefore do not depend on the requested total.
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import XO_EQ, HandGeometry
-from robust_dexterity.synthesis.cores import ignore_sigint
+from robust_dexterity.synthesis.cores import check_workers, ignore_sigint
 from robust_dexterity.synthesis.grasp import DELTA_RANGE, check_delta
 from robust_dexterity.synthesis.hand_dynamics import (
     DEFAULT_GEOMETRY,
@@ -225,10 +228,6 @@ def _pooled_chunks(seed, geometry, f_n_range, design_model, lean, names, workers
     calling process does not wait for a worker's chunk while it can compute a later one (up to
     ``MAX_CHUNKS_AHEAD``), and computes the workers' chunks itself until they have started, so the
     workers' start (a fresh interpreter importing numpy and this package) costs nothing."""
-    import concurrent.futures
-    import multiprocessing
-    import threading
-
     rest = (geometry, f_n_range, design_model, lean, names)
     context = multiprocessing.get_context("spawn")  # a fork could copy a held lock of Drake's
     pool = concurrent.futures.ProcessPoolExecutor(
@@ -316,8 +315,7 @@ def sample_scenarios(
         )
 
     names = ("A", "B") if lean else ("A", "B", "V", "q", "x_o", "delta", "tau", "normal_force")
-    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
-        raise ValueError(f"workers={workers!r} must be a positive integer")
+    workers = check_workers(workers)
     shapes = {"A": (6, 6), "B": (6, 3), "V": (6,), "q": (4,), "x_o": (3,), "tau": (4,)}
     out = {name: np.empty((n, *shapes.get(name, ()))) for name in names}
     proposed, accepted = 0, 0
@@ -327,7 +325,7 @@ def sample_scenarios(
 
         bar = tqdm(total=n, desc="sampling Xi", unit="scenario", leave=False)
     rest = (geometry, f_n_range, design_model, lean, names)
-    processes = min(int(workers), max(1, n // SCENARIOS_PER_WORKER))
+    processes = min(workers, max(1, n // SCENARIOS_PER_WORKER))
     pooled = _pooled_chunks(seed, *rest, processes) if processes > 1 else None
     chunk = 0
     try:
