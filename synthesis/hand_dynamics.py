@@ -256,7 +256,12 @@ def hand_jacobian(q, x_o=None, geometry: HandGeometry = DEFAULT_GEOMETRY):
     q = _check_shape("q", q, 4)
     theta = np.zeros(np.shape(q)[:-1]) if x_o is None else np.asarray(x_o)[..., 2]
     jp = _contact_kinematics(q, theta, geometry)[1]
-    return np.einsum("...ji,...jk->...ik", contact_directions_world(theta), jp)
+    return hand_jacobian_from_factors(contact_directions_world(theta), jp)
+
+
+def hand_jacobian_from_factors(d, jp):
+    """J_h = D^T J_p from its factors (:func:`hand_jacobian`, :func:`hand_jacobian_factors`)."""
+    return np.einsum("...ji,...jk->...ik", d, jp)
 
 
 def hand_kinematics_constants(geometry: HandGeometry) -> tuple:
@@ -515,7 +520,12 @@ def control_torques(q, x_o, u, lam=0.0, geometry: HandGeometry = DEFAULT_GEOMETR
     u = _check_shape("u", u, 3)
     lam = np.asarray(lam, dtype=float)
     _check_finite("lambda", lam)
-    j_h = hand_jacobian(q, x_o, geometry)
+    return torques_from_hand_jacobian(hand_jacobian(q, x_o, geometry), u, lam)
+
+
+def torques_from_hand_jacobian(j_h, u, lam):
+    """Eq. (3) given J_h: tau = J_h^T (G_hat^+ u + N_G lambda) (no validation: a per-tick call;
+    ``lam`` an array)."""
     f = np.einsum("ij,...j->...i", G_HAT_PINV, u) + lam[..., None] * N_G_HAT[:, 0]
     return np.einsum("...ji,...j->...i", j_h, f)
 

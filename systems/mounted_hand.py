@@ -31,11 +31,12 @@ from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from robust_dexterity.models.checks import check_positive
 from robust_dexterity.models.hand import HandGeometry, HandHandles
-from robust_dexterity.synthesis.grasp import G_HAT_PINV, N_G_HAT
 from robust_dexterity.synthesis.hand_dynamics import (
     control_torques,
     hand_jacobian_factors,
+    hand_jacobian_from_factors,
     hand_kinematics_constants,
+    torques_from_hand_jacobian,
 )
 
 
@@ -184,14 +185,12 @@ class ObjectPDStandIn(LeafSystem):
     def _control_torques(self, q_hand, x_o, u):
         """``synthesis.hand_dynamics.control_torques(q_hand, x_o, u, squeeze, geometry)``, bit for
         bit: J_h's two factors (D and J_p, elementwise arithmetic only) from Python floats, then the
-        reference's own einsums on the same arrays. Non-finite inputs go to the reference, which
+        reference's own functions of them. Non-finite inputs go to the reference, which
         raises its ValueError."""
         if not (np.isfinite(q_hand).all() and np.isfinite(u).all()):
             return control_torques(q_hand, x_o, u, self._squeeze, self._geometry)
         d, jp = hand_jacobian_factors(q_hand, x_o[2], self._kinematics)
-        j_h = np.einsum("...ji,...jk->...ik", d, jp)
-        f = np.einsum("ij,...j->...i", G_HAT_PINV, u) + self._lam[..., None] * N_G_HAT[:, 0]
-        return np.einsum("...ji,...j->...i", j_h, f)
+        return torques_from_hand_jacobian(hand_jacobian_from_factors(d, jp), u, self._lam)
 
     def _update(self, context, discrete_state) -> None:
         x = self._state_port.Eval(context)
