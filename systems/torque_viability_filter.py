@@ -50,14 +50,13 @@ class TorqueViabilityFilter(LeafSystem):
         else:
             check_discrete_time_condition(certified.limits, certified.dt, certified.w_max)
         self._certified = certified
-        self._packed = None  # the compiled tick's constants, if it applies
+        self._compiled_tick = None  # (the compiled clamp, its constants), if it applies
         if certified.asymmetric and not reference_bounds:
             # Imported here, so Numba loads only with an asymmetric set (from its on-disk cache).
             from robust_dexterity.systems import torque_viability_filter_kernel as kernel
 
             if kernel.reference_cannot_fail(certified):  # else the reference raises its error
-                self._clamp_command = kernel.clamp_command
-                self._packed = kernel.pack_constants(certified)
+                self._compiled_tick = (kernel.clamp_command, kernel.pack_constants(certified))
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
         self._n = n
@@ -89,9 +88,10 @@ class TorqueViabilityFilter(LeafSystem):
             )
         # The held outputs are written in place: the update starts from a copy of the state.
         command = discrete_state.get_mutable_value(self._command_index)
-        if self._packed is not None:
+        if self._compiled_tick is not None:
+            clamp, packed = self._compiled_tick
             bounds = discrete_state.get_mutable_value(self._bounds_index)
-            self._clamp_command(x, desired, *self._packed, command, bounds)
+            clamp(x, desired, *packed, command, bounds)
         else:
             n = self._n
             lb, ub = torque_aware_bounds(self._certified, x[:n], x[n:])
