@@ -230,3 +230,15 @@ def test_trajectory_does_not_depend_on_the_integrator():
     a, b = run_closed_loop(base, params), run_closed_loop(other, params)
     np.testing.assert_array_equal(a.object_pose, b.object_pose)
     np.testing.assert_array_equal(a.torque, b.torque)
+
+
+def test_figures_workers_must_be_a_count(capsys):
+    """``rdex hand figures --workers 0`` and the demo's kernel stage ``workers: 0`` are errors
+    naming the value, before any run."""
+    from robust_dexterity.sims.cli import main
+    from robust_dexterity.sims.kernels.params import KernelParams
+
+    assert main(["hand", "figures", "--workers", "0"]) == 2
+    assert "--workers 0: workers = 0 must be an integer >= 1" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"workers = 1\.5 must be an integer >= 1"):
+        KernelParams(workers=1.5)
