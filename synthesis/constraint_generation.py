@@ -431,6 +431,13 @@ def _generate(
     A, B, spec = screen.A, screen.B, screen.spec
     solve_time = 0.0
     working = working.copy()
+    # Anti-cycling: the optimum's face is often flat in the variables other than gamma, so the
+    # solver may answer with another point of it when a scenario enters; dropping the scenarios
+    # inactive there and re-adding them can then repeat two points forever (seen at N = 20 000
+    # hand scenarios). A pair dropped once and added again stays in the SDP, so every pair is
+    # dropped at most once per call and generation ends.
+    dropped = np.zeros_like(working) if drop_inactive is not None else None
+    kept = np.zeros_like(working) if drop_inactive is not None else None
     for rnd in range(1, max_rounds + 1):
         w, mask = _sdp(working)
         sol = solve_region_program(
@@ -458,7 +465,9 @@ def _generate(
                 # the smaller set is still the current point (only active constraints carry
                 # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
                 floor = -drop_inactive * abs(sol.gamma)
-                working &= v >= floor
+                drop = working & (v < floor) & ~kept
+                dropped |= drop
+                working &= ~drop
         else:
             viol = screen.exact(suspect, sol, EXACT_PER_PASS) if suspect.size else np.empty((0, 3))
             if suspect.size:
@@ -503,6 +512,8 @@ def _generate(
                 "inaccurate?)"
             )
         working[new[:, 0], new[:, 1]] = True
+        if kept is not None:
+            kept[new[:, 0], new[:, 1]] |= dropped[new[:, 0], new[:, 1]]
     raise RuntimeError(f"constraint generation did not converge in {max_rounds} rounds")
 
 
