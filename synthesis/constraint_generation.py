@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import gc
 import math
 import multiprocessing
-import pickle
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -76,8 +75,12 @@ class _Screen:
 
     def __init__(self, A: np.ndarray, B: np.ndarray, spec: ProgramSpec, chunk: int):
         self.spec, self.chunk = spec, chunk
-        self.attach(A, B)
         N = A.shape[0]
+        self.A, self.B = A, B
+        # Norms (Frobenius >= spectral), without an (N, n, n) temporary.
+        a, b = A.reshape(N, -1), B.reshape(N, -1)
+        self.norm_a = np.sqrt(np.einsum("ij,ij->i", a, a))
+        self.norm_b = np.sqrt(np.einsum("ij,ij->i", b, b))
         self.v_ref = np.full((N, 3), np.inf)
         self.ref_id = np.full(N, -1, dtype=np.int64)
         self.refs: list[tuple[np.ndarray, np.ndarray, float]] = []
@@ -85,19 +88,6 @@ class _Screen:
         self.evaluations = 0
         # (solution, (N, 3) violations) of the last pass that evaluated all N exactly, or None.
         self.complete: tuple[LMISolution, np.ndarray] | None = None
-
-    def attach(self, A: np.ndarray, B: np.ndarray) -> None:
-        """The scenarios, and their norms (Frobenius >= spectral, without an (N, n, n)
-        temporary)."""
-        N = A.shape[0]
-        self.A, self.B = A, B
-        a, b = A.reshape(N, -1), B.reshape(N, -1)
-        self.norm_a = np.sqrt(np.einsum("ij,ij->i", a, a))
-        self.norm_b = np.sqrt(np.einsum("ij,ij->i", b, b))
-
-    def __getstate__(self) -> dict:
-        # Pickled without the scenarios: a worker process attaches its own view of them.
-        return {k: v for k, v in vars(self).items() if k not in ("A", "B", "norm_a", "norm_b")}
 
     def exact(
         self, idx: np.ndarray | None, sol: LMISolution, exact_limit: int | None = None
@@ -243,82 +233,57 @@ class _RemovalSearch:
         return (proof[0] if proof else without.gamma), solve_time, rounds - 1, evaluations
 
 
-# A worker process's removal search: (the folder it was read from, the search), read by its tasks.
-_worker_search: tuple[str, _RemovalSearch] | None = None
+# The support search a worker process inherited when it forked (set just before its pool forks).
+_worker_search: _RemovalSearch | None = None
 
 
-def _warm_up_removal_worker() -> None:
-    """A worker's first task: load what every removal needs (the compiled screen from Numba's
-    cache, the SDP solver) before the search begins."""
-    A, B = np.zeros((1, 6, 6)), np.zeros((1, 6, 3))
-    lmi_violations(A, B, np.eye(6), np.zeros((3, 6)), 1.0, ProgramSpec().region, floor=1.0)
-
-
-def _worker_removal(folder: str, i: int) -> tuple[float, float, int, int]:
-    """One removal in a worker, the search read from ``folder`` on the first call: the scenarios
-    memory-mapped (the page cache holds one copy for every process), the rest unpickled."""
-    global _worker_search
-    if _worker_search is None or _worker_search[0] != folder:
-        A = np.asarray(np.load(f"{folder}/A.npy", mmap_mode="r"))
-        B = np.asarray(np.load(f"{folder}/B.npy", mmap_mode="r"))
-        with open(f"{folder}/search.pickle", "rb") as file:
-            search = pickle.load(file)
-        search.screen.attach(A, B)
-        _worker_search = (folder, search)
-    return _worker_search[1].run(i)
+def _worker_removal(i: int) -> tuple[float, float, int, int]:
+    """One removal in a worker process, on the search it inherited."""
+    return _worker_search.run(i)
 
 
 class _RemovalWorkers:
-    """Worker processes for the support search's removals, started when it begins (started with
-    the program, a fresh interpreter importing numpy, Drake and the compiled screen, about 2 s of a
-    core, slowed constraint generation down more than it saved). They get the search through files:
-    as task arguments the caller would block writing them into a pipe until the worker reads
-    them, i.e. until it has imported its modules."""
+    """Worker processes for the support search's removals, forked from this process when the search
+    begins. They inherit the search (the scenarios and the screen at z*, shared copy-on-write), the
+    compiled screen and the loaded solver, so they start in milliseconds; spawned interpreters
+    importing numpy, Drake and the screen took about 2 s of a core, which two cores could not hide.
 
-    # The caller computes a worker's removal itself while no worker has started (unless False).
-    REMOVE_WHILE_STARTING = True
+    The fork is safe here: with the fork start method the pool forks all its workers at its first
+    task, before it starts its own threads, and the search runs on this thread alone (the screen's
+    threads are joined after every pass). As in ``sims.parallel``, garbage is collected first and
+    this process' objects are frozen out of the collector while the pool runs, so a collection on
+    the pool's threads finds nothing to destroy and the workers' collections copy no pages."""
 
-    def __init__(self, count: int):
+    def __init__(self, count: int, search: _RemovalSearch):
+        global _worker_search
         self.count = count
-        self.started = threading.Event()  # a worker has finished its warm-up
-        self.folder = tempfile.TemporaryDirectory()
+        _worker_search = search
+        gc.collect()
+        gc.freeze()
         self.pool = concurrent.futures.ProcessPoolExecutor(
-            count,
-            mp_context=multiprocessing.get_context("spawn"),  # a fork could copy a held lock
-            initializer=ignore_sigint,
+            count, mp_context=multiprocessing.get_context("fork"), initializer=ignore_sigint
         )
-        for _ in range(count):
-            self.pool.submit(_warm_up_removal_worker).add_done_callback(self._on_done)
-
-    def _on_done(self, future) -> None:
-        if not future.cancelled() and future.exception() is None:
-            self.started.set()
 
     def submit(self, i: int):
-        return self.pool.submit(_worker_removal, self.folder.name, i)
+        return self.pool.submit(_worker_removal, i)
 
     def close(self) -> None:
-        # Not waited for (a worker may still be starting); its results are small tuples.
+        global _worker_search
         stop_pool(self.pool)
-        self.folder.cleanup()
+        _worker_search = None
+        gc.unfreeze()
 
 
 def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWorkers | None):
     """(i, search.run(i)) for every candidate, in the candidates' order: in this process alone, or
     with the workers, all taking the next candidate in order when free (a worker is handed its next
-    one as soon as it answers, so the long removals spread out). While no worker has started,
-    this process also computes the candidates held by the workers (their copies are ignored), so
-    a slow start costs nothing. The answers do not depend on who computes them."""
+    one as soon as it answers, so the long removals spread out). The workers fork at the first
+    candidate handed to them, before this process has run a removal, so they inherit the search at
+    z*. The answers do not depend on who computes them."""
     if workers is None or len(candidates) < 2:
         for i in candidates:
             yield i, search.run(i)
         return
-    screen = search.screen
-    folder = workers.folder.name
-    np.save(f"{folder}/A.npy", screen.A)
-    np.save(f"{folder}/B.npy", screen.B)
-    with open(f"{folder}/search.pickle", "wb") as file:
-        pickle.dump(search, file)  # the screen without its scenarios (_Screen.__getstate__)
 
     results: dict[int, tuple[float, float, int, int]] = {}
     todo = collections.deque(candidates)
@@ -354,15 +319,7 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
             held = dict(at_workers)
         if not held:
             break
-        if not workers.started.is_set() and workers.REMOVE_WHILE_STARTING:
-            i = next(iter(held))
-            with lock:
-                at_workers.pop(i, None)
-            results[i] = search.run(i)
-        else:
-            concurrent.futures.wait(
-                list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED
-            )
+        concurrent.futures.wait(list(held.values()), return_when=concurrent.futures.FIRST_COMPLETED)
     for i, future in answered.items():
         results.setdefault(i, future.result())
     for i in candidates:
@@ -642,7 +599,9 @@ def solve_constraint_generation(
             near = np.arange(outside.size)
         near = near[np.isfinite(outside[near])]
         removal = _RemovalSearch(screen, sol, v_final, working, near, threshold, tol_abs, common)
-        removal_workers = _RemovalWorkers(workers - 1) if workers > 1 and active.size > 1 else None
+        removal_workers = None
+        if workers > 1 and active.size > 1:
+            removal_workers = _RemovalWorkers(workers - 1, removal)
         try:
             for i, (bound, more_time, extra, evaluations) in _removals(
                 removal, active.tolist(), removal_workers

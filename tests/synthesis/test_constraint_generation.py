@@ -84,14 +84,13 @@ def test_support_scenarios_are_verified_by_removal(batch, cg60):
 
 
 def test_removals_in_worker_processes_give_the_same_support(batch, monkeypatch):
-    # The removals are independent, so a worker process's answers are this process's; with the
-    # caller kept off the workers' candidates, the workers must have answered some of them.
+    # The removals are independent, so a worker process's answers are this process's; the
+    # caller never computes a candidate handed to a worker, so the worker answered the rest.
     import robust_dexterity.synthesis.constraint_generation as cg
 
     A, B = batch[0][:60], batch[1][:60]
     here = []
     run = cg._RemovalSearch.run
-    monkeypatch.setattr(cg._RemovalWorkers, "REMOVE_WHILE_STARTING", False)
     monkeypatch.setattr(cg._RemovalSearch, "run", lambda self, i: here.append(i) or run(self, i))
     alone = solve_constraint_generation(A, B, ProgramSpec(), n_initial=10)
     removals, here[:] = len(here), []
