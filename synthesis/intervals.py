@@ -221,7 +221,8 @@ def ipow(x: Interval, exponent) -> Interval:
             return ipow(x, -n).reciprocal()
         lo_p, hi_p = x.lo**n, x.hi**n
         if n % 2 == 1:
-            # odd powers are monotone; numpy's integer power is a product chain: widen per factor
+            # odd powers are monotone; numpy's integer power is pow (libm's, or on AVX-512 CPUs
+            # its own SIMD loop, an ulp from libm's): n ulps cover either, as a product chain
             return Interval._raw(_down(lo_p, n), _up(hi_p, n))
         contains_zero = (x.lo <= 0.0) & (x.hi >= 0.0)
         lo = np.where(contains_zero, 0.0, _down(np.minimum(lo_p, hi_p), n))
@@ -463,7 +464,8 @@ class ScalarInterval:
 
 def _float_power(x: float, n: int) -> float:
     """``x ** n`` (``n >= 1``) as numpy computes it on arrays: ``x * x`` for ``n = 2``, libm's
-    ``pow`` otherwise, overflowing to infinity instead of raising."""
+    ``pow`` otherwise (numpy 2's SIMD ``pow`` on AVX-512 CPUs rounds an ulp apart from it at
+    times; the n-ulp widening covers both), overflowing to infinity instead of raising."""
     if n == 2:
         return x * x
     try:

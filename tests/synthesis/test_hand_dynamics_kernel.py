@@ -1,5 +1,7 @@
 """The compiled Xi sampler (synthesis/hand_dynamics_kernel.py) against its numpy reference: the
-proposals' joint-box masks bit for bit, the implemented-law models to rounding, the same errors."""
+proposals' joint-box masks the same on whole chunks (the joint angles to an ulp: the kernel calls
+libm's acos and atan, numpy may round them differently), the implemented-law models to rounding,
+the same errors."""
 
 import math
 
@@ -42,12 +44,24 @@ def _relative_error(value, reference):
     return float((diff / np.linalg.norm(reference.reshape(n, -1), axis=1)).max())
 
 
-def _v_error(v, reference_a, reference_v, x_o):
+def _u_error(u, reference, normal_force):
+    """u* balances the squeeze's moment at the offset contact: near delta = 0 it is a small
+    difference of forces of the squeeze's size (it vanishes at the design points, where only its
+    rounding is left, and that depends on the CPU's libm), so that is its scale."""
+    scale = np.linalg.norm(reference, axis=1) + np.broadcast_to(normal_force, len(reference))
+    return float((np.linalg.norm(u - reference, axis=1) / scale).max())
+
+
+def _v_error(v, reference_a, reference_b, reference_v, x_o, normal_force):
     """V = f(x*) + A (x_eq - x_hat*) is, at small delta, a small difference of larger terms: its
-    rounding is A's times the offset from x_eq, so that is its scale."""
-    scale = np.linalg.norm(reference_v, axis=1) + np.linalg.norm(
-        reference_a.reshape(len(x_o), -1), axis=1
-    ) * np.linalg.norm(XO_EQ - x_o, axis=1)
+    rounding is A's times the offset from x_eq, plus f's, the squeeze's forces through B (f
+    vanishes at the design points, where only its rounding is left), so that is its scale."""
+    n = len(x_o)
+    scale = (
+        np.linalg.norm(reference_v, axis=1)
+        + np.linalg.norm(reference_a.reshape(n, -1), axis=1) * np.linalg.norm(XO_EQ - x_o, axis=1)
+        + np.linalg.norm(reference_b.reshape(n, -1), axis=1) * np.broadcast_to(normal_force, n)
+    )
     return float((np.linalg.norm(v - reference_v, axis=1) / scale).max())
 
 
@@ -71,17 +85,26 @@ def test_proposal_masks_are_the_references_bit_for_bit(geometry):
     np.testing.assert_array_equal(mine, reference)
 
 
-def test_joint_angles_on_the_box_edges_decide_as_the_reference():
+def test_joint_angles_on_the_box_edges_decide_as_the_reference_to_an_ulp():
     """A box spanned by the joint angles of a chunk's accepted proposals: each of its bounds is
-    one of them, accepted on the edge, where a joint angle off by one unit in the last place would
-    be rejected."""
+    one of them, accepted on the edge. The kernel repeats inverse_kinematics' operations in the
+    same order, with libm's acos and atan; numpy's own may round differently in the last place
+    (numpy 2's AVX-512 loops do, on the CPUs that have them), so on such an edge a proposal may go
+    either way, and only there: the angles agree to a few ulps of pi."""
     x_o, delta, _, keep = _propose(2, 0, GEOMETRY, LOOP_SQUEEZE_RANGE)
     q = hand_dynamics.inverse_kinematics(x_o[keep], delta[keep], GEOMETRY)
     box = (q.min(axis=0), q.max(axis=0))
     reference, _ = _reference_mask(x_o, delta, box)
     np.testing.assert_array_equal(reference, keep)
-    mine = hand_dynamics_kernel.proposals_in_joint_box(x_o, delta, box, GEOMETRY)
-    np.testing.assert_array_equal(mine, reference)
+
+    def kernel(tolerance):  # the kernel's mask on the box widened by tolerance (rad)
+        wider = (box[0] - tolerance, box[1] + tolerance)
+        return hand_dynamics_kernel.proposals_in_joint_box(x_o, delta, wider, GEOMETRY)
+
+    ulps = 4 * np.spacing(np.pi)
+    assert (kernel(0.0) != reference).sum() <= q.shape[1] * 2  # at most the box's spanning points
+    assert kernel(ulps)[reference].all()  # every proposal numpy accepts, within 4 ulps of pi
+    assert reference[kernel(-ulps)].all()  # and none that numpy rejects
 
 
 def _operating_points(geometry):
@@ -107,8 +130,8 @@ def test_linearization_is_the_references(geometry):
     ref_a, ref_b, ref_v, ref_u = hand_dynamics.linearize_implemented(*args)
     assert _relative_error(a, ref_a) <= TOLERANCE
     assert _relative_error(b, ref_b) <= TOLERANCE
-    assert _relative_error(u_star, ref_u) <= TOLERANCE
-    assert _v_error(v, ref_a, ref_v, x_o) <= TOLERANCE
+    assert _u_error(u_star, ref_u, normal_force) <= TOLERANCE
+    assert _v_error(v, ref_a, ref_b, ref_v, x_o, normal_force) <= TOLERANCE
     # The structure is exact: [[0, *], [*, 0]] and [[0], [*]], V's position rows zero.
     for block in (a[:, :3, :3], a[:, 3:, 3:], b[:, :3], v[:, :3]):
         np.testing.assert_array_equal(block, 0.0)
@@ -161,7 +184,7 @@ def test_the_sampler_gives_the_numpy_models():
     )
     assert _relative_error(batch.A, a) <= TOLERANCE
     assert _relative_error(batch.B, b) <= TOLERANCE
-    assert _v_error(batch.V, a, v, batch.x_o) <= TOLERANCE
+    assert _v_error(batch.V, a, b, v, batch.x_o, batch.normal_force) <= TOLERANCE
     tau = hand_dynamics.implemented_law_forces(batch.q, u_star, batch.normal_force)[0]
     assert _relative_error(batch.tau, tau) <= TOLERANCE
     np.testing.assert_array_equal(batch.q, hand_dynamics.inverse_kinematics(batch.x_o, batch.delta))

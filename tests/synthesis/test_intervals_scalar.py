@@ -1,6 +1,7 @@
 """The one-box ScalarInterval path against the vectorized Interval it mirrors: thousands of random
 boxes give the same bounds (IEEE ``+ - * /`` bit for bit; libm functions within their two-ulp
-widening, bit for bit where numpy and the C library share a libm) and enclose point values."""
+widening, bit for bit where numpy rounds as the C library does, which numpy 2's own SIMD loops on
+AVX-512 CPUs do not) and enclose point values."""
 
 from __future__ import annotations
 
@@ -102,7 +103,8 @@ def test_arithmetic_matches_interval_bit_for_bit():
             ([constant / a for a in xs], constant / X, constant / x),
             ([a.reciprocal() for a in xs], X.reciprocal(), 1.0 / x),
         ]
-        for n in (-3, -2, -1, 0, 1, 2):
+        # Powers by products or the reciprocal (|n| = 3 goes through libm's pow: below).
+        for n in (-2, -1, 0, 1, 2):
             cases.append(([a**n for a in xs], ipow(X, n), x.astype(float) ** n))
     for scalar, vector, values in cases:
         _assert_matches(scalar, vector)
@@ -132,12 +134,19 @@ def test_libm_functions_match_interval_within_their_widening():
         ([a.exp() for a in xs], iexp(X), np.exp(x)),
         ([a.log() for a in positive], ilog(POS), np.log(p)),
         ([a**3 for a in xs], ipow(X, 3), x**3),
+        ([a**-3 for a in positive], ipow(POS, -3), p**-3.0),
         ([a**0.5 for a in positive], ipow(POS, 0.5), np.sqrt(p)),
-        ([a**1.5 for a in positive], ipow(POS, 1.5), p**1.5),
     ]
     for scalar, vector, values in cases:
         _assert_matches(scalar, vector, ulps=LIBM_ULPS)
         _assert_encloses(scalar, values)
+    # A real power is exp(p log x): where numpy's exp and log round otherwise than libm's (its own
+    # SIMD loops on AVX-512 CPUs, one ulp apart), log's ulp moves exp's argument, which moves the
+    # result by |p log x| ulps, on top of both widenings.
+    scalar = [a**1.5 for a in positive]
+    ulps = 2 * LIBM_ULPS + math.ceil(1.5 * np.abs(np.log(pos_hi)).max())
+    _assert_matches(scalar, ipow(POS, 1.5), ulps=ulps)
+    _assert_encloses(scalar, p**1.5)
     # math's libm agrees with numpy's here, so the scalar path reproduces today's numbers exactly
     if np.array_equal(np.sin(x), [math.sin(t) for t in x.tolist()]):
         _assert_matches([a.sin() for a in xs], isin(X))
