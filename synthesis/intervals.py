@@ -24,7 +24,6 @@ gravity, so the thesis' ``g(q)`` is ``-tau_g``).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
@@ -626,14 +625,6 @@ class ExpressionCompiler:
         fn = namespace["_fn"]
         fn.source = source
         return fn
-
-
-@dataclasses.dataclass(frozen=True)
-class IntervalBox:
-    """A batch of state boxes: ``q`` and ``v`` are :class:`Interval` of shape ``(n, batch...)``."""
-
-    q: Interval
-    v: Interval
 
 
 class PlantIntervalDynamics:
