@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import copyreg
-import gc
 import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -22,7 +21,12 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from robust_dexterity.synthesis import cores
-from robust_dexterity.synthesis.cores import available_cores, ignore_sigint, stop_pool
+from robust_dexterity.synthesis.cores import (
+    available_cores,
+    frozen_heap,
+    ignore_sigint,
+    stop_pool,
+)
 
 DASK_CONNECT_TIMEOUT = 5.0  # s: an unreachable scheduler is an error after this, not after 30 s
 
@@ -102,20 +106,9 @@ def _sigint_ignored():
 
 @contextlib.contextmanager
 def _pool(workers: int):
-    """A pool whose workers ignore Ctrl-C, with this process' objects frozen out of the garbage
-    collector while it runs (``gc.freeze``):
-
-    * the forked workers' collections then never write to the objects they inherited, which would
-      copy every page of this process' heap into each of them;
-    * garbage is collected first (about 0.1 s), because the pool's threads pickle the tasks and
-      unpickle the results, and a collection they trigger must not find objects whose destructors
-      have to run on this thread (a Meshcat in a reference cycle aborted a test run so)."""
-    gc.collect()
-    gc.freeze()
-    try:
+    """A pool whose workers ignore Ctrl-C, forked from a frozen heap (``cores.frozen_heap``)."""
+    with frozen_heap():
         yield ProcessPoolExecutor(max_workers=workers, initializer=ignore_sigint)
-    finally:
-        gc.unfreeze()
 
 
 def dask_client(scheduler: str):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
-import gc
+import contextlib
 import math
 import multiprocessing
 import threading
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from robust_dexterity.synthesis.cores import check_workers, ignore_sigint, stop_pool
+from robust_dexterity.synthesis.cores import check_workers, frozen_heap, ignore_sigint, stop_pool
 from robust_dexterity.synthesis.dregion import (
     DEFAULT_CHUNK,
     REGION_LMIS,
@@ -250,16 +250,14 @@ class _RemovalWorkers:
 
     The fork is safe here: with the fork start method the pool forks all its workers at its first
     task, before it starts its own threads, and the search runs on this thread alone (the screen's
-    threads are joined after every pass). As in ``sims.parallel``, garbage is collected first and
-    this process' objects are frozen out of the collector while the pool runs, so a collection on
-    the pool's threads finds nothing to destroy and the workers' collections copy no pages."""
+    threads are joined after every pass), from a frozen heap (``cores.frozen_heap``)."""
 
     def __init__(self, count: int, search: _RemovalSearch):
         global _worker_search
         self.count = count
         _worker_search = search
-        gc.collect()
-        gc.freeze()
+        self._heap = contextlib.ExitStack()
+        self._heap.enter_context(frozen_heap())
         self.pool = concurrent.futures.ProcessPoolExecutor(
             count, mp_context=multiprocessing.get_context("fork"), initializer=ignore_sigint
         )
@@ -271,7 +269,7 @@ class _RemovalWorkers:
         global _worker_search
         stop_pool(self.pool)
         _worker_search = None
-        gc.unfreeze()
+        self._heap.close()
 
 
 def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWorkers | None):
@@ -392,9 +390,9 @@ def _generate(
     # solver may answer with another point of it when a scenario enters; dropping the scenarios
     # inactive there and re-adding them can then repeat two points forever (seen at N = 20 000
     # hand scenarios). A pair dropped once and added again stays in the SDP, so every pair is
-    # dropped at most once per call and generation ends.
+    # dropped at most once per call and generation ends. (A pair in the SDP that was dropped
+    # before has come back: it only leaves the SDP by being dropped.)
     dropped = np.zeros_like(working) if drop_inactive is not None else None
-    kept = np.zeros_like(working) if drop_inactive is not None else None
     for rnd in range(1, max_rounds + 1):
         w, mask = _sdp(working)
         sol = solve_region_program(
@@ -422,7 +420,7 @@ def _generate(
                 # the smaller set is still the current point (only active constraints carry
                 # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
                 floor = -drop_inactive * abs(sol.gamma)
-                drop = working & (v < floor) & ~kept
+                drop = working & (v < floor) & ~dropped
                 dropped |= drop
                 working &= ~drop
         else:
@@ -469,8 +467,6 @@ def _generate(
                 "inaccurate?)"
             )
         working[new[:, 0], new[:, 1]] = True
-        if kept is not None:
-            kept[new[:, 0], new[:, 1]] |= dropped[new[:, 0], new[:, 1]]
     raise RuntimeError(f"constraint generation did not converge in {max_rounds} rounds")
 
 

@@ -1,10 +1,13 @@
 """Cores and worker processes: how many cores this process may use (the parallel screen, the
 process pools of sampling, the support search and ``sims``), and what the pools here do with
-their workers: they ignore Ctrl-C, and a pool with small results is stopped at once when no longer
+their workers: they ignore Ctrl-C, forked workers start from a heap frozen out of the garbage
+collector (``frozen_heap``), and a pool with small results is stopped at once when no longer
 needed (``stop_pool``)."""
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import numbers
 import os
 import signal
@@ -29,6 +32,24 @@ def ignore_sigint() -> None:
     """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent
     reacts; a worker interrupted mid-task would break the pool and leave the parent waiting."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def frozen_heap():
+    """While a pool of forked workers runs: this process' objects frozen out of the garbage
+    collector (``gc.freeze``), after collecting garbage once (about 0.1 s in a large process).
+
+    * the workers' collections then never write to the objects they inherited, which would copy
+      every page of this process' heap into each of them;
+    * the pool's threads pickle the tasks and unpickle the results, and a collection they trigger
+      must not find objects whose destructors have to run on this thread (a Meshcat in a
+      reference cycle aborted a test run so)."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def stop_pool(pool) -> None:
