@@ -194,6 +194,24 @@ def balancing_scaling(A: np.ndarray) -> np.ndarray:
     return np.asarray(T[0], dtype=float)
 
 
+def balanced_scenarios(
+    name: str, batch, config: SynthesisConfig, *, in_place: bool = True
+) -> tuple[ControllerGains, np.ndarray, np.ndarray]:
+    """A gains shell for ``name`` carrying the batch's balancing (ones with ``config.balance``
+    False) and the batch's A, B in the balanced coordinates the program is solved in; in place
+    by default (the batch is the caller's own, and 10^6 scenarios are 432 MB per copy)."""
+    scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
+    shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
+    A_hat, B_hat = shell.balanced(batch.A, batch.B, in_place=in_place)
+    return shell, A_hat, B_hat
+
+
+def program_spec(name: str, config: SynthesisConfig) -> ProgramSpec:
+    """The scenario program of controller ``name``: the config's region and mu, and the margin
+    of its theorem."""
+    return ProgramSpec(config.region, config.mu, required_samples(name, config)["margin"])
+
+
 def scenarios_for(
     name: str, config: SynthesisConfig, n: int, *, progress: bool = False, workers: int = 1
 ):
@@ -234,10 +252,7 @@ def synthesize(
     t0 = time.perf_counter()
     batch = scenarios_for(name, config, n, progress=sampling_progress, workers=workers)
     sampling_time = time.perf_counter() - t0
-    scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
-    shell = ControllerGains(name, np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
-    # In place: the batch is this function's own, and 10^6 scenarios are 432 MB per copy.
-    A_hat, B_hat = shell.balanced(batch.A, batch.B, in_place=True)
+    shell, A_hat, B_hat = balanced_scenarios(name, batch, config)
     # C^Delta's grid carries no probabilistic guarantee: its support scenarios (one SDP per
     # removal, and near-duplicate grid points) are not needed, so they are not computed.
     find_support = name != "delta"
@@ -288,6 +303,7 @@ def synthesize(
         "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }
     sol = result.solution
+    scaling = shell.state_scaling
     gain = sol.gain / scaling[None, :]  # u = -L_hat x_hat = -(L_hat T^-1) x
     # Same poles in both coordinates; checked on the model's own coordinates as well, the batch
     # unscaled again chunk by chunk (it was balanced in place).
@@ -313,9 +329,7 @@ def synthesize_max_decay(
     need = required_samples("feas", config)
     n = need["N"] if config.samples is None else config.samples
     batch = scenarios_for("feas", config, n)
-    scaling = balancing_scaling(batch.A) if config.balance else np.ones(N_STATE)
-    shell = ControllerGains("feas", np.zeros((N_INPUT, N_STATE)), None, None, 0.0, {}, scaling)
-    A_hat, B_hat = shell.balanced(batch.A, batch.B, in_place=True)
+    shell, A_hat, B_hat = balanced_scenarios("feas", batch, config)
     region = config.region
     lo, hi = region.alpha, region.r * math.cos(region.theta) * 0.999
     best, history = None, []
@@ -352,6 +366,7 @@ def synthesize_max_decay(
         else:
             lo, best = mid, (mid, res)
     alpha, res = best
+    scaling = shell.state_scaling
     gain = res.solution.gain / scaling[None, :]
     metadata = {
         "controller": "feas_max_decay",

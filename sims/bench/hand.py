@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
-from robust_dexterity.synthesis.controllers import balancing_scaling
+from robust_dexterity.synthesis.controllers import SynthesisConfig, balanced_scenarios
 from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, RegionInfeasibleError
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 from robust_dexterity.systems.object_level_model import (
@@ -130,9 +130,7 @@ def feasibility_frontier(
     all n Xi scenarios (implemented-law model) in the D-region: bisection, every step a full-size
     exact solve (constraint generation + certificate over all n)."""
     batch = sample_scenarios("xi", n, seed, lean=True)
-    scaling = balancing_scaling(batch.A)
-    a_hat = batch.A * scaling[None, None, :] / scaling[None, :, None]
-    b_hat = batch.B / scaling[None, :, None]
+    _, a_hat, b_hat = balanced_scenarios("feas", batch, SynthesisConfig(), in_place=False)
     out = {"N": n, "steps": []}
 
     def probe(region, what):

@@ -63,16 +63,14 @@ def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
     """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it (two sampling
     processes: the machines this targets have two cores). ``support``: the support search too,
     timed apart (``support_time_s``); the end-to-end time excludes it."""
-    import numpy as np
     from robust_dexterity.synthesis.controllers import (
-        ControllerGains,
         SynthesisConfig,
-        balancing_scaling,
-        required_samples,
+        balanced_scenarios,
+        program_spec,
     )
 
     config = SynthesisConfig()
-    spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
+    spec = program_spec("feas", config)
     # One-time loading (the compiled sampler and screen from Numba's cache, the solver's first
     # call), like the imports, before the clock; timed and printed apart.
     t_warm = time.perf_counter()
@@ -84,9 +82,7 @@ def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
         "xi", n, seed=config.seed, design_model=config.design_model, lean=True, workers=workers
     )
     t1 = time.perf_counter()
-    scaling = balancing_scaling(batch.A)
-    shell = ControllerGains("feas", np.zeros((3, 6)), None, None, 0.0, {}, scaling)
-    A, B = shell.balanced(batch.A, batch.B, in_place=True)  # as synthesize does
+    _, A, B = balanced_scenarios("feas", batch, config)  # as synthesize does
     res = solve_constraint_generation(
         A, B, spec, solver=config.solver, seed=config.seed, find_support=support, workers=workers
     )

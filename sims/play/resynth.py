@@ -25,7 +25,7 @@ import numpy as np
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
 from robust_dexterity.synthesis.controllers import (
     SynthesisConfig,
-    balancing_scaling,
+    balanced_scenarios,
     required_samples,
 )
 from robust_dexterity.synthesis.dregion import (
@@ -61,10 +61,8 @@ def _balanced_batch(controller: str, seed: int):
     else:
         n = required_samples("feas", SynthesisConfig())["N"]
         batch = sample_scenarios("xi", n, seed=seed)
-    scaling = balancing_scaling(batch.A)
-    a_hat = batch.A * scaling[None, None, :] / scaling[None, :, None]
-    b_hat = batch.B / scaling[None, :, None]
-    return batch, scaling, a_hat, b_hat
+    shell, a_hat, b_hat = balanced_scenarios(controller, batch, SynthesisConfig(), in_place=False)
+    return batch, shell.state_scaling, a_hat, b_hat
 
 
 def certified_gain(controller: str, region: DRegion, seed: int = 0) -> CertifiedGain:

@@ -1,15 +1,13 @@
 """Constraint generation on the hand's own scenarios ends where the optimum's face is flat."""
 
-import numpy as np
 import pytest
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
 from robust_dexterity.synthesis.controllers import (
-    ControllerGains,
     SynthesisConfig,
-    balancing_scaling,
-    required_samples,
+    balanced_scenarios,
+    program_spec,
 )
-from robust_dexterity.synthesis.dregion import ProgramSpec, verify_solution
+from robust_dexterity.synthesis.dregion import verify_solution
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
 
@@ -19,13 +17,11 @@ def test_dropping_inactive_scenarios_does_not_cycle():
     # needed, and generation dropped and re-added them until it gave up after 500 rounds
     # (max_violation alternating 1.67 and 0.86). A pair dropped once now stays when it returns.
     config = SynthesisConfig()
-    spec = ProgramSpec(config.region, config.mu, required_samples("feas", config)["margin"])
+    spec = program_spec("feas", config)
     batch = sample_scenarios(
         "xi", 20_000, seed=config.seed, design_model=config.design_model, lean=True
     )
-    scaling = balancing_scaling(batch.A)
-    shell = ControllerGains("feas", np.zeros((3, 6)), None, None, 0.0, {}, scaling)
-    A, B = shell.balanced(batch.A, batch.B, in_place=True)
+    _, A, B = balanced_scenarios("feas", batch, config)
     common = dict(solver=config.solver, seed=config.seed, find_support=False, max_rounds=60)
     dropping = solve_constraint_generation(A, B, spec, **common)
     keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **common)
