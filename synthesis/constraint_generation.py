@@ -375,6 +375,7 @@ def _generate(
     history: list[dict] | None,
     progress: Callable[[dict], None] | None,
     drop_inactive: float | None = None,
+    drop_near: float = math.inf,
     stop: Callable[[LMISolution], bool] | None = None,
 ) -> tuple[LMISolution, np.ndarray, float, int]:
     """Constraint generation over the scenarios in ``pool_mask``; returns the solution, the working set,
@@ -402,6 +403,7 @@ def _generate(
         if stop is not None and stop(sol):
             return sol, working, solve_time, rnd
         bounds = screen.upper_bounds(sol)
+        left = 0  # pairs dropped at this round's pass
         suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
         if suspect.size > full_fraction * pool_mask.sum():
             if 2 * pool_mask.sum() < pool_mask.size:
@@ -415,13 +417,14 @@ def _generate(
                 screen.record(None, sol, v)
                 idx = np.flatnonzero(pool_mask)
                 viol = v[idx]
-            if drop_inactive is not None and viol.max() > tol:
+            if drop_inactive is not None and tol < viol.max() <= drop_near * abs(sol.gamma):
                 # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
                 # the smaller set is still the current point (only active constraints carry
                 # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
                 floor = -drop_inactive * abs(sol.gamma)
                 drop = working & (v < floor) & ~dropped
                 dropped |= drop
+                left = int(drop.sum())
                 working &= ~drop
         else:
             viol = screen.exact(suspect, sol, EXACT_PER_PASS) if suspect.size else np.empty((0, 3))
@@ -450,6 +453,7 @@ def _generate(
             "checked": int(idx.size),
             "max_violation": worst,
             "not_evaluated": int(unknown.any(axis=1).sum()),
+            "dropped": left,
             "solver_time": sol.solve_time,
         }
         if history is not None:
@@ -478,10 +482,11 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 10,
+    add_per_round: int = 5,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
     drop_inactive: float | None = 5e-4,
+    drop_near: float = 10.0,
     find_support: bool = True,
     support_rtol: float = 1e-5,
     seed: int = 0,
@@ -493,12 +498,15 @@ def solve_constraint_generation(
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
     ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied.
-    ``n_initial`` random scenarios (default min(10, decision variables)) start the working set and
+    ``n_initial`` random scenarios (default min(5, decision variables)) start the working set and
     up to ``add_per_round`` violated ones join per round: small SDPs, because the solver's time
-    grows with the working set and the support is small (measured: fewer scenario-solves in total
-    than 40 + 40 per round).
+    grows with the LMIs in the SDP and the support is small (docs/synthesis.md: measured against
+    10 and 10).
     ``drop_inactive`` removes working-set scenarios whose violation is below
-    ``-drop_inactive * |gamma|`` at a full pass (None keeps every scenario ever added). Support
+    ``-drop_inactive * |gamma|`` at a full pass whose worst violation is at most
+    ``drop_near * |gamma|`` (None keeps every scenario ever added). Far from feasibility the small
+    SDP's optimal face is wide and its inactive LMIs are what keep the solver's point near the full
+    program's: dropping them there let it jump away. Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
     ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
     first runs on ``presolve`` random scenarios, whose working set then starts the run over all N
@@ -515,11 +523,15 @@ def solve_constraint_generation(
     tol_abs = tol * scale
     d = n_decision(A.shape[1], B.shape[2])
     rng = np.random.default_rng(seed)
-    n0 = min(N, min(d, 10) if n_initial is None else n_initial)
+    n0 = min(N, min(d, 5) if n_initial is None else n_initial)
     if n0 < 1:
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:
         raise ValueError(f"add_per_round must be >= 1, got {add_per_round}")
+    if not drop_near > 0:
+        raise ValueError(
+            f"drop_near must be > 0 (a multiple of |gamma|; inf: drop at any violation), got {drop_near}"
+        )
     workers = check_workers(workers)
     reason = spec.infeasible_by_construction()
     if reason is not None:
@@ -536,6 +548,7 @@ def solve_constraint_generation(
         max_rounds=max_rounds,
         full_fraction=full_fraction,
         drop_inactive=drop_inactive,
+        drop_near=drop_near,
     )
     solve_time, rounds = 0.0, 0
     if presolve is not None and N > 4 * presolve:

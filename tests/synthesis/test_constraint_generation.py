@@ -118,6 +118,8 @@ def test_bad_arguments():
         solve_constraint_generation(A, B, add_per_round=0)
     with pytest.raises(ValueError, match="workers=0 must be a positive integer"):
         solve_constraint_generation(A, B, workers=0)
+    with pytest.raises(ValueError, match=r"drop_near must be > 0.*got -1"):
+        solve_constraint_generation(A, B, drop_near=-1.0)
 
 
 @pytest.mark.slow

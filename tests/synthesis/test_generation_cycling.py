@@ -1,4 +1,7 @@
-"""Constraint generation on the hand's own scenarios ends where the optimum's face is flat."""
+"""Constraint generation on the hand's own scenarios, where the optimum's face is flat: it ends, and
+it drops inactive scenarios only near feasibility."""
+
+import math
 
 import pytest
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
@@ -10,22 +13,50 @@ from robust_dexterity.synthesis.controllers import (
 from robust_dexterity.synthesis.dregion import verify_solution
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
+CONFIG = SynthesisConfig()
 
-def test_dropping_inactive_scenarios_does_not_cycle():
-    # N = 20 000 C^Xi_feas scenarios, posed as synthesize poses them: at the optimum the solver
-    # answered with one of two points of the same gamma, each violating a scenario the other
-    # needed, and generation dropped and re-added them until it gave up after 500 rounds
-    # (max_violation alternating 1.67 and 0.86). A pair dropped once now stays when it returns.
-    config = SynthesisConfig()
-    spec = program_spec("feas", config)
+
+@pytest.fixture(scope="module")
+def hand_program():
+    """N = 20 000 C^Xi_feas scenarios, posed as synthesize poses them."""
+    spec = program_spec("feas", CONFIG)
     batch = sample_scenarios(
-        "xi", 20_000, seed=config.seed, design_model=config.design_model, lean=True
+        "xi", 20_000, seed=CONFIG.seed, design_model=CONFIG.design_model, lean=True
     )
-    _, A, B = balanced_scenarios("feas", batch, config)
-    common = dict(solver=config.solver, seed=config.seed, find_support=False, max_rounds=60)
-    dropping = solve_constraint_generation(A, B, spec, **common)
-    keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **common)
+    _, A, B = balanced_scenarios("feas", batch, CONFIG)
+    return A, B, spec
+
+
+COMMON = dict(solver=CONFIG.solver, seed=CONFIG.seed, find_support=False, max_rounds=60)
+
+
+def test_dropping_inactive_scenarios_does_not_cycle(hand_program):
+    # With 10 initial scenarios, 10 per round and drops at any violation (the settings before
+    # drop_near), the solver answered at the optimum with one of two points of the same gamma, each
+    # violating a scenario the other needed, and generation dropped and re-added them until it
+    # gave up after 500 rounds (max_violation alternating 1.67 and 0.86). A pair dropped once now
+    # stays when it returns.
+    A, B, spec = hand_program
+    old_rule = dict(n_initial=10, add_per_round=10, drop_near=math.inf)
+    dropping = solve_constraint_generation(A, B, spec, **old_rule, **COMMON)
+    keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **COMMON)
     assert dropping.rounds < 60
     assert dropping.certificate <= 1e-7
     verify_solution(A, B, dropping.solution, spec)
     assert dropping.solution.gamma == pytest.approx(keeping.solution.gamma, rel=1e-6)
+
+
+def test_inactive_scenarios_leave_only_near_feasibility(hand_program):
+    # The defaults: far from feasibility (worst violation above drop_near |gamma|) the working set
+    # only grows, and the optimum is the one of keeping every pair.
+    A, B, spec = hand_program
+    history = []
+    default = solve_constraint_generation(A, B, spec, progress=history.append, **COMMON)
+    assert default.certificate <= 1e-7
+    keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **COMMON)
+    assert default.solution.gamma == pytest.approx(keeping.solution.gamma, rel=1e-6)
+    far = [entry for entry in history if entry["max_violation"] > 10.0 * abs(entry["gamma"])]
+    near = [entry for entry in history if entry["max_violation"] <= 10.0 * abs(entry["gamma"])]
+    assert far and near, "generation did not start far from feasibility: nothing to check"
+    assert all(entry["dropped"] == 0 for entry in far)
+    assert sum(entry["dropped"] for entry in near) > 0
