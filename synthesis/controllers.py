@@ -190,7 +190,11 @@ def required_samples(name: str, config: SynthesisConfig) -> dict:
 def balancing_scaling(A: np.ndarray) -> np.ndarray:
     """Diagonal T (powers of 2, so exact) balancing the mean of A (LAPACK gebal, no permutation)."""
 
-    _, T = matrix_balance(np.abs(A).mean(axis=0), permute=False, separate=True)
+    # The mean of |A| a chunk at a time: |A| of 10^6 scenarios at once is 288 MB.
+    total = np.zeros(A.shape[1:])
+    for start in range(0, A.shape[0], 65536):
+        total += np.abs(A[start : start + 65536]).sum(axis=0)
+    _, T = matrix_balance(total / A.shape[0], permute=False, separate=True)
     return np.asarray(T[0], dtype=float)
 
 
