@@ -133,17 +133,21 @@ class _Screen:
         dy = np.array([np.linalg.norm(sol.Y - Y, 2) for _, Y, _ in self.refs])
         dg = np.array([sol.gamma - g for _, _, g in self.refs])
         rid = self.ref_id
-        dx = self.norm_a * dp[rid] + self.norm_b * dy[rid]
+        dp_i = dp[rid]
+        dx = self.norm_a * dp_i
+        dx += self.norm_b * dy[rid]
         s, c = math.sin(region.theta), math.cos(region.theta)
-        growth = np.stack(
-            [
-                2.0 * dx + 2.0 * region.alpha * dp[rid],
-                dx + region.r * dp[rid],
-                2.0 * (s + c) * dx,
-            ],
-            axis=1,
-        )
-        return self.v_ref + growth - dg[rid][:, None]
+        # Each LMI's growth, written into the result (at 10^6 scenarios every (N, 3)
+        # temporary is 24 MB), then the reference values and the gamma shift.
+        out = np.empty(self.v_ref.shape)
+        np.multiply(dx, 2.0, out=out[:, 0])
+        out[:, 0] += 2.0 * region.alpha * dp_i
+        np.multiply(region.r, dp_i, out=out[:, 1])
+        out[:, 1] += dx
+        np.multiply(dx, 2.0 * (s + c), out=out[:, 2])
+        out += self.v_ref
+        out -= dg[rid][:, None]
+        return out
 
 
 def _removal_bound(
@@ -402,9 +406,8 @@ def _generate(
         solve_time += sol.solve_time
         if stop is not None and stop(sol):
             return sol, working, solve_time, rnd
-        bounds = screen.upper_bounds(sol)
         left = 0  # pairs dropped at this round's pass
-        suspect = np.flatnonzero(pool_mask & (bounds.max(axis=1) > -tol))
+        suspect = np.flatnonzero(pool_mask & (screen.upper_bounds(sol).max(axis=1) > -tol))
         if suspect.size > full_fraction * pool_mask.sum():
             if 2 * pool_mask.sum() < pool_mask.size:
                 # A subsample (the presolve): a pass over the pool only.
@@ -416,7 +419,7 @@ def _generate(
                 v = screen.exact(None, sol, EXACT_PER_PASS)
                 screen.record(None, sol, v)
                 idx = np.flatnonzero(pool_mask)
-                viol = v[idx]
+                viol = v if idx.size == v.shape[0] else v[idx]
             if drop_inactive is not None and tol < viol.max() <= drop_near * abs(sol.gamma):
                 # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
                 # the smaller set is still the current point (only active constraints carry
@@ -432,7 +435,7 @@ def _generate(
                 screen.record(suspect, sol, viol)
             idx = suspect
         unknown = np.isinf(viol)
-        known = np.where(unknown, -math.inf, viol)
+        known = np.where(unknown, -math.inf, viol) if unknown.any() else viol
         if unknown.any() and known.max() <= tol:
             # Every evaluated scenario is satisfied: the unevaluated ones decide, exactly.
             rows = np.flatnonzero(unknown.any(axis=1))
@@ -471,6 +474,8 @@ def _generate(
                 "inaccurate?)"
             )
         working[new[:, 0], new[:, 1]] = True
+        # This pass's (N, 3) arrays go before the next solve and pass, not after them.
+        v = viol = known = unknown = None
     raise RuntimeError(f"constraint generation did not converge in {max_rounds} rounds")
 
 
