@@ -9,7 +9,8 @@ is its own.
 * direct vs constraint generation at N = 111 and 1000 (the ratio is measured in the same run;
   each method is warmed on 5 scenarios first, so one-time loading is not counted);
 * constraint generation alone (solve + certificate) at N = 10^4, 10^5, 111714 and 10^6 (scaling:
-  time and peak memory), support verification up to 111714, sampling timed separately;
+  time and peak memory), support verification up to 111714 (two processes, as the hand's), sampling
+  timed separately;
 * ``--hand N ...``: the hand's C^Xi_feas program end to end at the default synthesis settings
   (lean Xi sampler, balancing, constraint generation, certificate), the figure issue 14's
   targets are about; up to ``--support-up-to`` its support verification is timed apart. Warmed
@@ -37,6 +38,8 @@ from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_regio
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
 HAND_SIZES = (111_714, 1_000_000)
+# Processes for sampling and the support search: the machines the targets are for have two cores.
+WORKERS = 2
 
 COMPARE_SIZES = (111, 1000)
 CG_SIZES = (10_000, 100_000, 111_714, 1_000_000)
@@ -59,7 +62,7 @@ def _sample_hand(n: int) -> dict:
     return out
 
 
-def _hand_end_to_end(n: int, workers: int = 2, support: bool = False) -> dict:
+def _hand_end_to_end(n: int, workers: int = WORKERS, support: bool = False) -> dict:
     """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it (two sampling
     processes: the machines this targets have two cores). ``support``: the support search too,
     timed apart (``support_time_s``); the end-to-end time excludes it."""
@@ -128,7 +131,7 @@ def _stage(kind: str, n: int, support: bool) -> dict:
         sol = solve_region_program(A, B, spec)
         out.update(time_s=time.perf_counter() - t0, gamma=sol.gamma, solver_s=sol.solve_time)
     else:
-        res = solve_constraint_generation(A, B, spec, find_support=support)
+        res = solve_constraint_generation(A, B, spec, find_support=support, workers=WORKERS)
         out.update(
             time_s=time.perf_counter() - t0 - res.support_time,
             support_time_s=res.support_time if support else None,
