@@ -487,11 +487,11 @@ def solve_constraint_generation(
     solver: str = "clarabel",
     tol: float = 1e-7,
     n_initial: int | None = None,
-    add_per_round: int = 5,
+    add_per_round: int = 10,
     max_rounds: int = 500,
     full_fraction: float = 0.25,
     drop_inactive: float | None = 5e-4,
-    drop_near: float = 10.0,
+    drop_near: float = math.inf,
     find_support: bool = True,
     support_rtol: float = 1e-5,
     seed: int = 0,
@@ -503,15 +503,18 @@ def solve_constraint_generation(
     """The exact optimum of min gamma over all N scenarios (see the module docstring).
 
     ``tol`` (relative to max(1, mu)) is the largest LMI eigenvalue accepted as satisfied.
-    ``n_initial`` random scenarios (default min(5, decision variables)) start the working set and
+    ``n_initial`` random scenarios (default min(10, decision variables)) start the working set and
     up to ``add_per_round`` violated ones join per round: small SDPs, because the solver's time
-    grows with the LMIs in the SDP and the support is small (docs/synthesis.md: measured against
-    10 and 10).
+    grows with the LMIs in the SDP and the support is small.
     ``drop_inactive`` removes working-set scenarios whose violation is below
     ``-drop_inactive * |gamma|`` at a full pass whose worst violation is at most
-    ``drop_near * |gamma|`` (None keeps every scenario ever added). Far from feasibility the small
-    SDP's optimal face is wide and its inactive LMIs are what keep the solver's point near the full
-    program's: dropping them there let it jump away. Support
+    ``drop_near * |gamma|`` (None keeps every scenario ever added; ``drop_near`` inf, the
+    default: at any violation). Far from feasibility the small SDP's optimal face is wide and its
+    inactive LMIs are what keep the solver's point near the full program's: dropping them there
+    can let it jump away. ``n_initial=5, add_per_round=5, drop_near=10`` is faster (SDPs of half
+    the LMIs; docs/synthesis.md) and reaches the same optimum, but another point of its face when
+    that face is flat in (P, Y): the gains the designs store would change (C^Delta's by 3.6 %),
+    so it is not the default. Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
     ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
     first runs on ``presolve`` random scenarios, whose working set then starts the run over all N
@@ -528,7 +531,7 @@ def solve_constraint_generation(
     tol_abs = tol * scale
     d = n_decision(A.shape[1], B.shape[2])
     rng = np.random.default_rng(seed)
-    n0 = min(N, min(d, 5) if n_initial is None else n_initial)
+    n0 = min(N, min(d, 10) if n_initial is None else n_initial)
     if n0 < 1:
         raise ValueError(f"n_initial must be >= 1, got {n_initial}")
     if add_per_round < 1:

@@ -1,7 +1,5 @@
 """Constraint generation on the hand's own scenarios, where the optimum's face is flat: it ends, and
-it drops inactive scenarios only near feasibility."""
-
-import math
+with ``drop_near`` it drops inactive scenarios only near feasibility."""
 
 import pytest
 from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
@@ -31,14 +29,12 @@ COMMON = dict(solver=CONFIG.solver, seed=CONFIG.seed, find_support=False, max_ro
 
 
 def test_dropping_inactive_scenarios_does_not_cycle(hand_program):
-    # With 10 initial scenarios, 10 per round and drops at any violation (the settings before
-    # drop_near), the solver answered at the optimum with one of two points of the same gamma, each
+    # With the defaults (10 initial scenarios, 10 per round, drops at any violation), the solver answered at the optimum with one of two points of the same gamma, each
     # violating a scenario the other needed, and generation dropped and re-added them until it
     # gave up after 500 rounds (max_violation alternating 1.67 and 0.86). A pair dropped once now
     # stays when it returns.
     A, B, spec = hand_program
-    old_rule = dict(n_initial=10, add_per_round=10, drop_near=math.inf)
-    dropping = solve_constraint_generation(A, B, spec, **old_rule, **COMMON)
+    dropping = solve_constraint_generation(A, B, spec, **COMMON)
     keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **COMMON)
     assert dropping.rounds < 60
     assert dropping.certificate <= 1e-7
@@ -47,16 +43,17 @@ def test_dropping_inactive_scenarios_does_not_cycle(hand_program):
 
 
 def test_inactive_scenarios_leave_only_near_feasibility(hand_program):
-    # The defaults: far from feasibility (worst violation above drop_near |gamma|) the working set
-    # only grows, and the optimum is the one of keeping every pair.
+    # The faster settings: far from feasibility (worst violation above drop_near |gamma|) no pair
+    # leaves, and the optimum is the one of keeping every pair.
     A, B, spec = hand_program
     history = []
-    default = solve_constraint_generation(A, B, spec, progress=history.append, **COMMON)
-    assert default.certificate <= 1e-7
+    faster = dict(n_initial=5, add_per_round=5, drop_near=10.0)
+    near = solve_constraint_generation(A, B, spec, progress=history.append, **faster, **COMMON)
+    assert near.certificate <= 1e-7
     keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **COMMON)
-    assert default.solution.gamma == pytest.approx(keeping.solution.gamma, rel=1e-6)
+    assert near.solution.gamma == pytest.approx(keeping.solution.gamma, rel=1e-6)
     far = [entry for entry in history if entry["max_violation"] > 10.0 * abs(entry["gamma"])]
-    near = [entry for entry in history if entry["max_violation"] <= 10.0 * abs(entry["gamma"])]
-    assert far and near, "generation did not start far from feasibility: nothing to check"
+    close = [entry for entry in history if entry["max_violation"] <= 10.0 * abs(entry["gamma"])]
+    assert far and close, "generation did not start far from feasibility: nothing to check"
     assert all(entry["dropped"] == 0 for entry in far)
-    assert sum(entry["dropped"] for entry in near) > 0
+    assert sum(entry["dropped"] for entry in close) > 0
