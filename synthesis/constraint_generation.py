@@ -328,6 +328,11 @@ def _removals(search: _RemovalSearch, candidates: list[int], workers: _RemovalWo
         yield i, results[i]
 
 
+# Faster settings for solve_constraint_generation, not its defaults: SDPs of about half the LMIs,
+# the same optimum, but where its face is flat in (P, Y) another point of it, so the gains the
+# designs store would change (docs/synthesis.md, "Fewer LMIs per SDP").
+FASTER_SETTINGS = {"n_initial": 5, "add_per_round": 5, "drop_near": 10.0}
+
 # Near-active (scenario, LMI) pairs added to each removal's first SDP in the support search.
 NEAR_ACTIVE_LMIS = 8
 
@@ -511,10 +516,9 @@ def solve_constraint_generation(
     ``drop_near * |gamma|`` (None keeps every scenario ever added; ``drop_near`` inf, the
     default: at any violation). Far from feasibility the small SDP's optimal face is wide and its
     inactive LMIs are what keep the solver's point near the full program's: dropping them there
-    can let it jump away. ``n_initial=5, add_per_round=5, drop_near=10`` is faster (SDPs of half
-    the LMIs; docs/synthesis.md) and reaches the same optimum, but another point of its face when
-    that face is flat in (P, Y): the gains the designs store would change (C^Delta's by 3.6 %),
-    so it is not the default. Support
+    can let it jump away. ``FASTER_SETTINGS`` (5, 5 and 10) is faster and reaches the same
+    optimum, but another point of its face when that face is flat in (P, Y): the gains the
+    designs store would change (C^Delta's by 3.6 %), so it is not the default. Support
     scenarios are the active working-set scenarios whose removal lowers gamma* by more than
     ``support_rtol * |gamma*|``. For N > 4 ``presolve`` (None, the default: never), generation
     first runs on ``presolve`` random scenarios, whose working set then starts the run over all N

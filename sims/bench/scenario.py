@@ -18,6 +18,9 @@ is its own.
 
 Targets (issue 14, 2 cores): direct / constraint generation >= 50x at N = 1000; N = 111714 end to
 end <= 3 s; its support verification <= 5 s; N = 10^6 end to end <= 20 s with peak memory <= 1 GB.
+``--faster-generation``: every constraint generation with ``FASTER_SETTINGS`` (measured against the
+defaults in docs/synthesis.md; not the default, since it moves the designs' gains within the
+optimum's face).
 Run: ``python -m robust_dexterity.sims.bench.scenario [--sizes ...] [--hand N ...] [--json]``,
 ``pytest -m bench`` (small sizes) or ``make bench`` (the summary table of every benchmark).
 """
@@ -33,7 +36,10 @@ import time
 
 from robust_dexterity.sims.common import print_json
 from robust_dexterity.synthesis.benchmark_systems import spring_damper_batch
-from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
+from robust_dexterity.synthesis.constraint_generation import (
+    FASTER_SETTINGS,
+    solve_constraint_generation,
+)
 from robust_dexterity.synthesis.dregion import DRegion, ProgramSpec, solve_region_program
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
@@ -62,10 +68,13 @@ def _sample_hand(n: int) -> dict:
     return out
 
 
-def _hand_end_to_end(n: int, workers: int = WORKERS, support: bool = False) -> dict:
+def _hand_end_to_end(
+    n: int, workers: int = WORKERS, support: bool = False, generation: dict | None = None
+) -> dict:
     """C^Xi_feas on n hand scenarios as ``rdex synth --workers 2`` poses it (two sampling
     processes: the machines this targets have two cores). ``support``: the support search too,
-    timed apart (``support_time_s``); the end-to-end time excludes it."""
+    timed apart (``support_time_s``); the end-to-end time excludes it. ``generation``: settings
+    for the constraint generation (``FASTER_SETTINGS``), its defaults if None."""
     from robust_dexterity.synthesis.controllers import (
         SynthesisConfig,
         balanced_scenarios,
@@ -87,7 +96,14 @@ def _hand_end_to_end(n: int, workers: int = WORKERS, support: bool = False) -> d
     t1 = time.perf_counter()
     _, A, B = balanced_scenarios("feas", batch, config)  # as synthesize does
     res = solve_constraint_generation(
-        A, B, spec, solver=config.solver, seed=config.seed, find_support=support, workers=workers
+        A,
+        B,
+        spec,
+        solver=config.solver,
+        seed=config.seed,
+        find_support=support,
+        workers=workers,
+        **(generation or {}),
     )
     t2 = time.perf_counter() - res.support_time
     return {
@@ -110,13 +126,13 @@ def _hand_end_to_end(n: int, workers: int = WORKERS, support: bool = False) -> d
     }
 
 
-def _stage(kind: str, n: int, support: bool) -> dict:
+def _stage(kind: str, n: int, support: bool, generation: dict | None) -> dict:
     """One measurement in this (fresh) process."""
 
     if kind == "sample":
         return _sample_hand(n)
     if kind == "hand":
-        return _hand_end_to_end(n, support=support)
+        return _hand_end_to_end(n, support=support, generation=generation)
     spec = ProgramSpec(region=DRegion())
     A, B, sampling = _batch(n)
     out = {"stage": kind, "N": n, "sampling_s": sampling}
@@ -131,7 +147,9 @@ def _stage(kind: str, n: int, support: bool) -> dict:
         sol = solve_region_program(A, B, spec)
         out.update(time_s=time.perf_counter() - t0, gamma=sol.gamma, solver_s=sol.solve_time)
     else:
-        res = solve_constraint_generation(A, B, spec, find_support=support, workers=WORKERS)
+        res = solve_constraint_generation(
+            A, B, spec, find_support=support, workers=WORKERS, **(generation or {})
+        )
         out.update(
             time_s=time.perf_counter() - t0 - res.support_time,
             support_time_s=res.support_time if support else None,
@@ -147,10 +165,10 @@ def _stage(kind: str, n: int, support: bool) -> dict:
     return out
 
 
-def run_stage(kind: str, n: int, support: bool = False) -> dict:
+def run_stage(kind: str, n: int, support: bool = False, generation: dict | None = None) -> dict:
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-        return pool.submit(_stage, kind, n, support).result()
+        return pool.submit(_stage, kind, n, support, generation).result()
 
 
 def _support_note(res: dict) -> str:
@@ -169,12 +187,13 @@ def run(
     support_up_to: int = 111714,
     hand_sizes=(),
     hand_end_to_end=(),
+    generation: dict | None = None,
     echo=print,
 ) -> dict:
     rows = []
     for n in compare_sizes:
         direct = run_stage("direct", n)
-        cg = run_stage("cg", n)
+        cg = run_stage("cg", n, generation=generation)
         rel = abs(cg["gamma"] - direct["gamma"]) / abs(direct["gamma"])
         row = {
             "N": n,
@@ -191,7 +210,7 @@ def run(
         )
     full = []
     for n in cg_sizes:
-        res = run_stage("cg", n, support=n <= support_up_to)
+        res = run_stage("cg", n, support=n <= support_up_to, generation=generation)
         full.append(res)
         extra = _support_note(res)
         echo(
@@ -210,7 +229,7 @@ def run(
         )
     hand = []
     for n in hand_end_to_end:
-        res = run_stage("hand", n, support=n <= support_up_to)
+        res = run_stage("hand", n, support=n <= support_up_to, generation=generation)
         hand.append(res)
         extra = _support_note(res)
         echo(
@@ -244,6 +263,12 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--hand", type=int, nargs="*", default=[], help="hand end-to-end sizes (none by default)"
     )
+    parser.add_argument(
+        "--faster-generation",
+        action="store_true",
+        help="constraint generation with FASTER_SETTINGS (5 initial, 5 per round, drop_near 10): "
+        "the same optima, but another point of a flat optimal face, so not the default",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     echo = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
@@ -253,6 +278,7 @@ def main(argv=None) -> int:
         support_up_to=args.support_up_to,
         hand_sizes=args.hand_sizes,
         hand_end_to_end=args.hand,
+        generation=FASTER_SETTINGS if args.faster_generation else None,
         echo=echo,
     )
     if args.json:

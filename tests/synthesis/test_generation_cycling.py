@@ -2,7 +2,10 @@
 with ``drop_near`` it drops inactive scenarios only near feasibility."""
 
 import pytest
-from robust_dexterity.synthesis.constraint_generation import solve_constraint_generation
+from robust_dexterity.synthesis.constraint_generation import (
+    FASTER_SETTINGS,
+    solve_constraint_generation,
+)
 from robust_dexterity.synthesis.controllers import (
     SynthesisConfig,
     balanced_scenarios,
@@ -12,6 +15,7 @@ from robust_dexterity.synthesis.dregion import verify_solution
 from robust_dexterity.synthesis.scenarios import sample_scenarios
 
 CONFIG = SynthesisConfig()
+DROP_NEAR = FASTER_SETTINGS["drop_near"]
 
 
 @pytest.fixture(scope="module")
@@ -47,13 +51,16 @@ def test_inactive_scenarios_leave_only_near_feasibility(hand_program):
     # leaves, and the optimum is the one of keeping every pair.
     A, B, spec = hand_program
     history = []
-    faster = dict(n_initial=5, add_per_round=5, drop_near=10.0)
-    near = solve_constraint_generation(A, B, spec, progress=history.append, **faster, **COMMON)
+    near = solve_constraint_generation(
+        A, B, spec, progress=history.append, **FASTER_SETTINGS, **COMMON
+    )
     assert near.certificate <= 1e-7
     keeping = solve_constraint_generation(A, B, spec, drop_inactive=None, **COMMON)
     assert near.solution.gamma == pytest.approx(keeping.solution.gamma, rel=1e-6)
-    far = [entry for entry in history if entry["max_violation"] > 10.0 * abs(entry["gamma"])]
-    close = [entry for entry in history if entry["max_violation"] <= 10.0 * abs(entry["gamma"])]
+    far = [entry for entry in history if entry["max_violation"] > DROP_NEAR * abs(entry["gamma"])]
+    close = [
+        entry for entry in history if entry["max_violation"] <= DROP_NEAR * abs(entry["gamma"])
+    ]
     assert far and close, "generation did not start far from feasibility: nothing to check"
     assert all(entry["dropped"] == 0 for entry in far)
     assert sum(entry["dropped"] for entry in close) > 0
