@@ -425,7 +425,10 @@ def _generate(
                 screen.record(None, sol, v)
                 idx = np.flatnonzero(pool_mask)
                 viol = v if idx.size == v.shape[0] else v[idx]
-            if drop_inactive is not None and tol < viol.max() <= drop_near * abs(sol.gamma):
+            worst_now = viol.max()
+            # (inf * |gamma| would be nan at gamma = 0: inf means "at any violation".)
+            near = math.isinf(drop_near) or worst_now <= drop_near * abs(sol.gamma)
+            if drop_inactive is not None and worst_now > tol and near:
                 # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
                 # the smaller set is still the current point (only active constraints carry
                 # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
