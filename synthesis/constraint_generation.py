@@ -425,18 +425,19 @@ def _generate(
                 screen.record(None, sol, v)
                 idx = np.flatnonzero(pool_mask)
                 viol = v if idx.size == v.shape[0] else v[idx]
-            worst_now = viol.max()
-            # (inf * |gamma| would be nan at gamma = 0: inf means "at any violation".)
-            near = math.isinf(drop_near) or worst_now <= drop_near * abs(sol.gamma)
-            if drop_inactive is not None and worst_now > tol and near:
-                # Scenarios clearly inactive at the current optimum leave the SDP: the optimum of
-                # the smaller set is still the current point (only active constraints carry
-                # multipliers), so gamma keeps increasing monotonically while the SDP stays small.
-                floor = -drop_inactive * abs(sol.gamma)
-                drop = working & (v < floor) & ~dropped
-                dropped |= drop
-                left = int(drop.sum())
-                working &= ~drop
+            if drop_inactive is not None:
+                worst_now = viol.max()
+                # inf: at any violation (inf * |gamma| would be nan at gamma = 0).
+                near = math.isinf(drop_near) or worst_now <= drop_near * abs(sol.gamma)
+                if worst_now > tol and near:
+                    # Scenarios clearly inactive at the current optimum leave the SDP: the optimum
+                    # of the smaller set is still the current point (only active constraints carry
+                    # multipliers), so gamma keeps rising monotonically while the SDP stays small.
+                    floor = -drop_inactive * abs(sol.gamma)
+                    drop = working & (v < floor) & ~dropped
+                    dropped |= drop
+                    left = int(drop.sum())
+                    working &= ~drop
         else:
             viol = screen.exact(suspect, sol, EXACT_PER_PASS) if suspect.size else np.empty((0, 3))
             if suspect.size:
