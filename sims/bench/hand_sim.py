@@ -2,22 +2,30 @@
 robust_dexterity.sims.bench.hand_sim [--quick]`` or ``pytest -m bench -s``). Numbers are printed,
 never asserted.
 
-Measured in one run, on this machine:
+This machine's speed moves by up to 2x within an hour, so one run of each says little. Each of
+``REPEATS`` repeats runs, one after the other (so each pair shares the machine's speed):
 
 1. the closed loop of ``sims.hand.closed_loop`` (SAP plant at 1 ms, the controller at 1 kHz, the
-   contact monitor and the logs): real-time factor, against ``TARGET_REAL_TIME_FACTOR``;
-2. the same closed loop with the controller at 500 Hz (``control_period=2e-3``);
-3. the baselines, with no Python in the loop: the same plant with a constant squeeze torque from a
-   ``ConstantVectorSource``, and the same plant replaying the closed loop's own torques (a
-   zero-order-hold ``TrajectorySource``: the same physics, so its real-time factor bounds what any
-   controller can reach on this run);
-4. one controller tick in microseconds: the compiled tick as ``ObjectStateFeedback`` calls it
+   contact monitor and the logs): real-time factor, median over the repeats (best and worst
+   printed too), against ``TARGET_REAL_TIME_FACTOR``;
+2. the baselines, with no Python in the loop: the same plant with a constant squeeze torque from a
+   ``ConstantVectorSource`` (the issue's "plant alone"), and the same plant replaying that
+   repeat's closed-loop torques (a zero-order-hold ``TrajectorySource``: the same physics, so its
+   real-time factor bounds what any controller can reach);
+3. the replayed torques with the contact monitor and its 1 ms log added: the monitor's cost per
+   tick inside the loop, and by difference the controller's, the reference's and the logs'.
+
+The closed loop's ratio to the plant alone (median of the repeats' ratios) times
+``ISSUE_PLANT_ALONE_REAL_TIME_FACTOR`` is its real-time factor at the speed of the machine the
+issue measured on. Once each after the repeats:
+
+4. the closed loop with the controller at 500 Hz (``control_period=2e-3``) and with the reference
+   law in the controller (``reference_law=True``, the baseline of the fast path);
+5. one controller tick in microseconds: the compiled tick as ``ObjectStateFeedback`` calls it
    (into preallocated outputs), the same through ``_FastLaw.__call__`` (which builds its arrays),
    and the reference ``control_law`` (the ratio is the speed-up of the tick);
-5. the closed loop with the reference law in the controller (``reference_law=True``), the baseline
-   of the fast path in the same run;
 6. one evaluation of the contact monitor's output (``FingertipContactMonitor``, Python reading
-   Drake's ``ContactResults``), done at every 1 ms log sample, on a grasp in contact.
+   Drake's ``ContactResults``) outside the loop, on a grasp in contact.
 
 Target (issue 14): the closed loop at 1 kHz with the scenario controller at >= 5x real time.
 """
@@ -30,7 +38,12 @@ import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    MatrixGain,
+    TrajectorySource,
+    VectorLogSink,
+)
 from pydrake.trajectories import PiecewisePolynomial
 from robust_dexterity.models.hand import (
     Q_EQ,
@@ -48,9 +61,14 @@ from robust_dexterity.sims.hand.closed_loop import (
 )
 from robust_dexterity.sims.hand.gains import controller_params, nominal_gain
 from robust_dexterity.synthesis.hand_dynamics import equilibrium_torques, inverse_kinematics
+from robust_dexterity.systems.contact_monitor import FingertipContactMonitor
 from robust_dexterity.systems.object_controller import _FastLaw, control_law
 
 TARGET_REAL_TIME_FACTOR = 5.0
+# Issue 14 measured the plant alone (the constant squeeze of _plant_only_rtf) at 9.5x real time.
+ISSUE_PLANT_ALONE_REAL_TIME_FACTOR = 9.5
+REPEATS = 5
+QUICK_REPEATS = 3
 
 
 def _plant_only_rtf(duration: float) -> float:
@@ -75,10 +93,21 @@ def _plant_only_rtf(duration: float) -> float:
     return _timed(Simulator(diagram, context), duration)
 
 
-def _replayed_torques_rtf(result) -> float:
-    """The closed loop's plant driven by that run's own torques, held per tick: its physics."""
+def _replayed_torques_rtf(result, *, contact_monitor: bool = False) -> float:
+    """The closed loop's plant driven by that run's own torques, held per tick: its physics.
+    ``contact_monitor`` adds the closed loop's ``FingertipContactMonitor`` with a log sink of its
+    output at the closed loop's log period."""
     builder = DiagramBuilder()
     plant, _, hand, _ = add_hand_plant(builder, result.config)
+    if contact_monitor:
+        monitor = builder.AddSystem(
+            FingertipContactMonitor(hand.fingertip_bodies, hand.object_body)
+        )
+        builder.Connect(plant.get_contact_results_output_port(), monitor.get_input_port())
+        log = builder.AddSystem(
+            VectorLogSink(monitor.get_output_port().size(), result.config.log_period)
+        )
+        builder.Connect(monitor.get_output_port(), log.get_input_port())
     held = PiecewisePolynomial.ZeroOrderHold(result.times, result.torque.T)
     source = builder.AddSystem(TrajectorySource(held))
     actuation = builder.AddSystem(MatrixGain(hand_actuation_routing(plant, hand)))
@@ -117,20 +146,44 @@ def _contact_monitor_us(params, evaluations: int) -> float:
     return 1e6 * (time.perf_counter() - start) / evaluations
 
 
+def _per_tick_us(real_time_factor: float) -> float:
+    """Wall time of one 1 ms tick (us) at ``real_time_factor``."""
+    return 1e3 / real_time_factor
+
+
+def _repeated_loops(params, duration: float, repeats: int) -> dict[str, np.ndarray]:
+    """Real-time factors of the closed loop and its baselines, ``repeats`` times, interleaved."""
+    series = {"closed_loop": [], "plant_only": [], "replayed": [], "replayed_monitor": []}
+    for _ in range(repeats):
+        result = run_closed_loop(ClosedLoopConfig(ic=1, duration=duration), params)
+        series["closed_loop"].append(result.metrics["real_time_factor"])
+        series["plant_only"].append(_plant_only_rtf(duration))
+        series["replayed"].append(_replayed_torques_rtf(result))
+        series["replayed_monitor"].append(_replayed_torques_rtf(result, contact_monitor=True))
+    return {name: np.array(values) for name, values in series.items()}
+
+
 def run(quick: bool = False) -> dict:
 
     duration = 2.0 if quick else 6.0
+    repeats = QUICK_REPEATS if quick else REPEATS
     params = controller_params(nominal_gain())
-    result = run_closed_loop(ClosedLoopConfig(ic=1, duration=duration), params)
+    loops = _repeated_loops(params, duration, repeats)
+    closed, plant_only = loops["closed_loop"], loops["plant_only"]
+    replayed, replayed_monitor = loops["replayed"], loops["replayed_monitor"]
+    rtf = float(np.median(closed))
+    over_plant = float(np.median(closed / plant_only))
+    at_issue_speed = over_plant * ISSUE_PLANT_ALONE_REAL_TIME_FACTOR
+    tick, tick_replayed = _per_tick_us(closed), _per_tick_us(replayed)
+    tick_monitor = _per_tick_us(replayed_monitor)
+
     slower = run_closed_loop(
         ClosedLoopConfig(ic=1, duration=duration),
         controller_params(nominal_gain(), control_period=2e-3),
-    )
-    reference_loop = run_closed_loop(
+    ).metrics["real_time_factor"]
+    rtf_reference = run_closed_loop(
         ClosedLoopConfig(ic=1, duration=duration), params, reference_law=True
-    )
-    baseline = _plant_only_rtf(duration)
-    replayed = _replayed_torques_rtf(result)
+    ).metrics["real_time_factor"]
     reference = np.concatenate([XO_EQ, np.zeros(3)])
     origin = (Q_EQ, 0.0)
     ticks = 500 if quick else 2000
@@ -153,30 +206,40 @@ def run(quick: bool = False) -> dict:
         fast.write(hand, reference, origin_vector, feedforward, *outputs)
     fast_us = 1e6 * (time.perf_counter() - start) / ticks
     monitor_us = _contact_monitor_us(params, ticks)
-    rtf = result.metrics["real_time_factor"]
-    rtf_reference = reference_loop.metrics["real_time_factor"]
     return {
         "closed_loop": {
             "simulated_s": duration,
+            "repeats": float(repeats),
             "real_time_factor": rtf,
+            "best_real_time_factor": float(closed.max()),
+            "worst_real_time_factor": float(closed.min()),
             "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
             "meets_target": float(rtf >= TARGET_REAL_TIME_FACTOR),
+        },
+        "baseline_plant_only": {
+            "real_time_factor": float(np.median(plant_only)),
+            "closed_loop_over_baseline": over_plant,
+            "issue_plant_alone_real_time_factor": ISSUE_PLANT_ALONE_REAL_TIME_FACTOR,
+            "closed_loop_at_issue_speed": at_issue_speed,
+            "meets_target_at_issue_speed": float(at_issue_speed >= TARGET_REAL_TIME_FACTOR),
+        },
+        "baseline_replayed_torques": {
+            "real_time_factor": float(np.median(replayed)),
+            "closed_loop_over_baseline": float(np.median(closed / replayed)),
+        },
+        "per_tick_microseconds": {
+            "closed_loop": float(np.median(tick)),
+            "plant_step_replayed": float(np.median(tick_replayed)),
+            "contact_monitor_in_loop": float(np.median(tick_monitor - tick_replayed)),
+            "controller_reference_and_logs": float(np.median(tick - tick_monitor)),
         },
         "closed_loop_reference_law": {
             "real_time_factor": rtf_reference,
             "fast_over_reference": rtf / rtf_reference,
         },
         "closed_loop_500Hz_controller": {
-            "real_time_factor": slower.metrics["real_time_factor"],
-            "over_1kHz": slower.metrics["real_time_factor"] / rtf,
-        },
-        "baseline_plant_only": {
-            "real_time_factor": baseline,
-            "closed_loop_over_baseline": rtf / baseline,
-        },
-        "baseline_replayed_torques": {
-            "real_time_factor": replayed,
-            "closed_loop_over_baseline": rtf / replayed,
+            "real_time_factor": slower,
+            "over_1kHz": slower / rtf,
         },
         "controller_tick": {
             "microseconds": fast_us,
@@ -202,7 +265,7 @@ def main(argv=None) -> int:
         run,
         print_report,
         argv,
-        quick_help="2 s instead of 6 s of simulation",
+        quick_help=f"{QUICK_REPEATS} repeats of 2 s instead of {REPEATS} of 6 s",
     )
 
 

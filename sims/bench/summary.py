@@ -89,15 +89,29 @@ def rows(scenario: dict, hand_sim: dict) -> list[tuple[str, str, str, str]]:
         )
     loop, ref = hand_sim["closed_loop"], hand_sim["closed_loop_reference_law"]
     plant, replayed = hand_sim["baseline_plant_only"], hand_sim["baseline_replayed_torques"]
+    per_tick = hand_sim["per_tick_microseconds"]
     out.append(
         (
             "hand closed loop at 1 kHz: real-time factor",
-            f"{loop['real_time_factor']:.2f}",
-            f"reference law {ref['real_time_factor']:.2f} ({ref['fast_over_reference']:.2f}x); "
+            f"median {loop['real_time_factor']:.2f} of {loop['repeats']:.0f} "
+            f"({loop['worst_real_time_factor']:.2f}-{loop['best_real_time_factor']:.2f}); "
+            f"{plant['closed_loop_at_issue_speed']:.2f} at the issue's plant alone "
+            f"({plant['issue_plant_alone_real_time_factor']:.1f})",
             f"plant alone {plant['real_time_factor']:.2f} "
             f"({plant['closed_loop_over_baseline']:.2f} of it), on the run's own torques "
-            f"{replayed['real_time_factor']:.2f} ({replayed['closed_loop_over_baseline']:.2f})",
+            f"{replayed['real_time_factor']:.2f} ({replayed['closed_loop_over_baseline']:.2f}); "
+            f"reference law {ref['real_time_factor']:.2f} ({ref['fast_over_reference']:.2f}x)",
             ">= 5",
+        )
+    )
+    out.append(
+        (
+            "hand closed loop: one 1 ms tick",
+            f"{per_tick['closed_loop']:.0f} us: plant {per_tick['plant_step_replayed']:.0f}, "
+            f"contact monitor {per_tick['contact_monitor_in_loop']:.0f}, controller, reference "
+            f"and logs {per_tick['controller_reference_and_logs']:.0f}",
+            "",
+            "",
         )
     )
     tick = hand_sim["controller_tick"]
