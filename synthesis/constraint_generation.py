@@ -259,12 +259,14 @@ class _RemovalWorkers:
     def __init__(self, count: int, search: _RemovalSearch):
         global _worker_search
         self.count = count
+        with contextlib.ExitStack() as heap:
+            # Frozen while the pool lives; unfrozen at once if the pool cannot be created.
+            heap.enter_context(frozen_heap())
+            self.pool = concurrent.futures.ProcessPoolExecutor(
+                count, mp_context=multiprocessing.get_context("fork"), initializer=ignore_sigint
+            )
+            self._heap = heap.pop_all()
         _worker_search = search
-        self._heap = contextlib.ExitStack()
-        self._heap.enter_context(frozen_heap())
-        self.pool = concurrent.futures.ProcessPoolExecutor(
-            count, mp_context=multiprocessing.get_context("fork"), initializer=ignore_sigint
-        )
 
     def submit(self, i: int):
         return self.pool.submit(_worker_removal, i)

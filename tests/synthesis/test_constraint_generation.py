@@ -142,3 +142,20 @@ def test_presolve_on_a_subsample_gives_the_same_optimum(batch):
     assert cg.certificate <= 1e-7
     assert cg.full_passes >= 1  # the certificate pass covered all 150
     verify_solution(A, B, cg.solution, ProgramSpec())
+
+
+def test_removal_workers_unfreeze_the_heap_when_their_pool_cannot_start():
+    # The support search freezes this process' heap for its forked workers; a pool that fails to
+    # start must not leave it frozen while the error lives on (its traceback keeps the half-built
+    # workers alive, as a caller that logs or re-raises it would).
+    import gc
+
+    from robust_dexterity.synthesis import constraint_generation
+
+    before = gc.get_freeze_count()
+    try:
+        constraint_generation._RemovalWorkers(0, search=None)
+    except ValueError as err:
+        error = err
+    assert "max_workers" in str(error)
+    assert gc.get_freeze_count() == before
