@@ -19,6 +19,7 @@ import hashlib
 import importlib.metadata
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -107,3 +108,25 @@ def package_url(relative_path: str) -> str:
     if not (MODELS_DIR / relative_path).is_file():
         raise FileNotFoundError(f"no model file {relative_path!r} under models/")
     return f"package://{PACKAGE_NAME}/{relative_path}"
+
+
+# A <uri> that is not a package:// URL: resolved against the file's folder, which a string has not.
+_RELATIVE_URI = re.compile(r"<uri>\s*(?!package://)")
+
+
+def add_package_sdf(parser: Parser, relative_path: str) -> list:
+    """Adds the models of the SDF file ``relative_path`` below ``models/`` to ``parser``'s plant;
+    returns their model instances.
+
+    The file is parsed from its text: libsdformat rebuilds its schema (``sdf::init``) for every
+    file it reads, about 40 ms here, while the same text as a string parses in 0.5 ms into the
+    same plant. A string has no folder to resolve relative URIs against, so an SDF with one is
+    refused."""
+    package_url(relative_path)  # the file must exist; the error names it
+    text = (MODELS_DIR / relative_path).read_text()
+    if _RELATIVE_URI.search(text):
+        raise ValueError(
+            f"{relative_path} has a <uri> that is not a package:// URL; add_package_sdf parses the "
+            "text without the file's folder, so use package:// URLs in model files"
+        )
+    return parser.AddModelsFromString(text, "sdf")

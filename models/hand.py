@@ -41,7 +41,7 @@ import yaml
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, PlanarJoint
-from robust_dexterity.models import MODELS_DIR, make_parser, package_url
+from robust_dexterity.models import MODELS_DIR, add_package_sdf, make_parser
 from robust_dexterity.models.checks import check_finite, check_positive, check_range
 
 # Operating points of the paper, SI units (Sec. IV-B and IV-D).
@@ -536,7 +536,7 @@ def add_hand_and_object(
     """Adds both fingers (bases welded to ``parent_frame``, the world by default) and the object on
     a planar joint in that frame (a hand mounted on an arm passes a frame on its wrist).
 
-    The default geometry loads the static files ``models/hand/*.sdf`` by ``package://`` URL; any
+    The default geometry loads the static files ``models/hand/*.sdf`` (``add_package_sdf``); any
     other geometry parses the same SDF generated for it. ``contact_offset`` (m) inflates only the
     fingertip collision spheres (e.g. for a compliant contact's penetration); kinematics and visuals
     keep ``geometry.fingertip_radius``. ``material`` is the point-contact compliance written into
@@ -563,7 +563,7 @@ def add_hand_and_object(
     instances = []
     for rel in (*FINGER_FILES, OBJECT_FILE):
         if use_files:
-            (instance,) = parser.AddModels(url=package_url(rel))
+            (instance,) = add_package_sdf(parser, rel)
         else:
             (instance,) = parser.AddModelsFromString(texts[rel], "sdf")
         instances.append(instance)

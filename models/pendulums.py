@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.multibody.tree import RevoluteJoint, RotationalInertia, SpatialInertia
-from robust_dexterity.models import make_parser, package_url
+from robust_dexterity.models import add_package_sdf, make_parser
 from robust_dexterity.models.checks import check_positive
 
 DOUBLE_PENDULUM_SDF = "double_pendulum.sdf"
@@ -40,5 +40,5 @@ def add_simple_pendulum(
 def add_double_pendulum(plant):
     """Parses ``double_pendulum.sdf`` (joints ``shoulder`` and ``elbow``; the SDF ``effort``
     limits, 25 and 10 N m, become the actuators' effort limits); returns the model instance."""
-    (instance,) = make_parser(plant).AddModels(url=package_url(DOUBLE_PENDULUM_SDF))
+    (instance,) = add_package_sdf(make_parser(plant), DOUBLE_PENDULUM_SDF)
     return instance
