@@ -1,10 +1,13 @@
 """Our packages resolve, and parsing works offline under DRAKE_ALLOW_NETWORK without downloads."""
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
 
+import numpy as np
+import pytest
 from robust_dexterity import models
 
 BOX_SDF = (
@@ -67,3 +70,62 @@ def test_our_packages_are_registered():
     assert package_map.GetPath(models.PACKAGE_NAME).rstrip("/") == str(models.MODELS_DIR)
     assert (models.example_robot_data_dir() / "robots" / "baxter_description").is_dir()
     assert package_map.Contains(models.EXAMPLE_ROBOT_DATA)
+
+
+def _hand_trajectory(load) -> np.ndarray:
+    """0.2 s of the hand plant (SAP, 1 ms) squeezing the object, its models added by ``load``."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+    from robust_dexterity.models import hand
+
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="sap")
+    plant, _ = AddMultibodyPlant(config, builder)
+    parser = models.make_parser(plant)
+    for rel in (*hand.FINGER_FILES, hand.OBJECT_FILE):
+        load(parser, rel)
+    instances = [plant.GetModelInstanceByName(name) for name in ("finger_1", "finger_2")]
+    for finger, instance in enumerate(instances):
+        plant.WeldFrames(
+            plant.world_frame(),
+            plant.GetFrameByName("base", instance),
+            hand.finger_base_pose(hand.HandGeometry(), finger),
+        )
+    plant.Finalize()
+    squeeze = builder.AddSystem(ConstantVectorSource(np.full(plant.num_actuators(), 0.05)))
+    builder.Connect(squeeze.get_output_port(), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    states = []
+    for step in range(1, 201):
+        simulator.AdvanceTo(1e-3 * step)
+        states.append(
+            plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
+        )
+    return np.array(states)
+
+
+def test_sdf_parsed_from_its_text_is_the_plant_parsed_from_its_file():
+    from_file = _hand_trajectory(lambda parser, rel: parser.AddModels(url=models.package_url(rel)))
+    from_text = _hand_trajectory(models.add_package_sdf)
+    assert np.ptp(from_file, axis=0).max() > 1e-3  # the fingers moved
+    np.testing.assert_array_equal(from_text, from_file)
+
+
+def test_add_package_sdf_refuses_relative_uris_and_missing_files(tmp_path):
+    from pydrake.multibody.plant import MultibodyPlant
+
+    mesh_model = tmp_path / "meshed.sdf"
+    mesh_model.write_text(
+        BOX_SDF.replace("<box><size>0.1 0.1 0.1</size></box>", "<mesh><uri>box.obj</uri></mesh>")
+    )
+    relative = os.path.relpath(mesh_model, models.MODELS_DIR)
+    parser = models.make_parser(MultibodyPlant(0.0))
+    with pytest.raises(
+        ValueError, match=re.escape("meshed.sdf has a <uri> that is not a package:// URL")
+    ):
+        models.add_package_sdf(parser, relative)
+    with pytest.raises(FileNotFoundError, match=re.escape("no_such_model.sdf")):
+        models.add_package_sdf(parser, "no_such_model.sdf")
