@@ -103,10 +103,17 @@ def configure_parser(parser: Parser) -> Parser:
     return parser
 
 
+def _model_file(relative_path: str) -> Path:
+    """The file ``relative_path`` below ``models/``; an error naming it if there is none."""
+    path = MODELS_DIR / relative_path
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file {relative_path!r} under models/")
+    return path
+
+
 def package_url(relative_path: str) -> str:
     """``package://`` URL of a file below ``models/``."""
-    if not (MODELS_DIR / relative_path).is_file():
-        raise FileNotFoundError(f"no model file {relative_path!r} under models/")
+    _model_file(relative_path)
     return f"package://{PACKAGE_NAME}/{relative_path}"
 
 
@@ -122,8 +129,7 @@ def add_package_sdf(parser: Parser, relative_path: str) -> list:
     file it reads, about 40 ms here, while the same text as a string parses in 0.5 ms into the
     same plant. A string has no folder to resolve relative URIs against, so an SDF with one is
     refused."""
-    package_url(relative_path)  # the file must exist; the error names it
-    text = (MODELS_DIR / relative_path).read_text()
+    text = _model_file(relative_path).read_text()
     if _RELATIVE_URI.search(text):
         raise ValueError(
             f"{relative_path} has a <uri> that is not a package:// URL; add_package_sdf parses the "

@@ -554,11 +554,15 @@ def add_hand_and_object(
             "mounted hand (the plant's own gravity then acts)"
         )
     parser = make_parser(plant)
-    texts = model_texts(geometry, contact_offset=contact_offset, material=material)
     use_files = (
         geometry == HandGeometry()
         and contact_offset == 0.0
         and material == DEFAULT_CONTACT_MATERIAL
+    )
+    texts = (
+        None
+        if use_files
+        else model_texts(geometry, contact_offset=contact_offset, material=material)
     )
     instances = []
     for rel in (*FINGER_FILES, OBJECT_FILE):

@@ -72,32 +72,33 @@ def test_our_packages_are_registered():
     assert package_map.Contains(models.EXAMPLE_ROBOT_DATA)
 
 
-def _hand_trajectory(load) -> np.ndarray:
-    """0.2 s of the hand plant (SAP, 1 ms) squeezing the object, its models added by ``load``."""
+def _hand_trajectory() -> np.ndarray:
+    """0.2 s of the hand plant (SAP, 1 ms, ``add_hand_and_object``) squeezing the object at the
+    paper's equilibrium grasp (so contact, friction and inertia all act)."""
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
     from robust_dexterity.models import hand
+    from robust_dexterity.synthesis.hand_dynamics import equilibrium_torques, inverse_kinematics
 
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="sap")
     plant, _ = AddMultibodyPlant(config, builder)
-    parser = models.make_parser(plant)
-    for rel in (*hand.FINGER_FILES, hand.OBJECT_FILE):
-        load(parser, rel)
-    instances = [plant.GetModelInstanceByName(name) for name in ("finger_1", "finger_2")]
-    for finger, instance in enumerate(instances):
-        plant.WeldFrames(
-            plant.world_frame(),
-            plant.GetFrameByName("base", instance),
-            hand.finger_base_pose(hand.HandGeometry(), finger),
-        )
+    handles = hand.add_hand_and_object(plant)
     plant.Finalize()
-    squeeze = builder.AddSystem(ConstantVectorSource(np.full(plant.num_actuators(), 0.05)))
+    squeeze = builder.AddSystem(ConstantVectorSource(equilibrium_torques(hand.XO_EQ, 0.0, 0.2)))
     builder.Connect(squeeze.get_output_port(), plant.get_actuation_input_port())
     diagram = builder.Build()
-    simulator = Simulator(diagram)
+    context = diagram.CreateDefaultContext()
+    hand.set_hand_state(
+        plant,
+        plant.GetMyMutableContextFromRoot(context),
+        handles,
+        inverse_kinematics(hand.XO_EQ),
+        hand.XO_EQ,
+    )
+    simulator = Simulator(diagram, context)
     states = []
     for step in range(1, 201):
         simulator.AdvanceTo(1e-3 * step)
@@ -107,10 +108,16 @@ def _hand_trajectory(load) -> np.ndarray:
     return np.array(states)
 
 
-def test_sdf_parsed_from_its_text_is_the_plant_parsed_from_its_file():
-    from_file = _hand_trajectory(lambda parser, rel: parser.AddModels(url=models.package_url(rel)))
-    from_text = _hand_trajectory(models.add_package_sdf)
-    assert np.ptp(from_file, axis=0).max() > 1e-3  # the fingers moved
+def test_sdf_parsed_from_its_text_is_the_plant_parsed_from_its_file(monkeypatch):
+    from robust_dexterity.models import hand
+
+    from_text = _hand_trajectory()
+    # The same hand with its files handed to Drake's own file parser.
+    monkeypatch.setattr(
+        hand, "add_package_sdf", lambda parser, rel: parser.AddModels(url=models.package_url(rel))
+    )
+    from_file = _hand_trajectory()
+    assert np.ptp(from_file, axis=0).max() > 1e-6  # the grasp settled: the state moved
     np.testing.assert_array_equal(from_text, from_file)
 
 
